@@ -1,0 +1,41 @@
+"""Command line: a thin typer layer. Each module of this package adds the commands of one stage to ``app``;
+each command parses options and calls one library function."""
+
+from __future__ import annotations
+
+import sys
+
+# command modules register themselves on import: one line per stage
+from ctem.cli.app import app
+from ctem.console import console
+from ctem.errors import CtemError
+
+__all__ = ["app", "main"]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console-script entry point: run the app, turn a CtemError into one red line and exit code 1."""
+    try:
+        app(args=argv, standalone_mode=False)
+    except CtemError as e:
+        console.print(f"[red]error:[/red] {e}", soft_wrap=True)
+        return 1
+    except KeyboardInterrupt:
+        console.print("[red]interrupted[/red]")
+        return 130
+    except SystemExit as e:  # typer/click exit codes
+        return int(e.code or 0)
+    except Exception as e:  # click usage errors
+        import click
+
+        if isinstance(e, click.exceptions.ClickException):
+            e.show()
+            return e.exit_code
+        if isinstance(e, click.exceptions.Abort):
+            return 1
+        raise
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,69 @@
+"""Console output and progress bars, quiet under ``--quiet`` or in CI (``CI`` set in the environment)."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable, Iterator
+from typing import TypeVar
+
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+
+T = TypeVar("T")
+
+console = Console(stderr=True, highlight=False)
+_quiet = bool(os.environ.get("CI")) or bool(os.environ.get("CTEM_QUIET"))
+
+
+def set_quiet(quiet: bool) -> None:
+    """Silence (or re-enable) progress bars and informational messages."""
+    global _quiet
+    _quiet = quiet
+
+
+def is_quiet() -> bool:
+    return _quiet
+
+
+def info(message: str) -> None:
+    """Print an informational line unless quiet."""
+    if not _quiet:
+        console.print(message)
+
+
+def warn(message: str) -> None:
+    """Print a warning; warnings show even when quiet."""
+    console.print(f"[yellow]warning:[/yellow] {message}")
+
+
+def make_progress(*extra_columns) -> Progress:
+    """A rich progress bar (disabled when quiet). Use as a context manager."""
+    return Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        *extra_columns,
+        console=console,
+        disable=_quiet,
+        transient=False,
+    )
+
+
+def track(items: Iterable[T], description: str, total: int | None = None) -> Iterator[T]:
+    """Iterate with a progress bar (silent when quiet)."""
+    if total is None and hasattr(items, "__len__"):
+        total = len(items)  # type: ignore[arg-type]
+    with make_progress() as progress:
+        task = progress.add_task(description, total=total)
+        for item in items:
+            yield item
+            progress.advance(task)

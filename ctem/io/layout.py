@@ -1,0 +1,116 @@
+"""The collection layout on disk.
+
+::
+
+    COLLECTION/
+      classes.json                         class map (schema classes)
+      trials/<trial>/recording.h5          one recording per trial (see ctem.io.recording)
+      trials/<trial>/annotations/<frame>.png   key-frame label maps by a person (index PNG, 255 = unlabelled)
+      trials/<trial>/ground_truth/<frame>.png  synthetic data only: exact labels of every frame
+      trials/<trial>/labels/<frame>.png        propagated labels (ctem propagate-labels)
+      trials/<trial>/confidence/<frame>.png    their confidence (0-255 = [0, 1])
+      trials/<trial>/propagation.json          propagation report
+      trials/<trial>/partial/<frame>.png       partial labels (ctem make-partial)
+      trials/<trial>/partial.json              partial-label report
+
+``<frame>`` is the frame index in the recording, as 6 digits (``000042``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from ctem.errors import CtemError
+from ctem.io.classes import ClassMap
+
+LABEL_FOLDERS = ("annotations", "ground_truth", "labels", "confidence", "partial")
+
+
+def frame_name(index: int) -> str:
+    """The file stem of frame ``index``: 6 digits."""
+    return f"{int(index):06d}"
+
+
+def frame_index(stem: str) -> int:
+    """Inverse of :func:`frame_name` (raises CtemError on a stem that is not 6 digits)."""
+    if len(stem) != 6 or not stem.isdigit():
+        raise CtemError(f"{stem!r} is not a frame name (6 digits, e.g. 000042)")
+    return int(stem)
+
+
+@dataclass(frozen=True)
+class Trial:
+    """Paths of one trial of a collection."""
+
+    collection: Collection
+    id: str
+
+    @property
+    def dir(self) -> Path:
+        return self.collection.root / "trials" / self.id
+
+    @property
+    def recording_path(self) -> Path:
+        return self.dir / "recording.h5"
+
+    def folder(self, kind: str) -> Path:
+        """``annotations``, ``ground_truth``, ``labels``, ``confidence`` or ``partial``."""
+        if kind not in LABEL_FOLDERS:
+            raise CtemError(f"unknown label folder {kind!r} (one of {', '.join(LABEL_FOLDERS)})")
+        return self.dir / kind
+
+    def frame_path(self, kind: str, index: int) -> Path:
+        return self.folder(kind) / f"{frame_name(index)}.png"
+
+    def frames_in(self, kind: str) -> list[int]:
+        """Sorted frame indices that have a PNG in folder ``kind`` (empty if the folder is absent)."""
+        folder = self.folder(kind)
+        if not folder.is_dir():
+            return []
+        out = []
+        for p in folder.glob("*.png"):
+            try:
+                out.append(frame_index(p.stem))
+            except CtemError:
+                raise CtemError(f"{p}: file name is not a 6-digit frame index") from None
+        return sorted(out)
+
+
+@dataclass(frozen=True)
+class Collection:
+    """A ctem collection: a class map and trials."""
+
+    root: Path
+
+    @classmethod
+    def open(cls, root: Path | str) -> Collection:
+        root = Path(root)
+        if not root.is_dir():
+            raise CtemError(f"{root}: no such collection folder")
+        if not (root / "classes.json").is_file():
+            raise CtemError(f"{root}: not a ctem collection (no classes.json)")
+        if not (root / "trials").is_dir():
+            raise CtemError(f"{root}: not a ctem collection (no trials/ folder)")
+        return cls(root)
+
+    @property
+    def classes_path(self) -> Path:
+        return self.root / "classes.json"
+
+    @property
+    def classes(self) -> ClassMap:
+        return ClassMap.load(self.classes_path)
+
+    def trial_ids(self) -> list[str]:
+        return sorted(p.name for p in (self.root / "trials").iterdir() if p.is_dir() and not p.name.startswith("."))
+
+    def trial(self, trial_id: str) -> Trial:
+        t = Trial(self, trial_id)
+        if not t.dir.is_dir():
+            raise CtemError(f"{self.root}: no trial {trial_id!r} (has {', '.join(self.trial_ids()) or 'none'})")
+        return t
+
+    def trials(self, ids: list[str] | None = None) -> list[Trial]:
+        """The named trials (all when ``ids`` is empty or None)."""
+        return [self.trial(i) for i in (ids or self.trial_ids())]
