@@ -23,7 +23,7 @@ def schema_names() -> list[str]:
     return sorted(p.name[: -len(".schema.json")] for p in root.iterdir() if p.name.endswith(".schema.json"))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def load_schema(name: str) -> dict[str, Any]:
     """The JSON Schema called ``name`` (e.g. ``"classes"``)."""
     path = resources.files("ctem.schemas") / f"{name}.schema.json"

@@ -1,0 +1,1 @@
+"""Semantic segmentation: models, losses, augmentation, training, metrics and profiling."""

@@ -1,0 +1,59 @@
+"""Model registry.
+
+Each model lives in its own module of this package and registers a builder with :func:`register`::
+
+    @register("dabnet-lite")
+    def _build(num_classes: int, **options) -> nn.Module: ...
+
+Python API: :func:`names` lists the registered models, :func:`build` makes one.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+
+import torch.nn as nn
+
+from ctem.errors import CtemError
+
+Builder = Callable[..., nn.Module]
+_REGISTRY: dict[str, Builder] = {}
+
+# One module per model file; importing it registers its builders. Add new model modules here.
+_MODULES: tuple[str, ...] = ()
+
+
+def register(name: str) -> Callable[[Builder], Builder]:
+    """Decorator: register ``builder(num_classes, **options) -> nn.Module`` under ``name``."""
+
+    def deco(builder: Builder) -> Builder:
+        if name in _REGISTRY:
+            raise ValueError(f"model {name!r} registered twice")
+        _REGISTRY[name] = builder
+        return builder
+
+    return deco
+
+
+def _load_all() -> None:
+    for mod in _MODULES:
+        importlib.import_module(f"{__name__}.{mod}")
+
+
+def names() -> list[str]:
+    """Registered model names, in registration order."""
+    _load_all()
+    return list(_REGISTRY)
+
+
+def build(name: str, num_classes: int, **options) -> nn.Module:
+    """Build model ``name`` for ``num_classes`` classes; unknown names are a CtemError listing the known ones."""
+    _load_all()
+    try:
+        builder = _REGISTRY[name]
+    except KeyError:
+        raise CtemError(f"unknown model {name!r}; known models: {', '.join(_REGISTRY)}") from None
+    if num_classes < 1:
+        raise CtemError(f"num_classes must be positive, got {num_classes}")
+    return builder(num_classes, **options)
