@@ -1,0 +1,387 @@
+"""The ctem recording: one HDF5 file per trial (``trials/<trial>/recording.h5``).
+
+Layout (all stamps float64 seconds)::
+
+    /                    attrs: format="ctem-recording", format_version=1, trial, ctem_version, source,
+                                yard_seed (synthetic data; -1 in the file = none)
+    /camera/color        (N, H, W, 3) uint8 RGB, chunk = one frame, gzip (lossless)
+    /camera/depth        (N, H, W) uint16 z-depth in 1/depth_scale metres, 0 = invalid, chunk = one frame
+    /camera/stamp        (N,) float64, camera clock, strictly increasing
+    /camera              attrs: K (3, 3), width, height, depth_scale (units per metre),
+                                T_body_camera (4, 4) camera-to-body, clock_offset (s; mocap = camera + offset)
+    /mocap/stamp         (M,) float64, mocap clock, strictly increasing
+    /mocap/pose          (M, 7) float64 tx ty tz qx qy qz qw, body-to-world T_world_body, unit quaternions
+    /wheels/...          wheel logs (see ctem.io.wheels), optional
+
+The attributes, read as a JSON object ``{"root": {...}, "camera": {...}}``, are validated against the
+``recording`` schema on write and read. The reader opens frames lazily: a frame is read when asked for.
+The writer writes to a temporary file and renames it into place when closed without error.
+"""
+
+from __future__ import annotations
+
+import os
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from ctem import __version__
+from ctem.errors import CtemError
+from ctem.geometry.camera import PinholeCamera
+from ctem.geometry.trajectory import PoseTrajectory, camera_poses
+from ctem.io.atomic import check_overwrite
+from ctem.io.schema import validate
+
+SCHEMA = "recording"
+FORMAT = "ctem-recording"
+FORMAT_VERSION = 1
+_COMPRESSION = {"compression": "gzip", "compression_opts": 1, "shuffle": True}
+
+
+@dataclass(frozen=True)
+class CameraInfo:
+    """Camera calibration as stored in ``/camera`` attributes."""
+
+    K: np.ndarray
+    width: int
+    height: int
+    depth_scale: float = 1000.0
+    T_body_camera: np.ndarray = field(default_factory=lambda: np.eye(4))
+    clock_offset: float = 0.0
+
+    @property
+    def camera(self) -> PinholeCamera:
+        return PinholeCamera(np.asarray(self.K, np.float64), int(self.width), int(self.height))
+
+    def attrs(self) -> dict[str, Any]:
+        return {
+            "K": np.asarray(self.K, np.float64).tolist(),
+            "width": int(self.width),
+            "height": int(self.height),
+            "depth_scale": float(self.depth_scale),
+            "T_body_camera": np.asarray(self.T_body_camera, np.float64).tolist(),
+            "clock_offset": float(self.clock_offset),
+        }
+
+
+def _check_stamps(stamps: np.ndarray, where: str) -> None:
+    if stamps.ndim != 1:
+        raise CtemError(f"{where}: expected shape (N,), got {stamps.shape}")
+    bad = ~np.isfinite(stamps)
+    if np.any(bad):
+        raise CtemError(f"{where}: non-finite stamp at index {int(np.argmax(bad))}")
+    d = np.diff(stamps)
+    if np.any(d <= 0):
+        i = int(np.argmax(d <= 0)) + 1
+        raise CtemError(f"{where}: stamps must be strictly increasing; index {i} ({stamps[i]:.6f}) "
+                        f"follows {stamps[i - 1]:.6f}")
+
+
+def _check_poses(poses: np.ndarray, n: int, where: str) -> None:
+    if poses.shape != (n, 7):
+        raise CtemError(f"{where}: expected shape ({n}, 7) (tx ty tz qx qy qz qw), got {poses.shape}")
+    bad = ~np.all(np.isfinite(poses), axis=1)
+    if np.any(bad):
+        raise CtemError(f"{where}: non-finite pose at index {int(np.argmax(bad))}")
+    norm = np.linalg.norm(poses[:, 3:7], axis=1)
+    bad = np.abs(norm - 1.0) > 1e-6
+    if np.any(bad):
+        i = int(np.argmax(bad))
+        raise CtemError(f"{where}: quaternion at index {i} is not unit (norm {norm[i]:.6f})")
+
+
+def _check_transform(T: np.ndarray, where: str) -> None:
+    T = np.asarray(T, np.float64)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise CtemError(f"{where}: expected a finite 4x4 matrix")
+    R = T[:3, :3]
+    if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or not np.allclose(T[3], [0, 0, 0, 1]):
+        raise CtemError(f"{where}: not a rigid transform (rotation not orthonormal or last row not 0 0 0 1)")
+
+
+class RecordingWriter:
+    """Write a recording frame by frame; the file appears at ``path`` only when closed without error.
+
+    Use as a context manager::
+
+        with RecordingWriter(path, "trial_000", camera_info) as w:
+            w.add_frame(color, depth, stamp)
+            w.set_mocap(stamps, poses)
+    """
+
+    def __init__(
+        self,
+        path: Path | str,
+        trial: str,
+        camera: CameraInfo,
+        *,
+        source: str = "",
+        yard_seed: int | None = None,
+        overwrite: bool = False,
+    ) -> None:
+        self.path = Path(path)
+        check_overwrite(self.path, overwrite)
+        self.camera = camera
+        _check_transform(camera.T_body_camera, f"{self.path}: /camera attribute T_body_camera")
+        _ = camera.camera  # validates K and size
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._tmp = self.path.parent / f".{self.path.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+        self._f = h5py.File(self._tmp, "w", track_order=True)
+        root = {
+            "format": FORMAT,
+            "format_version": FORMAT_VERSION,
+            "trial": trial,
+            "ctem_version": __version__,
+            "source": source,
+            "yard_seed": yard_seed,
+        }
+        validate({"root": root, "camera": camera.attrs()}, SCHEMA, str(self.path))
+        for k, v in root.items():
+            self._f.attrs[k] = -1 if v is None else v
+        g = self._f.create_group("camera")
+        for k, v in camera.attrs().items():
+            g.attrs[k] = v
+        H, W = int(camera.height), int(camera.width)
+        self._color = g.create_dataset("color", (0, H, W, 3), np.uint8, maxshape=(None, H, W, 3),
+                                       chunks=(1, H, W, 3), **_COMPRESSION)
+        self._depth = g.create_dataset("depth", (0, H, W), np.uint16, maxshape=(None, H, W),
+                                       chunks=(1, H, W), **_COMPRESSION)
+        self._stamps: list[float] = []
+        self._mocap: tuple[np.ndarray, np.ndarray] | None = None
+        self._wheels = None
+
+    def __enter__(self) -> RecordingWriter:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+    def add_frame(self, color: np.ndarray, depth: np.ndarray, stamp: float) -> None:
+        """Append one frame: (H, W, 3) uint8 RGB, (H, W) uint16 depth, camera stamp in seconds."""
+        i = len(self._stamps)
+        H, W = int(self.camera.height), int(self.camera.width)
+        if color.shape != (H, W, 3) or color.dtype != np.uint8:
+            raise CtemError(f"{self.path}: /camera/color[{i}]: expected ({H}, {W}, 3) uint8, "
+                            f"got {color.shape} {color.dtype}")
+        if depth.shape != (H, W) or depth.dtype != np.uint16:
+            raise CtemError(f"{self.path}: /camera/depth[{i}]: expected ({H}, {W}) uint16, "
+                            f"got {depth.shape} {depth.dtype}")
+        if not np.isfinite(stamp) or (self._stamps and stamp <= self._stamps[-1]):
+            raise CtemError(f"{self.path}: /camera/stamp[{i}]: stamp {stamp} is not finite and after "
+                            f"the previous one")
+        self._color.resize(i + 1, axis=0)
+        self._depth.resize(i + 1, axis=0)
+        self._color[i] = color
+        self._depth[i] = depth
+        self._stamps.append(float(stamp))
+
+    def set_mocap(self, stamps: np.ndarray, poses: np.ndarray) -> None:
+        """Body-to-world poses (M, 7) tx ty tz qx qy qz qw at mocap stamps (M,)."""
+        stamps = np.asarray(stamps, np.float64)
+        poses = np.asarray(poses, np.float64)
+        _check_stamps(stamps, f"{self.path}: /mocap/stamp")
+        _check_poses(poses, len(stamps), f"{self.path}: /mocap/pose")
+        self._mocap = (stamps, poses)
+
+    def set_wheels(self, log) -> None:
+        """Wheel logs (a :class:`ctem.io.wheels.WheelLog`), written to ``/wheels``."""
+        self._wheels = log
+
+    def close(self) -> None:
+        try:
+            if not self._stamps:
+                raise CtemError(f"{self.path}: a recording needs at least one frame")
+            if self._mocap is None:
+                raise CtemError(f"{self.path}: a recording needs mocap poses (/mocap)")
+            self._f["camera"].create_dataset("stamp", data=np.asarray(self._stamps, np.float64))
+            m = self._f.create_group("mocap")
+            m.create_dataset("stamp", data=self._mocap[0])
+            m.create_dataset("pose", data=self._mocap[1])
+            if self._wheels is not None:
+                from ctem.io.wheels import write_wheels
+
+                write_wheels(self._f, self._wheels)
+            self._f.close()
+            os.replace(self._tmp, self.path)
+        except BaseException:
+            self.abort()
+            raise
+
+    def abort(self) -> None:
+        """Discard everything written so far."""
+        try:
+            self._f.close()
+        except Exception:  # noqa: BLE001 - already closed or broken
+            pass
+        if self._tmp.exists():
+            self._tmp.unlink()
+
+
+class Recording:
+    """Lazy reader of a recording. Frames are read on demand; metadata and poses are validated on open."""
+
+    def __init__(self, path: Path | str) -> None:
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise CtemError(f"{self.path}: recording not found")
+        try:
+            self._f = h5py.File(self.path, "r")
+        except OSError as e:
+            raise CtemError(f"{self.path}: not a readable HDF5 recording (corrupt or truncated?): {e}") from None
+        try:
+            self._validate()
+        except BaseException:
+            self._f.close()
+            raise
+
+    # --- context manager ---------------------------------------------------------------------
+    def __enter__(self) -> Recording:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self._f.close()
+
+    # --- validation --------------------------------------------------------------------------
+    def _dataset(self, name: str) -> h5py.Dataset:
+        obj = self._f.get(name)
+        if not isinstance(obj, h5py.Dataset):
+            raise CtemError(f"{self.path}: missing dataset /{name}")
+        return obj
+
+    def _validate(self) -> None:
+        f = self._f
+        if "camera" not in f:
+            raise CtemError(f"{self.path}: missing group /camera")
+        attrs = {"root": _attrs_to_json(f.attrs), "camera": _attrs_to_json(f["camera"].attrs)}
+        validate(attrs, SCHEMA, str(self.path))
+        self.attrs = attrs
+        cam = attrs["camera"]
+        self.info = CameraInfo(
+            K=np.asarray(cam["K"], np.float64),
+            width=int(cam["width"]),
+            height=int(cam["height"]),
+            depth_scale=float(cam["depth_scale"]),
+            T_body_camera=np.asarray(cam["T_body_camera"], np.float64),
+            clock_offset=float(cam["clock_offset"]),
+        )
+        _check_transform(self.info.T_body_camera, f"{self.path}: /camera attribute T_body_camera")
+        self.camera = self.info.camera
+        H, W = self.info.height, self.info.width
+        color, depth = self._dataset("camera/color"), self._dataset("camera/depth")
+        self.stamps = np.asarray(self._dataset("camera/stamp")[()], np.float64)
+        _check_stamps(self.stamps, f"{self.path}: /camera/stamp")
+        n = len(self.stamps)
+        if color.shape != (n, H, W, 3) or color.dtype != np.uint8:
+            raise CtemError(f"{self.path}: /camera/color: expected ({n}, {H}, {W}, 3) uint8, "
+                            f"got {color.shape} {color.dtype}")
+        if depth.shape != (n, H, W) or depth.dtype != np.uint16:
+            raise CtemError(f"{self.path}: /camera/depth: expected ({n}, {H}, {W}) uint16, "
+                            f"got {depth.shape} {depth.dtype}")
+        self.mocap_stamps = np.asarray(self._dataset("mocap/stamp")[()], np.float64)
+        _check_stamps(self.mocap_stamps, f"{self.path}: /mocap/stamp")
+        self.mocap_poses = np.asarray(self._dataset("mocap/pose")[()], np.float64)
+        _check_poses(self.mocap_poses, len(self.mocap_stamps), f"{self.path}: /mocap/pose")
+        self._color, self._depth = color, depth
+
+    # --- metadata ----------------------------------------------------------------------------
+    @property
+    def trial(self) -> str:
+        return self.attrs["root"]["trial"]
+
+    @property
+    def num_frames(self) -> int:
+        return len(self.stamps)
+
+    def __len__(self) -> int:
+        return self.num_frames
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(H, W)."""
+        return self.info.height, self.info.width
+
+    @property
+    def depth_scale(self) -> float:
+        return self.info.depth_scale
+
+    # --- frames ------------------------------------------------------------------------------
+    def _check_index(self, i: int) -> int:
+        if not 0 <= int(i) < self.num_frames:
+            raise CtemError(f"{self.path}: frame {i} out of range (0..{self.num_frames - 1})")
+        return int(i)
+
+    def _read(self, ds: h5py.Dataset, name: str, i: int) -> np.ndarray:
+        i = self._check_index(i)
+        try:
+            return ds[i]
+        except (OSError, RuntimeError, KeyError) as e:
+            raise CtemError(f"{self.path}: /camera/{name}[{i}] cannot be read (corrupt?): {e}") from None
+
+    def color(self, i: int) -> np.ndarray:
+        """(H, W, 3) uint8 RGB of frame i."""
+        return self._read(self._color, "color", i)
+
+    def depth_raw(self, i: int) -> np.ndarray:
+        """(H, W) uint16 depth of frame i in 1/depth_scale metres (0 = invalid)."""
+        return self._read(self._depth, "depth", i)
+
+    def depth(self, i: int) -> np.ndarray:
+        """(H, W) float32 z-depth of frame i in metres; invalid pixels are 0."""
+        return self.depth_raw(i).astype(np.float32) / np.float32(self.depth_scale)
+
+    # --- poses -------------------------------------------------------------------------------
+    def trajectory(self, max_gap: float = 0.1) -> PoseTrajectory:
+        """Body-to-world mocap trajectory."""
+        return PoseTrajectory(self.mocap_stamps, self.mocap_poses, max_gap=max_gap, name=f"{self.path}: /mocap")
+
+    def camera_poses(
+        self, frames: np.ndarray | None = None, clock_offset: float | None = None, max_gap: float = 0.1
+    ) -> np.ndarray:
+        """(n, 4, 4) camera-to-world poses of the given frames (all by default).
+
+        ``T_world_camera = T_world_body(stamp + clock_offset) @ T_body_camera``; the clock offset defaults to
+        the recording's. A frame outside mocap coverage is an error naming the frame.
+        """
+        idx = np.arange(self.num_frames) if frames is None else np.atleast_1d(np.asarray(frames, int))
+        offset = self.info.clock_offset if clock_offset is None else float(clock_offset)
+        traj = self.trajectory(max_gap)
+        try:
+            traj.check(self.stamps[idx] + offset)
+        except CtemError as e:
+            t = self.stamps[idx] + offset
+            bad = (t < traj.start) | (t > traj.end)
+            k = int(idx[np.argmax(bad)]) if np.any(bad) else None
+            where = f"frame {k}: " if k is not None else ""
+            raise CtemError(f"{where}{e}") from None
+        return camera_poses(traj, self.stamps[idx], self.info.T_body_camera, offset)
+
+    def wheels(self):
+        """The wheel logs (:class:`ctem.io.wheels.WheelLog`), or None if the recording has none."""
+        from ctem.io.wheels import read_wheels
+
+        return read_wheels(self._f)
+
+
+def _attrs_to_json(attrs: h5py.AttributeManager) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in attrs.items():
+        if isinstance(v, bytes):
+            v = v.decode()
+        elif isinstance(v, np.ndarray):
+            v = v.tolist()
+        elif isinstance(v, np.generic):
+            v = v.item()
+        out[k] = v
+    if out.get("yard_seed") == -1:
+        out["yard_seed"] = None
+    return out
