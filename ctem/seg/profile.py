@@ -31,6 +31,9 @@ def complexity_gmac(model: nn.Module, height: int, width: int) -> float:
                 print_per_layer_stat=False,
                 verbose=False,
                 backend="pytorch",
+                # Module hooks only: ptflops >= 0.7.3 also patches torch.nn.functional by default, which counts
+                # nn.ReLU / nn.MaxPool2d / nn.Upsample twice (module hook + the F.* call inside) and F.interpolate.
+                backend_specific_config={"count_functional": False},
             )
     finally:
         model.train(was_training)
