@@ -21,7 +21,9 @@ Builder = Callable[..., nn.Module]
 _REGISTRY: dict[str, Builder] = {}
 
 # One module per model file; importing it registers its builders. Add new model modules here.
-_MODULES: tuple[str, ...] = ("dabnet", "enet", "esnet", "lednet", "edanet", "contextnet", "fast_scnn", "cgnet", "espnetv2")
+_MODULES: tuple[str, ...] = (
+    "dabnet", "enet", "esnet", "lednet", "edanet", "contextnet", "fast_scnn", "cgnet", "espnetv2",
+)
 
 
 def register(name: str) -> Callable[[Builder], Builder]:

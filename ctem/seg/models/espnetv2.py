@@ -15,8 +15,10 @@ pyramid module (depthwise 3x3 convolutions on the features average-pooled 1-4 ti
 1x1 projection to the classes; a final x2 bilinear upsampling. All convolutions are bias-free, BN has the
 default eps.
 
-Registered name: ``espnetv2`` (width scale s = 2, as the paper's segmentation results use; 1,246,402
-parameters at 6 classes; ``scale`` in {0.5, 1, 1.5, 2} builds the other widths). Input (B, 3, H, W) float, any
+Registered name: ``espnetv2`` (width scale s = 2, as the paper's segmentation results use; 1,245,922
+parameters at 6 classes; ``scale`` in {0.5, 1, 1.5, 2} builds the other widths). The reference
+implementation's 1,246,402 include 480 PReLU slopes of its three strided EESP blocks that its forward pass
+never uses (the downsampler applies its own PReLU); they are left out here. Input (B, 3, H, W) float, any
 H and W: zero-padded at the bottom and right to a multiple of 16 (the four stride-2 levels are undone by
 exact x2 upsamplings) and the logits cropped back. Output (B, classes, H, W) logits.
 """
