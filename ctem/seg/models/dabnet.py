@@ -6,8 +6,9 @@ Registered names: ``dabnet`` (3 and 6 DAB modules) and ``dabnet-lite`` (2 and 2)
 Table IV. At 6 classes the parameter counts are 753,276 (3, 6), 563,196 (2, 4) and 394,748 (2, 2).
 
 Input (B, 3, H, W) float, any H and W: the input is zero-padded at the bottom and right to a multiple of 4
-(the stride-2 convolution and the 2x2 max-pool of the first downsampling agree only then), and the
-logits are cropped back. Output (B, classes, H, W) logits.
+(the stride-2 convolution and the 2x2 max-pool of the first downsampling agree in size only then; 540x960
+needs no padding), and the logits are cropped back (:class:`ctem.seg.models.padding.PaddedSegNet`).
+Output (B, classes, H, W) logits.
 """
 
 from __future__ import annotations
@@ -20,11 +21,10 @@ import torch.nn.functional as F
 
 from ctem.errors import CtemError
 from ctem.seg.models import register
+from ctem.seg.models.padding import PaddedSegNet
 
 #: block-2 dilations of the official code; a block of N modules takes the first N
 BLOCK2_DILATIONS = (4, 4, 8, 8, 16, 16)
-#: the input is padded to a multiple of this
-SIZE_MULTIPLE = 4
 
 
 class BNPReLU(nn.Module):
@@ -115,11 +115,13 @@ class InputInjection(nn.Module):
         return x
 
 
-class DABNet(nn.Module):
+class DABNet(PaddedSegNet):
     """DABNet with ``modules=(M, N)`` DAB modules in its two blocks.
 
     ``dilation1``: the dilation of every block-1 module; ``dilations2``: one dilation per block-2 module.
     """
+
+    pad_multiple = 4
 
     def __init__(
         self,
@@ -162,12 +164,8 @@ class DABNet(nn.Module):
         self.bn_prelu_3 = BNPReLU(256 + 3)
         self.classifier = Conv(256 + 3, num_classes, 1, 1, padding=0)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """(B, 3, H, W) -> (B, classes, H, W) logits."""
-        h, w = x.shape[-2:]
-        ph, pw = (-h) % SIZE_MULTIPLE, (-w) % SIZE_MULTIPLE
-        if ph or pw:
-            x = F.pad(x, (0, pw, 0, ph))
+    def forward_padded(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, 3, H, W) with H, W multiples of 4 -> (B, classes, H, W) logits."""
         out0 = self.init_conv(x)
         cat0 = self.bn_prelu_1(torch.cat([out0, self.down_1(x)], 1))
         out1_0 = self.downsample_1(cat0)
@@ -177,10 +175,7 @@ class DABNet(nn.Module):
         out2 = self.DAB_Block_2(out2_0)
         cat2 = self.bn_prelu_3(torch.cat([out2, out2_0, self.down_3(x)], 1))
         out = self.classifier(cat2)
-        out = F.interpolate(out, size=x.shape[-2:], mode="bilinear", align_corners=False)
-        if ph or pw:
-            out = out[..., :h, :w]
-        return out
+        return F.interpolate(out, size=x.shape[-2:], mode="bilinear", align_corners=False)
 
 
 def _modules_option(modules) -> tuple[int, int]:
