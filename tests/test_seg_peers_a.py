@@ -1,0 +1,149 @@
+"""Peer networks ENet, ESNet, LEDNet, EDANet: sizes against the reference implementations, any input size, training.
+
+Reference parameter counts and GMac (ptflops convention, 6 classes) are the figures measured on the public
+reference implementations (../shared/reference/NOTES.md section 2).
+"""
+
+from __future__ import annotations
+
+import pytest
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from ctem.errors import CtemError
+from ctem.seg.models import build, names
+from ctem.seg.models.padding import crop_to, pad_to_multiple
+from ctem.seg.profile import complexity_gmac, count_parameters
+
+NUM_CLASSES = 6
+# name: (reference params, reference GMac, height the GMac was measured at; width 960)
+REFERENCE = {
+    "enet": (356_886, 4.09, 544),
+    "esnet": (1_658_226, 24.10, 540),
+    "lednet": (913_981, 11.42, 540),
+    "edanet": (683_622, 8.837, 540),
+}
+MODELS = list(REFERENCE)
+
+_cache: dict[str, nn.Module] = {}
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def _model(name: str) -> nn.Module:
+    if name not in _cache:
+        torch.manual_seed(0)
+        _cache[name] = build(name, NUM_CLASSES).eval()
+    return _cache[name]
+
+
+def test_registered():
+    assert set(MODELS) <= set(names())
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_parameter_count_matches_reference(name):
+    ref = REFERENCE[name][0]
+    got = count_parameters(_model(name))
+    assert abs(got - ref) / ref < 0.01, f"{name}: {got} parameters, reference {ref}"
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_parameter_count_grows_with_classes_by_the_classifier_only(name):
+    # Only the last layer depends on the class count; its weights per class are fixed by the architecture.
+    per_class = {"enet": 16 * 9, "esnet": 16 * 4 + 1, "lednet": 2 * (128 + 1) + 2 * 2, "edanet": 450 + 1}[name]
+    assert count_parameters(build(name, 7)) - count_parameters(build(name, 6)) == per_class
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_complexity_matches_reference_at_540x960(name):
+    ref, ref_h = REFERENCE[name][1], REFERENCE[name][2]
+    got = complexity_gmac(_model(name), 540, 960)
+    # ENet's reference was measured at 544 rows, the size our 540-row input is padded to.
+    assert abs(got - ref) / ref < 0.03, f"{name}: {got:.3f} GMac at 540x960, reference {ref} at {ref_h}x960"
+
+
+def test_enet_complexity_at_540_is_that_of_the_padded_544():
+    m = _model("enet")
+    assert complexity_gmac(m, 540, 960) == pytest.approx(complexity_gmac(m, 544, 960), rel=1e-12)
+
+
+def test_complexity_convention_counts_modules_once_and_not_interpolate():
+    # 3->4 1x1 conv with bias on 8x8: 8*8*4*(3+1) MACs; ReLU module: 8*8*4; F.interpolate: not counted.
+    class Tiny(nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.conv, self.act = nn.Conv2d(3, 4, 1), nn.ReLU()
+
+        def forward(self, x):
+            return F.interpolate(self.act(self.conv(x)), scale_factor=2, mode="bilinear")
+
+    assert complexity_gmac(Tiny(), 8, 8) * 1e9 == pytest.approx(8 * 8 * 4 * 4 + 8 * 8 * 4)
+
+
+@pytest.mark.parametrize("size", [(540, 960), (544, 960), (97, 131)], ids=["540x960", "544x960", "97x131"])
+@pytest.mark.parametrize("name", MODELS)
+def test_output_has_input_size(name, size):
+    x = torch.randn(1, 3, *size, generator=torch.Generator().manual_seed(1))
+    x0 = x.clone()
+    with torch.no_grad():
+        y = _model(name)(x)
+    assert y.shape == (1, NUM_CLASSES, *size)
+    assert torch.isfinite(y).all()
+    assert torch.equal(x, x0), "the forward pass modified its input"
+
+
+def _fixed_batch(h: int = 60, w: int = 68) -> tuple[torch.Tensor, torch.Tensor]:
+    """Two images whose label is learnable from the pixels: class = colour of blocky regions."""
+    g = torch.Generator().manual_seed(3)
+    coarse = torch.randint(0, NUM_CLASSES, (2, 1, (h + 11) // 12, (w + 11) // 12), generator=g)
+    label = F.interpolate(coarse.float(), scale_factor=12, mode="nearest")[:, 0, :h, :w].long()
+    palette = torch.rand(NUM_CLASSES, 3, generator=g) * 2 - 1
+    image = palette[label].permute(0, 3, 1, 2) + 0.1 * torch.randn(2, 3, h, w, generator=g)
+    label[:, :3, :3] = 255  # a few ignored pixels
+    return image.contiguous(), label
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_one_training_step_lowers_the_loss(name):
+    torch.manual_seed(0)
+    model = build(name, NUM_CLASSES).train()
+    opt = torch.optim.Adam(model.parameters(), lr=1e-3)
+    image, label = _fixed_batch()
+
+    def loss() -> torch.Tensor:
+        torch.manual_seed(5)  # the same dropout masks before and after the step
+        return F.cross_entropy(model(image), label, ignore_index=255)
+
+    before = loss()
+    opt.zero_grad()
+    before.backward()
+    opt.step()
+    with torch.no_grad():
+        after = loss()
+    assert torch.isfinite(before)
+    assert after.item() < before.item()
+
+
+def test_pad_to_multiple_pads_bottom_right_with_zeros_and_crop_restores():
+    x = torch.randn(2, 3, 97, 131)
+    p = pad_to_multiple(x, 8)
+    assert p.shape == (2, 3, 104, 136)
+    assert torch.equal(p[..., :97, :131], x)
+    assert p[..., 97:, :].abs().sum() == 0 and p[..., :, 131:].abs().sum() == 0
+    assert pad_to_multiple(p, 8) is p
+    assert torch.equal(crop_to(p, 97, 131), x)
+
+
+def test_padding_rejects_bad_shapes():
+    with pytest.raises(CtemError, match="N x C x H x W"):
+        pad_to_multiple(torch.zeros(3, 16, 16), 8)
+    with pytest.raises(CtemError, match="smaller than its input"):
+        crop_to(torch.zeros(1, 6, 8, 8), 9, 8)
