@@ -6,6 +6,7 @@ from __future__ import annotations
 import sys
 
 # command modules register themselves on import: one line per stage
+from ctem.cli import synth as _synth  # noqa: F401
 from ctem.cli.app import app
 from ctem.console import console
 from ctem.errors import CtemError

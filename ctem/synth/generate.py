@@ -1,0 +1,139 @@
+"""``ctem synth``: a collection of synthetic trials with exact ground truth."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ctem.console import make_progress
+from ctem.errors import CtemError
+from ctem.geometry.camera import PinholeCamera
+from ctem.geometry.se3 import make
+from ctem.io.atomic import atomic_dir
+from ctem.io.classes import ClassMap, default_ctem
+from ctem.io.labels import write_label
+from ctem.io.layout import frame_name
+from ctem.io.recording import CameraInfo, RecordingWriter
+from ctem.synth import sensors
+from ctem.synth.path import RoverPath
+from ctem.synth.yard import Yard
+
+# intrinsics of a 540x960 RGB-D camera (about 70 deg horizontal field of view), scaled to the asked size
+BASE_CAMERA = PinholeCamera(np.array([[690.0, 0.0, 479.5], [0.0, 690.0, 269.5], [0.0, 0.0, 1.0]]), 960, 540)
+MAST_HEIGHT = (0.9, 1.3)  # m
+PITCH_DEG = (20.0, 45.0)  # down
+
+
+def mast_transform(height: float, pitch_deg: float, forward: float = 0.15) -> np.ndarray:
+    """``T_body_camera`` of a camera on the mast, ``height`` m up, looking forward ``pitch_deg`` down.
+
+    Camera axes in the body frame (x forward, y left, z up): x_c = -y, z_c = forward tilted down.
+    """
+    p = np.radians(pitch_deg)
+    z_c = np.array([np.cos(p), 0.0, -np.sin(p)])
+    x_c = np.array([0.0, -1.0, 0.0])
+    y_c = np.cross(z_c, x_c)
+    return make(np.stack([x_c, y_c, z_c], axis=1), np.array([forward, 0.0, height]))
+
+
+@dataclass
+class SynthTrial:
+    """Everything that defines one synthetic trial (the yard, the path, the rig)."""
+
+    trial_id: str
+    yard: Yard
+    path: RoverPath
+    camera: PinholeCamera
+    T_body_camera: np.ndarray
+    times: np.ndarray  # true capture times (s)
+    clock_offset: float
+
+
+def make_trial(
+    seed: int, index: int, frames: int, height: int, width: int, classes: ClassMap, clock_offset: float = 0.0
+) -> SynthTrial:
+    """Draw trial ``index`` of a yard seeded with ``seed`` (independent of how many trials are made)."""
+    rng = np.random.default_rng([seed, index])
+    times = sensors.camera_times(frames, rng)
+    duration = max(float(times[-1]), 1.0)
+    path = RoverPath.random(rng, duration, pad=1.0 + abs(clock_offset))
+    # rocks are placed preferably a few metres ahead of the rover, where they are in view
+    sel = np.linspace(0, len(path.xy) - 1, 40).astype(int)
+    ahead = path.xy[sel] + np.stack([np.cos(path.yaw[sel]), np.sin(path.yaw[sel])], -1) * rng.uniform(1.2, 3.5, (40, 1))
+    yard = Yard(rng, classes, avoid=path.xy[:: max(1, len(path.xy) // 400)], view_points=ahead)
+    path.height_at = yard.height_at
+    T_bc = mast_transform(rng.uniform(*MAST_HEIGHT), rng.uniform(*PITCH_DEG))
+    camera = BASE_CAMERA.scaled(width, height)
+    return SynthTrial(f"trial_{index:03d}", yard, path, camera, T_bc, times, clock_offset)
+
+
+def render_frame(trial: SynthTrial, k: int, rng: np.random.Generator):
+    """Render frame k: (color uint8, depth uint16 mm, ground-truth label uint8)."""
+    T_wc = trial.path.pose(trial.times[k : k + 1])[0] @ trial.T_body_camera
+    r = trial.yard.render(trial.camera, T_wc)
+    depth = sensors.measure_depth(r.depth, r.incidence, rng)
+    color = sensors.measure_color(r.color, rng)
+    return color, depth, r.label
+
+
+def write_trial(trial: SynthTrial, trial_dir: Path, seed: int, index: int, key_every: int, progress=None,
+                task=None) -> None:
+    """Render and write one trial: recording.h5, ground_truth/ and annotations/ PNGs."""
+    rng = np.random.default_rng([seed, index, 1])  # sensor noise stream
+    info = CameraInfo(K=trial.camera.K, width=trial.camera.width, height=trial.camera.height,
+                      depth_scale=sensors.DEPTH_SCALE, T_body_camera=trial.T_body_camera, clock_offset=0.0)
+    t0 = float(trial.times[0]) - 0.5
+    t1 = float(trial.times[-1]) + 0.5
+    m_stamps, m_poses = sensors.mocap_samples(trial.path.pose, t0, t1, rng)
+    source = json.dumps({"generator": "ctem synth", "seed": seed, "trial_index": index,
+                         "true_clock_offset": trial.clock_offset})
+    with RecordingWriter(trial_dir / "recording.h5", trial.trial_id, info, source=source, yard_seed=seed) as w:
+        w.set_mocap(m_stamps, m_poses)
+        for k in range(len(trial.times)):
+            color, depth, label = render_frame(trial, k, rng)
+            # the camera clock runs behind the mocap clock by clock_offset: mocap = camera + offset
+            w.add_frame(color, depth, float(trial.times[k]) - trial.clock_offset)
+            write_label(trial_dir / "ground_truth" / f"{frame_name(k)}.png", label)
+            if k % key_every == 0:
+                write_label(trial_dir / "annotations" / f"{frame_name(k)}.png", label)
+            if progress is not None:
+                progress.advance(task)
+
+
+def synth_collection(
+    out: Path | str,
+    trials: int = 2,
+    frames: int = 40,
+    height: int = 540,
+    width: int = 960,
+    seed: int = 0,
+    key_every: int = 10,
+    clock_offset: float = 0.0,
+    overwrite: bool = False,
+) -> Path:
+    """Write a synthetic collection to ``out`` (atomically: it appears complete or not at all).
+
+    ``clock_offset`` (s) shifts the camera clock against mocap (mocap = camera + offset); the recording
+    stores offset 0, as a real rig would before calibration, and the true value in its ``source`` attribute.
+    """
+    for name, value, lo in (("trials", trials, 1), ("frames", frames, 1), ("height", height, 16),
+                            ("width", width, 16), ("key-every", key_every, 1)):
+        if value < lo:
+            raise CtemError(f"--{name} must be at least {lo}, got {value}")
+    if abs(clock_offset) > 0.5:
+        raise CtemError(f"--clock-offset must be within +-0.5 s, got {clock_offset}")
+    out = Path(out)
+    classes = default_ctem()
+    with atomic_dir(out, overwrite) as tmp:
+        classes.save(tmp / "classes.json")
+        (tmp / "trials").mkdir()
+        with make_progress() as progress:
+            task = progress.add_task("synth", total=trials * frames)
+            for i in range(trials):
+                trial = make_trial(seed, i, frames, height, width, classes, clock_offset)
+                progress.update(task, description=f"synth {trial.trial_id}")
+                write_trial(trial, tmp / "trials" / trial.trial_id, seed, i, key_every, progress, task)
+    return out

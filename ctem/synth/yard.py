@@ -1,0 +1,492 @@
+"""The emulated-Mars yard: terrain heightfield, terrain patches, rocks, the hall around it, and rendering.
+
+World frame: z up; the yard spans x in [0, 8] m, y in [0, 6] m; the hall floor lies at ``FLOOR_Z``.
+
+Each trial re-arranges the yard (patches, rocks, light), as the paper's trials do. Appearance comes from
+per-class procedural textures whose colours overlap (grain and ripples for soil, pebbles for stony soil,
+dense stones for gravel, layered and cracked slabs for bedrock), Lambertian shading with cast shadows and a
+per-trial light, so that a network has to learn texture and context rather than read off a colour.
+Rendering casts one ray per pixel centre with Open3D's ``RaycastingScene`` (CPU).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import open3d as o3d
+
+from ctem.geometry.camera import PinholeCamera
+from ctem.io.classes import ClassMap
+from ctem.synth.noise import fbm, smooth_noise, white
+
+YARD_X, YARD_Y = 8.0, 6.0
+FLOOR_Z = -0.10
+TEXEL = 0.004  # m per texel of the yard's texture rasters
+GRID = 0.025  # m between terrain mesh vertices
+HALL = (-3.0, 11.0, -3.0, 9.0, 4.0)  # x0, x1, y0, y1, height
+
+# terrain types of the yard surface, in the order of the class names they map to
+TERRAIN_NAMES = ("soil", "stony soil", "gravel", "bedrock")
+SOIL, STONY, GRAVEL, BEDROCK = range(4)
+ROCK_NAME, BACKGROUND_NAME = "rock", "background"
+
+
+@dataclass
+class Render:
+    """One rendered view. All arrays (H, W[, 3])."""
+
+    color: np.ndarray  # float32 RGB in [0, 1], before sensor noise
+    depth: np.ndarray  # float32 true z-depth in metres (inf where nothing was hit)
+    label: np.ndarray  # uint8 class ids
+    incidence: np.ndarray  # float32 angle between ray and surface normal, radians
+
+
+def _mesh(vertices: np.ndarray, triangles: np.ndarray) -> tuple[o3d.core.Tensor, o3d.core.Tensor]:
+    return (
+        o3d.core.Tensor(np.ascontiguousarray(vertices, np.float32)),
+        o3d.core.Tensor(np.ascontiguousarray(triangles, np.uint32)),
+    )
+
+
+def _grid_triangles(rows: int, cols: int) -> np.ndarray:
+    idx = np.arange(rows * cols).reshape(rows, cols)
+    a, b = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel()
+    c, d = idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
+    return np.concatenate([np.stack([a, b, c], 1), np.stack([b, d, c], 1)])
+
+
+def _sample(image: np.ndarray, u: np.ndarray, v: np.ndarray, border: int) -> np.ndarray:
+    """Bilinear lookup of ``image`` at float texel coordinates (n,) -> (n, C) or (n,)."""
+    n = len(u)
+    cols = 1024
+    rows = max(1, -(-n // cols))
+    mu = np.zeros(rows * cols, np.float32)
+    mv = np.zeros(rows * cols, np.float32)
+    mu[:n], mv[:n] = u, v
+    out = cv2.remap(image, mu.reshape(rows, cols), mv.reshape(rows, cols), cv2.INTER_LINEAR, borderMode=border)
+    return out.reshape((rows * cols,) + image.shape[2:])[:n]
+
+
+def _sphere(resolution: int = 12) -> tuple[np.ndarray, np.ndarray]:
+    m = o3d.geometry.TriangleMesh.create_sphere(radius=1.0, resolution=resolution)
+    return np.asarray(m.vertices, np.float64), np.asarray(m.triangles, np.int64)
+
+
+class Yard:
+    """One arrangement of the yard, drawn from ``rng``.
+
+    ``avoid`` is an (n, 2) polyline (the rover's path) that rocks keep clear of, and ``view_points`` (n, 2)
+    points (a few metres ahead of the rover) near which rocks are preferably placed so that they occlude.
+    """
+
+    def __init__(
+        self,
+        rng: np.random.Generator,
+        classes: ClassMap,
+        avoid: np.ndarray | None = None,
+        view_points: np.ndarray | None = None,
+    ) -> None:
+        self.rng = rng
+        self.class_ids = np.array([classes.id_of(n) for n in TERRAIN_NAMES], np.uint8)
+        self.rock_id = np.uint8(classes.id_of(ROCK_NAME))
+        self.background_id = np.uint8(classes.id_of(BACKGROUND_NAME))
+        self.tw, self.th = int(round(YARD_X / TEXEL)), int(round(YARD_Y / TEXEL))
+        self._make_patches()
+        self._make_heights()
+        self._make_textures()
+        self._make_rocks(avoid, view_points)
+        self._make_hall()
+        self._make_light()
+        self._build_scenes()
+
+    # ------------------------------------------------------------------------------------------
+    # terrain patches: a warped, weighted Voronoi partition with irregular boundaries
+    def _make_patches(self) -> None:
+        rng = self.rng
+        n = int(rng.integers(11, 17))
+        types = np.concatenate([rng.permutation(4), rng.choice(4, n - 4, p=[0.42, 0.22, 0.18, 0.18])])
+        seeds = np.stack([rng.uniform(0, YARD_X, n), rng.uniform(0, YARD_Y, n)], 1)
+        weight = rng.uniform(0.0, 0.6, n) + np.where(types == SOIL, 0.5, 0.0)
+        h, w = self.th, self.tw
+        ys, xs = (np.mgrid[0:h, 0:w].astype(np.float32) + 0.5) * np.float32(TEXEL)
+        warp = 0.35
+        xs += warp * fbm(rng, (h, w), 3, 4)
+        ys += warp * fbm(rng, (h, w), 3, 4)
+        best = np.full((h, w), np.inf, np.float32)
+        patch = np.zeros((h, w), np.int32)
+        for k in range(n):
+            d = np.hypot(xs - np.float32(seeds[k, 0]), ys - np.float32(seeds[k, 1])) - np.float32(weight[k])
+            closer = d < best
+            best[closer] = d[closer]
+            patch[closer] = k
+        self.patch = patch  # (th, tw) patch index per texel
+        self.patch_types = types.astype(np.int64)  # terrain type per patch
+        self.terrain = self.patch_types[self.patch].astype(np.uint8)  # (th, tw) terrain type per texel
+
+    # ------------------------------------------------------------------------------------------
+    def _make_heights(self) -> None:
+        rng = self.rng
+        self.gx = np.arange(0.0, YARD_X + 1e-9, GRID)
+        self.gy = np.arange(0.0, YARD_Y + 1e-9, GRID)
+        rows, cols = len(self.gy), len(self.gx)
+        z = 0.035 * fbm(rng, (rows, cols), 2.5, 3)  # gentle undulations
+        # terrain type at grid nodes; bedrock slabs stand proud, gravel lies in low mounds
+        ti = np.clip((self.gy / TEXEL).astype(int), 0, self.th - 1)
+        tj = np.clip((self.gx / TEXEL).astype(int), 0, self.tw - 1)
+        types = self.terrain[np.ix_(ti, tj)]
+        raise_ = np.where(types == BEDROCK, rng.uniform(0.03, 0.05), 0.0) + np.where(types == GRAVEL, 0.01, 0.0)
+        raise_ = cv2.GaussianBlur(raise_.astype(np.float32), (0, 0), 1.2)
+        z = z + raise_
+        z[0, :] = z[-1, :] = z[:, 0] = z[:, -1] = FLOOR_Z  # skirt down to the hall floor
+        self.z = z.astype(np.float64)
+
+    def height_at(self, xy: np.ndarray) -> np.ndarray:
+        """(n, 2) world xy -> (n,) terrain surface height (exactly the rendered mesh; rocks not included)."""
+        xy = np.asarray(xy, np.float64)
+        fx = np.clip(xy[:, 0] / GRID, 0, len(self.gx) - 1 - 1e-9)
+        fy = np.clip(xy[:, 1] / GRID, 0, len(self.gy) - 1 - 1e-9)
+        c, r = fx.astype(int), fy.astype(int)
+        u, v = fx - c, fy - r
+        za, zb = self.z[r, c], self.z[r, c + 1]
+        zc, zd = self.z[r + 1, c], self.z[r + 1, c + 1]
+        lower = u + v <= 1.0  # triangle (a, b, c), else (b, d, c), as the mesh is split
+        z1 = za + u * (zb - za) + v * (zc - za)
+        z2 = zd + (1 - u) * (zc - zd) + (1 - v) * (zb - zd)
+        return np.where(lower, z1, z2)
+
+    def _texel(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        xy = np.asarray(xy, np.float64)
+        inside = (xy[:, 0] >= 0) & (xy[:, 0] < YARD_X) & (xy[:, 1] >= 0) & (xy[:, 1] < YARD_Y)
+        j = np.clip((xy[:, 0] / TEXEL).astype(int), 0, self.tw - 1)
+        i = np.clip((xy[:, 1] / TEXEL).astype(int), 0, self.th - 1)
+        return i, j, inside
+
+    def patch_at(self, xy: np.ndarray) -> np.ndarray:
+        """(n, 2) world xy -> (n,) terrain patch index (-1 outside the yard); rocks are ignored."""
+        i, j, inside = self._texel(xy)
+        return np.where(inside, self.patch[i, j], -1)
+
+    def class_at(self, xy: np.ndarray) -> np.ndarray:
+        """(n, 2) world xy -> (n,) class id of what covers the ground there (rock where a rock does)."""
+        xy = np.asarray(xy, np.float64)
+        i, j, inside = self._texel(xy)
+        out = np.where(inside, self.class_ids[self.terrain[i, j]], self.background_id).astype(np.uint8)
+        # a vertical ray from above tells whether a rock covers the point
+        origins = np.concatenate([xy, np.full((len(xy), 1), 3.0)], 1)
+        rays = np.concatenate([origins, np.tile([0.0, 0.0, -1.0], (len(xy), 1))], 1).astype(np.float32)
+        hit = self.scene.cast_rays(o3d.core.Tensor(rays))
+        gid = hit["geometry_ids"].numpy()
+        out[gid == self.gid_rocks] = self.rock_id
+        return out
+
+    # ------------------------------------------------------------------------------------------
+    # textures: albedo (th, tw, 3) and detail height gradients for shading
+    def _make_textures(self) -> None:
+        rng = self.rng
+        th, tw = self.th, self.tw
+        shape = (th, tw)
+        tint = rng.uniform(0.92, 1.08, 3).astype(np.float32)  # per-trial colour cast of the sand
+        low = fbm(rng, shape, 6, 4)  # large-scale colour variation
+        grain = white(rng, shape)
+        fine = cv2.GaussianBlur(white(rng, shape), (0, 0), 1.0) * 2.0
+        yy, xx = np.mgrid[0:th, 0:tw].astype(np.float32) * np.float32(TEXEL)
+        t = self.terrain
+        albedo = np.zeros((th, tw, 3), np.float32)
+        height = np.zeros(shape, np.float32)  # detail relief in metres, for shading only
+
+        def palette(rgb, spread, m, extra):
+            base = np.asarray(rgb, np.float32) / 255.0 * tint
+            return base[None, :] * ((1.0 + spread * low[m]) * (1.0 + extra))[:, None]
+
+        # soil: fine sand grains, wind ripples
+        ang = rng.uniform(0, np.pi)
+        wave = np.float32(2 * np.pi / rng.uniform(0.06, 0.10))
+        ripple_phase = 3.0 * smooth_noise(rng, shape, 20)
+        m = t == SOIL
+        ripples = 0.0025 * np.sin((np.cos(ang) * xx[m] + np.sin(ang) * yy[m]) * wave + ripple_phase[m])
+        albedo[m] = palette((196, 152, 106), 0.10, m, 0.06 * grain[m] + 0.04 * fine[m])
+        height[m] = ripples + 0.0004 * grain[m]
+
+        # stony soil: sandy base, slightly darker, with scattered pebbles
+        m = t == STONY
+        albedo[m] = palette((180, 138, 98), 0.12, m, 0.07 * grain[m])
+        height[m] = 0.001 * np.sin((np.cos(ang) * xx[m] + np.sin(ang) * yy[m]) * wave + ripple_phase[m])
+        self._stones(albedo, height, m, density=0.30, radius=(1.5, 4.0), relief=0.006,
+                     colors=((150, 120, 95), (205, 180, 150), (115, 95, 80)))
+
+        # gravel: dense stones of mixed colours over a darker bed
+        m = t == GRAVEL
+        albedo[m] = palette((150, 122, 100), 0.08, m, 0.1 * grain[m])
+        self._stones(albedo, height, m, density=1.6, radius=(1.5, 5.0), relief=0.012,
+                     colors=((175, 150, 125), (130, 120, 115), (200, 170, 135), (110, 90, 75)))
+
+        # bedrock: layered slabs with strata bands and cracks
+        m = t == BEDROCK
+        band_ang = rng.uniform(0, np.pi)
+        period = np.float32(2 * np.pi / rng.uniform(0.08, 0.2))
+        wobble = 0.05 * smooth_noise(rng, shape, 8)
+        strata = np.sin((np.cos(band_ang) * xx[m] + np.sin(band_ang) * yy[m] + wobble[m]) * period)
+        crack = (np.abs(smooth_noise(rng, shape, 30)[m]) < 0.05) | (np.abs(smooth_noise(rng, shape, 12)[m]) < 0.03)
+        rock = palette((175, 135, 100), 0.15, m, 0.07 * strata + 0.03 * grain[m])
+        rock[crack] *= 0.55
+        albedo[m] = rock
+        height[m] = 0.002 * strata - 0.006 * crack
+
+        self.albedo = np.clip(albedo, 0, 1).astype(np.float32)
+        gy, gx = np.gradient(cv2.GaussianBlur(height, (0, 0), 0.8), TEXEL)
+        self.slope = np.stack([gx, gy], -1).astype(np.float32)  # dh/dx, dh/dy
+
+    def _stones(self, albedo, height, mask, density, radius, relief, colors) -> None:
+        rng = self.rng
+        ii, jj = np.nonzero(mask[::4, ::4])
+        if len(ii) == 0:
+            return
+        area = mask.sum()
+        mean_r = 0.5 * (radius[0] + radius[1])
+        count = int(density * area / (np.pi * mean_r**2))
+        pick = rng.integers(0, len(ii), count)
+        cy = ii[pick] * 4 + rng.integers(0, 4, count)
+        cx = jj[pick] * 4 + rng.integers(0, 4, count)
+        rad = rng.uniform(radius[0], radius[1], (count, 2))
+        rot = rng.uniform(0, 180, count)
+        pal = np.asarray(colors, np.float32) / 255.0
+        col = pal[rng.integers(0, len(pal), count)] * rng.uniform(0.85, 1.15, (count, 1))
+        hgt = relief * rng.uniform(0.5, 1.0, count)
+        layer_a = np.zeros_like(albedo)
+        layer_h = np.zeros_like(height)
+        cover = np.zeros(height.shape, np.uint8)
+        for k in range(count):
+            c = (int(cx[k]), int(cy[k]))
+            axes = (int(rad[k, 0]), int(rad[k, 1]))
+            cv2.ellipse(layer_a, c, axes, rot[k], 0, 360, col[k].tolist(), -1)
+            cv2.ellipse(layer_a, c, axes, rot[k], 0, 360, (col[k] * 0.7).tolist(), 1)  # shaded rim
+            cv2.ellipse(layer_h, c, axes, rot[k], 0, 360, float(hgt[k]), -1)
+            cv2.ellipse(cover, c, axes, rot[k], 0, 360, 1, -1)
+        layer_h = cv2.GaussianBlur(layer_h, (0, 0), 1.2)
+        m = mask & (cover > 0)
+        albedo[m] = layer_a[m]
+        height[mask] = height[mask] + layer_h[mask]
+
+    # ------------------------------------------------------------------------------------------
+    def _make_rocks(self, avoid: np.ndarray | None, view_points: np.ndarray | None) -> None:
+        rng = self.rng
+        n = int(rng.integers(10, 17))
+        base_v, base_f = _sphere(12)
+        verts, faces, tints, centers, radii = [], [], [], [], []
+        offset = 0
+        tries = 0
+        while len(centers) < n and tries < 2000:
+            tries += 1
+            size = rng.uniform(0.10, 0.50)  # largest dimension, m
+            if view_points is not None and len(view_points) and rng.random() < 0.75:
+                p = view_points[rng.integers(len(view_points))] + rng.normal(0, 0.8, 2)
+            else:
+                p = rng.uniform([0.3, 0.3], [YARD_X - 0.3, YARD_Y - 0.3])
+            r = size / 2
+            if not (r + 0.05 < p[0] < YARD_X - r - 0.05 and r + 0.05 < p[1] < YARD_Y - r - 0.05):
+                continue
+            if avoid is not None and len(avoid) and np.min(np.hypot(*(avoid - p).T)) < 0.45 + r:
+                continue
+            if centers and np.min(np.hypot(*(np.asarray(centers) - p).T) - np.asarray(radii)) < r + 0.05:
+                continue
+            # irregular shape: a sphere displaced by random low-order harmonics, then squashed
+            dirs = base_v / np.linalg.norm(base_v, axis=1, keepdims=True)
+            disp = np.zeros(len(dirs))
+            for _ in range(6):
+                k = rng.normal(size=3)
+                disp += rng.uniform(0.05, 0.15) * np.sin(dirs @ (k * rng.uniform(1.0, 3.0)) + rng.uniform(0, 6.3))
+            shape = dirs * (1.0 + disp)[:, None]
+            scale = np.array([1.0, rng.uniform(0.6, 1.0), rng.uniform(0.45, 0.8)]) * r
+            shape = shape * scale / np.abs(shape).max(axis=0)
+            yaw, tilt = rng.uniform(0, 2 * np.pi), rng.normal(0, 0.15, 2)
+            from scipy.spatial.transform import Rotation
+
+            R = Rotation.from_euler("zxy", [yaw, tilt[0], tilt[1]]).as_matrix()
+            ground = float(self.height_at(p[None])[0])
+            pos = np.array([p[0], p[1], ground + 0.55 * scale[2]])  # sunk into the ground a little
+            verts.append(shape @ R.T + pos)
+            faces.append(base_f + offset)
+            offset += len(base_v)
+            tints.append(np.full(len(base_f), len(centers)))
+            centers.append(p)
+            radii.append(r)
+        self.rock_centers = np.asarray(centers)
+        self.rock_radii = np.asarray(radii)
+        self.rock_vertices = np.concatenate(verts)
+        self.rock_faces = np.concatenate(faces)
+        self.rock_face_rock = np.concatenate(tints)
+        k = len(centers)
+        self.rock_tints = ((np.asarray([150, 118, 92], np.float32) / 255.0) * rng.uniform(0.75, 1.25, (k, 1))
+                           * (1.0 + rng.normal(0, 0.04, (k, 3)))).astype(np.float32)
+        # smooth shading: per-vertex normals, interpolated at the hit with the barycentric coordinates
+        mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(self.rock_vertices),
+                                         o3d.utility.Vector3iVector(self.rock_faces))
+        mesh.compute_vertex_normals()
+        self.rock_vertex_normals = np.asarray(mesh.vertex_normals, np.float32)
+        tile = 0.5 + 0.18 * fbm(rng, (256, 256), 8, 4) + 0.05 * white(rng, (256, 256))
+        self.rock_tile = np.clip(tile, 0.1, 1.0).astype(np.float32)
+
+    def _make_hall(self) -> None:
+        rng = self.rng
+        x0, x1, y0, y1, hz = HALL
+        v = np.array([
+            [x0, y0, FLOOR_Z], [x1, y0, FLOOR_Z], [x1, y1, FLOOR_Z], [x0, y1, FLOOR_Z],
+            [x0, y0, hz], [x1, y0, hz], [x1, y1, hz], [x0, y1, hz],
+        ])
+        f = np.array([
+            [0, 1, 2], [0, 2, 3],  # floor (faces 0, 1)
+            [4, 6, 5], [4, 7, 6],  # ceiling
+            [0, 4, 5], [0, 5, 1], [1, 5, 6], [1, 6, 2], [2, 6, 7], [2, 7, 3], [3, 7, 4], [3, 4, 0],  # walls
+        ])
+        verts, faces, kinds = [v], [f], [np.array([0, 0, 1, 1] + [2] * 8)]
+        # equipment boxes standing in the hall, outside the yard
+        for _ in range(int(rng.integers(3, 7))):
+            w, d, h = rng.uniform(0.4, 1.5, 3)
+            side = rng.integers(4)
+            cx = rng.uniform(x0 + 1, x1 - 1) if side < 2 else (x0 + 0.8 if side == 2 else x1 - 0.8)
+            cy = (y0 + 0.8 if side == 0 else y1 - 0.8) if side < 2 else rng.uniform(y0 + 1, y1 - 1)
+            box = o3d.geometry.TriangleMesh.create_box(w, d, h)
+            bv = np.asarray(box.vertices) + [cx - w / 2, cy - d / 2, FLOOR_Z]
+            faces.append(np.asarray(box.triangles) + sum(len(a) for a in verts))
+            verts.append(bv)
+            kinds.append(np.full(len(box.triangles), 3))
+        self.hall_vertices = np.concatenate(verts)
+        self.hall_faces = np.concatenate(faces)
+        self.hall_face_kind = np.concatenate(kinds)  # 0 floor, 1 ceiling, 2 wall, 3 box
+        self.hall_colors = np.array([[0.55, 0.55, 0.53], [0.8, 0.8, 0.8], [0.72, 0.68, 0.6], [0.35, 0.4, 0.45]],
+                                    np.float32) * rng.uniform(0.85, 1.15, (4, 1))
+        tile = 1.0 + 0.08 * fbm(rng, (512, 512), 16, 4) + 0.04 * white(rng, (512, 512))
+        self.hall_tile = tile.astype(np.float32)
+
+    def _make_light(self) -> None:
+        rng = self.rng
+        el, az = np.radians(rng.uniform(35, 75)), rng.uniform(0, 2 * np.pi)
+        self.light_dir = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+        self.brightness = float(rng.uniform(0.8, 1.2))
+        self.ambient = float(rng.uniform(0.3, 0.45))
+        self.light_color = rng.uniform(0.93, 1.07, 3).astype(np.float32)
+
+    def _build_scenes(self) -> None:
+        rows, cols = len(self.gy), len(self.gx)
+        X, Y = np.meshgrid(self.gx, self.gy)
+        tv = np.stack([X, Y, self.z], -1).reshape(-1, 3)
+        tf = _grid_triangles(rows, cols)
+        self.scene = o3d.t.geometry.RaycastingScene()
+        self.gid_terrain = self.scene.add_triangles(*_mesh(tv, tf))
+        self.gid_rocks = self.scene.add_triangles(*_mesh(self.rock_vertices, self.rock_faces))
+        self.gid_hall = self.scene.add_triangles(*_mesh(self.hall_vertices, self.hall_faces))
+        self.terrain_scene = o3d.t.geometry.RaycastingScene()  # terrain alone, for occlusion checks
+        self.terrain_scene.add_triangles(*_mesh(tv, tf))
+
+    # ------------------------------------------------------------------------------------------
+    def raycast(self, origins: np.ndarray, dirs: np.ndarray, terrain_only: bool = False) -> dict[str, np.ndarray]:
+        """Cast (n, 3) rays; returns t_hit (in units of |dir|), geometry_ids, primitive_ids, normals."""
+        rays = np.concatenate([origins, dirs], 1).astype(np.float32)
+        scene = self.terrain_scene if terrain_only else self.scene
+        out = scene.cast_rays(o3d.core.Tensor(rays))
+        return {k: v.numpy() for k, v in out.items()}
+
+    def render(self, camera: PinholeCamera, T_world_camera: np.ndarray, shadows: bool = True) -> Render:
+        """Render the view of ``camera`` at pose ``T_world_camera`` (camera-to-world)."""
+        H, W = camera.height, camera.width
+        R = T_world_camera[:3, :3].astype(np.float32)
+        t = T_world_camera[:3, 3].astype(np.float32)
+        d_cam = camera.rays().reshape(-1, 3).astype(np.float32)  # z = 1: t_hit is the z-depth
+        d_world = d_cam @ R.T
+        hit = self.raycast(np.broadcast_to(t, d_world.shape), d_world)
+        t_hit = hit["t_hit"]
+        gid = hit["geometry_ids"]
+        prim = hit["primitive_ids"]
+        normal = hit["primitive_normals"]
+        missed = ~np.isfinite(t_hit)
+        t_safe = np.where(missed, np.float32(0.0), t_hit)
+        p = t + d_world * t_safe[:, None]
+        n_px = H * W
+
+        albedo = np.zeros((n_px, 3), np.float32)
+        label = np.full(n_px, self.background_id, np.uint8)
+
+        # terrain
+        m = gid == self.gid_terrain
+        if np.any(m):
+            xy = p[m, :2]
+            u = (xy[:, 0] / TEXEL - 0.5).astype(np.float32)
+            v = (xy[:, 1] / TEXEL - 0.5).astype(np.float32)
+            a = _sample(self.albedo, u, v, cv2.BORDER_REPLICATE)
+            s = _sample(self.slope, u, v, cv2.BORDER_REPLICATE)
+            i, j, inside = self._texel(xy)
+            cls = np.where(inside, self.class_ids[self.terrain[i, j]], self.background_id)
+            floor_like = ~inside  # the skirt at the yard's edge looks like the hall floor
+            a[floor_like] = self.hall_colors[0]
+            albedo[m] = a
+            label[m] = cls
+            nm = normal[m]
+            nm[:, 0] -= s[:, 0] * inside
+            nm[:, 1] -= s[:, 1] * inside
+            normal[m] = nm / np.linalg.norm(nm, axis=1, keepdims=True)
+
+        # rocks
+        m = gid == self.gid_rocks
+        if np.any(m):
+            pr = p[m]
+            rock = self.rock_face_rock[prim[m]]
+            tu = ((pr[:, 0] + 0.7 * pr[:, 1]) * 200.0 % 256).astype(np.float32)
+            tv = ((pr[:, 2] + 0.3 * pr[:, 1]) * 200.0 % 256).astype(np.float32)
+            tex = _sample(self.rock_tile, tu, tv, cv2.BORDER_WRAP)
+            albedo[m] = self.rock_tints[rock] * (0.6 + 0.8 * tex[:, None])
+            label[m] = self.rock_id
+            tri = self.rock_faces[prim[m]]
+            uv = hit["primitive_uvs"][m]
+            vn = self.rock_vertex_normals
+            nr = (vn[tri[:, 0]] * (1 - uv[:, :1] - uv[:, 1:]) + vn[tri[:, 1]] * uv[:, :1] + vn[tri[:, 2]] * uv[:, 1:])
+            normal[m] = nr / np.linalg.norm(nr, axis=1, keepdims=True)
+
+        # hall
+        m = gid == self.gid_hall
+        if np.any(m):
+            ph = p[m]
+            kind = self.hall_face_kind[prim[m]]
+            tu = ((ph[:, 0] + ph[:, 1]) * 100.0 % 512).astype(np.float32)
+            tv = ((ph[:, 2] * 100.0 + ph[:, 1] * 37.0) % 512).astype(np.float32)
+            fl = kind == 0
+            tv[fl] = (ph[fl, 1] * 100.0 % 512).astype(np.float32)
+            tu[fl] = (ph[fl, 0] * 100.0 % 512).astype(np.float32)
+            tex = _sample(self.hall_tile, tu, tv, cv2.BORDER_WRAP)
+            col = self.hall_colors[kind] * tex[:, None]
+            # floor tiles: dark joints every 0.5 m
+            joint = fl & ((np.abs((ph[:, 0] + 0.25) % 0.5 - 0.25) < 0.006) | (np.abs((ph[:, 1] + 0.25) % 0.5 - 0.25)
+                                                                                 < 0.006))
+            col[joint] *= 0.6
+            albedo[m] = col
+
+        # shading: Lambertian, ambient, cast shadows (computed at half resolution)
+        facing = np.einsum("ij,ij->i", normal, d_world) < 0
+        normal[~facing] *= -1.0  # shade the side the camera sees
+        ndotl = np.clip(normal @ self.light_dir.astype(np.float32), 0.0, 1.0)
+        lit = np.ones(n_px, np.float32)
+        if shadows:
+            hs = np.zeros((H, W), bool)
+            hs[::2, ::2] = True
+            sel = hs.ravel() & ~missed & (ndotl > 0)
+            if np.any(sel):
+                o = p[sel] + normal[sel] * 0.004
+                sh = self.raycast(o, np.broadcast_to(self.light_dir.astype(np.float32), o.shape))
+                occluded = np.isfinite(sh["t_hit"]) & (sh["geometry_ids"] != self.gid_hall)
+                small = np.ones((H, W), np.float32)
+                small[hs & (sel.reshape(H, W))] = np.where(occluded, 0.0, 1.0)
+                small = small[::2, ::2]
+                lit = cv2.resize(small, (W, H), interpolation=cv2.INTER_LINEAR).ravel()
+        shade = self.ambient + (1.0 - self.ambient) * ndotl * lit
+        color = albedo * (self.brightness * shade)[:, None] * self.light_color[None, :]
+        with np.errstate(invalid="ignore"):
+            cosang = np.abs(np.einsum("ij,ij->i", normal, d_world)) / np.linalg.norm(d_world, axis=1)
+        incidence = np.arccos(np.clip(cosang, 0.0, 1.0)).astype(np.float32)
+        depth = np.where(missed, np.inf, t_hit).astype(np.float32)
+        return Render(
+            color=np.clip(color, 0, 1).reshape(H, W, 3).astype(np.float32),
+            depth=depth.reshape(H, W),
+            label=label.reshape(H, W),
+            incidence=incidence.reshape(H, W),
+        )
