@@ -245,3 +245,40 @@ def _child_main(spec_json: str) -> int:
     )
     print(json.dumps(result))
     return 0
+
+
+def model_summaries(height: int = 540, width: int = 960, num_classes: int = 6) -> list[dict[str, Any]]:
+    """``[{"name", "params", "gmac", "torch_gflops"}]`` for every registered model at 3xHxW (no timing)."""
+    from ctem.seg.models import build, names
+
+    if height < 1 or width < 1:
+        raise CtemError(f"--size must be positive, got {height}x{width}")
+    rows = []
+    for name in names():
+        model = build(name, num_classes)
+        rows.append(
+            {
+                "name": name,
+                "params": count_parameters(model),
+                "gmac": complexity_gmac(model, height, width),
+                "torch_gflops": torch_gflops(model, height, width),
+            }
+        )
+    return rows
+
+
+def show_models(height: int = 540, width: int = 960, num_classes: int = 6) -> list[dict[str, Any]]:
+    """Print :func:`model_summaries` as a table (to stdout, also when quiet) and return it."""
+    from rich.console import Console
+    from rich.table import Table
+
+    rows = model_summaries(height, width, num_classes)
+    table = Table(title=f"segmentation models at {num_classes} classes, input 1x3x{height}x{width}")
+    table.add_column("model")
+    table.add_column("parameters", justify="right")
+    table.add_column("GMac (ptflops, paper's FLOPs)", justify="right")
+    table.add_column("torch GFLOPs (FlopCounterMode)", justify="right")
+    for r in rows:
+        table.add_row(r["name"], f"{r['params']:,}", f"{r['gmac']:.3f}", f"{r['torch_gflops']:.3f}")
+    Console(highlight=False).print(table)
+    return rows

@@ -1,0 +1,301 @@
+"""Reading a segmentation dataset in the build-splits layout, and torch datasets over it.
+
+Layout (see ``ctem build-splits``)::
+
+    DATASET/classes.json  splits.json  stats.json
+    DATASET/img_dir/{train,val,test}/<stem>.png      RGB
+    DATASET/ann_dir/{train,val,test}/<stem>.png      label used for training/evaluation (255 = ignore)
+    DATASET/ann_full_dir/train/<stem>.png            optional full label of a train sample
+    DATASET/ann_partial_dir/train/<stem>.png         optional partial mask of a train sample
+
+Training samples are resized to the training size (image area/bilinear, label nearest) and augmented
+(:mod:`ctem.seg.augment`); evaluation samples resize only the image and keep the label at its own
+resolution (the logits are resized to it, labels never are). Each item's randomness is drawn from
+``(seed, epoch, index)``, so runs are reproducible whatever the number of loader workers.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from ctem.errors import CtemError
+from ctem.io.classes import ClassMap
+from ctem.io.labels import read_label, read_rgb
+from ctem.seg.augment import AugmentConfig, augment_pair, normalize, resize_image, resize_label
+
+SPLITS = ("train", "val", "test")
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One sample of ``splits.json``; paths are absolute."""
+
+    stem: str
+    trial: str
+    frame: int
+    split: str
+    kind: str
+    image: Path
+    annotation: Path
+    full_annotation: Path | None = None
+    partial_annotation: Path | None = None
+
+
+@dataclass
+class SegDataset:
+    """A dataset folder: class map, samples and the training split's class proportions."""
+
+    root: Path
+    classes: ClassMap
+    samples: list[Sample]
+    proportions: np.ndarray | None  #: (K,) train class proportions p_k from stats.json, or None
+    splits_meta: dict[str, Any] = field(default_factory=dict)
+
+    def split(self, name: str) -> list[Sample]:
+        return [s for s in self.samples if s.split == name]
+
+
+def _read_meta(path: Path, schema: str) -> Any:
+    """Read a dataset JSON, validated against its schema when ctem ships that schema."""
+    from ctem.io.schema import read_json, schema_names
+
+    if schema in schema_names():
+        return read_json(path, schema)
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise CtemError(f"{path}: file not found") from None
+    except json.JSONDecodeError as e:
+        raise CtemError(f"{path}: not valid JSON (line {e.lineno}, column {e.colno}: {e.msg})") from None
+
+
+def _basic_problems(root: Path) -> list[str]:
+    """Minimal checks of the layout (used when ctem.splits.validate is not available)."""
+    problems: list[str] = []
+    for name in ("classes.json", "splits.json", "stats.json"):
+        if not (root / name).is_file():
+            problems.append(f"{root / name}: file not found")
+    if problems:
+        return problems
+    try:
+        classes = ClassMap.load(root / "classes.json")
+        splits = _read_meta(root / "splits.json", "splits")
+        stats = _read_meta(root / "stats.json", "stats")
+    except CtemError as e:
+        return [str(e)]
+    samples = splits.get("samples") if isinstance(splits, dict) else None
+    if not isinstance(samples, list):
+        return [f"{root / 'splits.json'}: field samples: missing or not a list"]
+    for i, s in enumerate(samples):
+        if not isinstance(s, dict):
+            problems.append(f"{root / 'splits.json'}: samples/{i}: not an object")
+            continue
+        for key in ("stem", "split", "image", "annotation"):
+            if key not in s:
+                problems.append(f"{root / 'splits.json'}: samples/{i}: field {key} missing")
+        if s.get("split") not in SPLITS:
+            problems.append(f"{root / 'splits.json'}: samples/{i}: field split: {s.get('split')!r} not in {SPLITS}")
+        for key in ("image", "annotation", "full_annotation", "partial_annotation"):
+            rel = s.get(key)
+            if rel and not (root / rel).is_file():
+                problems.append(f"{root / rel}: file not found (splits.json samples/{i} field {key})")
+        if len(problems) > 20:
+            break
+    train_stats = stats.get("splits", {}).get("train", {}) if isinstance(stats, dict) else {}
+    props = train_stats.get("class_proportions") if isinstance(train_stats, dict) else None
+    if props is None:
+        problems.append(f"{root / 'stats.json'}: field splits/train/class_proportions missing")
+    elif len(props) != classes.num_classes:
+        problems.append(
+            f"{root / 'stats.json'}: field splits/train/class_proportions has {len(props)} entries for "
+            f"{classes.num_classes} classes"
+        )
+    return problems
+
+
+def check_dataset(root: Path | str) -> None:
+    """Raise CtemError if the dataset at ``root`` fails validation (``ctem validate``'s checks when available,
+    else checks of the files and fields this module reads)."""
+    root = Path(root)
+    if not root.is_dir():
+        raise CtemError(f"{root}: dataset folder not found")
+    try:
+        from ctem.splits.validate import validate_dataset  # issue 6's validator
+    except ImportError:
+        problems = _basic_problems(root)
+    else:
+        problems = list(validate_dataset(root))
+    if problems:
+        more = f" (and {len(problems) - 3} more)" if len(problems) > 3 else ""
+        raise CtemError(f"{root}: dataset fails validation: {'; '.join(problems[:3])}{more}")
+
+
+def open_dataset(root: Path | str, validate: bool = True) -> SegDataset:
+    """Read ``classes.json``, ``splits.json`` and ``stats.json`` of a dataset (validating it first)."""
+    root = Path(root)
+    if validate:
+        check_dataset(root)
+    classes = ClassMap.load(root / "classes.json")
+    if sorted(classes.ids) != list(range(classes.num_classes)):
+        raise CtemError(f"{root / 'classes.json'}: training needs class ids 0..K-1, got {classes.ids}")
+    meta = _read_meta(root / "splits.json", "splits")
+    samples = []
+    for i, s in enumerate(meta["samples"]):
+        try:
+            samples.append(
+                Sample(
+                    stem=s["stem"],
+                    trial=str(s.get("trial", "")),
+                    frame=int(s.get("frame", -1)),
+                    split=s["split"],
+                    kind=s.get("kind", "full"),
+                    image=root / s["image"],
+                    annotation=root / s["annotation"],
+                    full_annotation=root / s["full_annotation"] if s.get("full_annotation") else None,
+                    partial_annotation=root / s["partial_annotation"] if s.get("partial_annotation") else None,
+                )
+            )
+        except KeyError as e:
+            raise CtemError(f"{root / 'splits.json'}: samples/{i}: field {e.args[0]} missing") from None
+    proportions = None
+    stats_path = root / "stats.json"
+    if stats_path.is_file():
+        stats = _read_meta(stats_path, "stats")
+        props = stats.get("splits", {}).get("train", {}).get("class_proportions")
+        if props is not None:
+            proportions = np.asarray(props, np.float64)
+            if proportions.shape != (classes.num_classes,):
+                raise CtemError(
+                    f"{stats_path}: field splits/train/class_proportions has {proportions.size} entries for "
+                    f"{classes.num_classes} classes"
+                )
+    return SegDataset(root, classes, samples, proportions, {k: v for k, v in meta.items() if k != "samples"})
+
+
+def native_size(image: Path) -> tuple[int, int]:
+    """(H, W) of an image file."""
+    from PIL import Image
+
+    try:
+        with Image.open(image) as im:
+            return im.height, im.width
+    except (FileNotFoundError, OSError) as e:
+        raise CtemError(f"{image}: not a readable image ({e})") from None
+
+
+def class_proportions(labels: list[Path], classes: ClassMap) -> np.ndarray:
+    """(K,) proportions of each class among the labelled pixels of ``labels`` (all zeros if none labelled)."""
+    counts = np.zeros(classes.num_classes, np.int64)
+    for path in labels:
+        lab = read_label(path, classes=classes)
+        counts += np.bincount(lab[lab != classes.ignore_index].ravel(), minlength=classes.num_classes)[
+            : classes.num_classes
+        ]
+    total = counts.sum()
+    return counts / total if total else counts.astype(np.float64)
+
+
+def _item_rng(seed: int, epoch: int, index: int) -> np.random.Generator:
+    return np.random.default_rng([seed, epoch, index])
+
+
+class TrainSet(Dataset):
+    """Training pairs ``(image path, label path)`` -> ``{"image": (3, h, w) float32, "label": (h, w) int64,
+    "index": int}`` at ``size = (h, w)``, augmented unless ``augment`` is None. Call :meth:`set_epoch` before
+    each epoch (the loader's workers are started anew each epoch and pick it up)."""
+
+    def __init__(
+        self,
+        items: list[tuple[Path, Path]],
+        size: tuple[int, int],
+        classes: ClassMap,
+        augment: AugmentConfig | None = AugmentConfig(),
+        seed: int = 0,
+    ) -> None:
+        self.items = list(items)
+        self.size = (int(size[0]), int(size[1]))
+        self.classes = classes
+        self.augment = augment
+        self.seed = int(seed)
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def __getitem__(self, index: int) -> dict[str, Any]:
+        img_path, lab_path = self.items[index]
+        image = read_rgb(img_path)
+        label = read_label(lab_path, image.shape[:2], self.classes)
+        h, w = self.size
+        if self.augment is not None:
+            image, label = augment_pair(image, label, self.size, self.augment, _item_rng(self.seed, self.epoch, index))
+        else:
+            image, label = resize_image(image, h, w), resize_label(label, h, w)
+        return {
+            "image": torch.from_numpy(normalize(image)),
+            "label": torch.from_numpy(label.astype(np.int64)),
+            "index": index,
+        }
+
+
+class EvalSet(Dataset):
+    """Evaluation pairs -> ``{"image": (3, h, w) float32 at ``size``, "label": (H, W) int64 at its own size,
+    "index": int}``; batch them with :func:`collate_eval`."""
+
+    def __init__(self, items: list[tuple[Path, Path]], size: tuple[int, int], classes: ClassMap) -> None:
+        self.items = list(items)
+        self.size = (int(size[0]), int(size[1]))
+        self.classes = classes
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def image(self, index: int) -> np.ndarray:
+        """The original (H, W, 3) uint8 image of item ``index``."""
+        return read_rgb(self.items[index][0])
+
+    def label(self, index: int) -> np.ndarray:
+        """The original (H, W) uint8 label of item ``index``."""
+        return read_label(self.items[index][1], classes=self.classes)
+
+    def __getitem__(self, index: int) -> dict[str, Any]:
+        img_path, lab_path = self.items[index]
+        image = read_rgb(img_path)
+        label = read_label(lab_path, image.shape[:2], self.classes)
+        return {
+            "image": torch.from_numpy(normalize(resize_image(image, *self.size))),
+            "label": torch.from_numpy(label.astype(np.int64)),
+            "index": index,
+        }
+
+
+def collate_eval(batch: list[dict[str, Any]]) -> dict[str, Any]:
+    """Stack images; keep labels (which may differ in size) as a list."""
+    return {
+        "image": torch.stack([b["image"] for b in batch]),
+        "label": [b["label"] for b in batch],
+        "index": torch.tensor([b["index"] for b in batch]),
+    }
+
+
+def worker_init(_worker_id: int) -> None:
+    """Loader worker set-up: one thread each, so workers do not compete with the network's threads."""
+    import cv2
+
+    torch.set_num_threads(1)
+    cv2.setNumThreads(1)
+
+
+def training_items(samples: list[Sample]) -> list[tuple[Path, Path]]:
+    """(image, annotation) pairs of samples: the label training and evaluation use."""
+    return [(s.image, s.annotation) for s in samples]

@@ -1,0 +1,392 @@
+"""Training with the paper's recipe: weighted cross-entropy (eq. 1-3), Adam (lr 1e-3, weight decay 5e-4),
+batch 8, lr x0.96 per epoch, random scale 0.5-2 with crop/pad, horizontal flip, brightness 0.9-1.1.
+
+Outputs in ``OUT``: ``checkpoint.pt`` (the latest epoch: weights, optimiser and scheduler state, history;
+replaced atomically after each epoch) and ``train.json`` (schema ``train``: configuration and per-epoch loss,
+learning rate, throughput, the share of time spent waiting for the data loader, validation mIoU).
+
+Data are loaded in worker processes (``workers``); each item's augmentation is drawn from
+``(seed, epoch, index)`` and the shuffling from ``(seed, epoch)``, so a resumed run continues exactly as an
+uninterrupted one would. Under ``torchrun`` (``WORLD_SIZE`` > 1) training runs through
+DistributedDataParallel (NCCL on CUDA, gloo on CPU); ``batch_size`` is the global batch, split evenly over
+the processes; only rank 0 writes, validates and shows progress.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.distributed as dist
+import torch.nn as nn
+from rich.progress import TextColumn
+from torch.utils.data import DataLoader, RandomSampler
+
+from ctem.console import info, make_progress
+from ctem.errors import CtemError
+from ctem.io.atomic import atomic_file, check_overwrite
+from ctem.io.schema import write_json
+from ctem.seg.augment import AugmentConfig
+from ctem.seg.data import (
+    EvalSet,
+    SegDataset,
+    TrainSet,
+    collate_eval,
+    native_size,
+    open_dataset,
+    training_items,
+    worker_init,
+)
+from ctem.seg.losses import WeightedCrossEntropy, class_weights
+from ctem.seg.metrics import evaluate, scores
+from ctem.seg.profile import resolve_device
+
+CHECKPOINT = "checkpoint.pt"
+METADATA = "train.json"
+CHECKPOINT_FORMAT = "ctem-seg-checkpoint"
+
+
+@dataclass
+class TrainConfig:
+    """What to train and how (defaults: the paper's recipe, DABNet-Lite)."""
+
+    model: str = "dabnet-lite"
+    options: dict[str, Any] = field(default_factory=dict)  #: builder options, e.g. {"modules": [2, 4]}
+    epochs: int = 1
+    batch_size: int = 8  #: global batch (split over torchrun processes)
+    lr: float = 1e-3
+    weight_decay: float = 5e-4
+    lr_decay: float = 0.96  #: per epoch
+    size: tuple[int, int] | None = None  #: (H, W) training and evaluation size; None = the images' own size
+    augment: bool = True
+    seed: int = 0
+    device: str = "cpu"
+    workers: int = 2
+    threads: int | None = None  #: torch CPU threads (None: at most 2)
+    class_weight_c: float = 1.1
+    validate: bool = True  #: evaluate the val split after each epoch (when it has samples)
+    eval_batch_size: int = 4
+
+
+@dataclass
+class TrainResult:
+    model: nn.Module  #: the trained network (not wrapped), in eval mode, on the training device
+    history: list[dict[str, Any]]
+    out_dir: Path
+    config: TrainConfig
+    seconds: float  #: wall time of the epochs run by this call
+
+
+def _dist_context() -> tuple[int, int, int]:
+    """(world size, rank, local rank) from torchrun's environment."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    rank = int(os.environ.get("RANK", "0"))
+    local = int(os.environ.get("LOCAL_RANK", "0"))
+    return world, rank, local
+
+
+def _config_to_json(config: TrainConfig) -> dict[str, Any]:
+    d = asdict(config)
+    d["size"] = list(config.size) if config.size else None
+    d["options"] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in config.options.items()}
+    return d
+
+
+def _config_from_json(d: dict[str, Any]) -> TrainConfig:
+    d = dict(d)
+    d["size"] = tuple(d["size"]) if d.get("size") else None
+    known = set(TrainConfig.__dataclass_fields__)
+    return TrainConfig(**{k: v for k, v in d.items() if k in known})
+
+
+def _build_model(config: TrainConfig, num_classes: int) -> nn.Module:
+    from ctem.seg.models import build
+
+    opts = {k: (tuple(v) if isinstance(v, list) else v) for k, v in config.options.items()}
+    return build(config.model, num_classes, **opts)
+
+
+def load_checkpoint(path: Path | str, device: str = "cpu") -> tuple[nn.Module, dict[str, Any]]:
+    """Rebuild the network of a ``checkpoint.pt``; returns (model in eval mode on ``device``, checkpoint dict)."""
+    path = Path(path)
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise CtemError(f"{path}: checkpoint not found") from None
+    except Exception as e:
+        raise CtemError(f"{path}: not a readable checkpoint ({type(e).__name__}: {e})") from None
+    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
+        raise CtemError(f"{path}: not a ctem segmentation checkpoint (field format)")
+    config = _config_from_json(ckpt["config"])
+    model = _build_model(config, int(ckpt["num_classes"]))
+    model.load_state_dict(ckpt["model_state"])
+    return model.to(resolve_device(device)).eval(), ckpt
+
+
+def _check_config(config: TrainConfig) -> None:
+    if config.epochs < 1:
+        raise CtemError(f"--epochs must be at least 1, got {config.epochs}")
+    if config.batch_size < 1:
+        raise CtemError(f"--batch-size must be at least 1, got {config.batch_size}")
+    if config.workers < 0:
+        raise CtemError(f"--workers must be >= 0, got {config.workers}")
+    if config.size is not None and (len(config.size) != 2 or min(config.size) < 1):
+        raise CtemError(f"--size must be two positive numbers HxW, got {config.size}")
+
+
+def train(
+    dataset: SegDataset | Path | str,
+    out_dir: Path | str,
+    config: TrainConfig,
+    *,
+    items: list[tuple[Path, Path]] | None = None,
+    val_items: list[tuple[Path, Path]] | None = None,
+    resume: bool = False,
+    overwrite: bool = False,
+) -> TrainResult:
+    """Train ``config.model`` on the train split of ``dataset`` (or on ``items``, (image, label) pairs) and
+    write ``checkpoint.pt`` and ``train.json`` to ``out_dir``.
+
+    ``resume``: continue from ``out_dir/checkpoint.pt`` up to ``config.epochs`` epochs in all (the
+    checkpoint's recipe is kept; epochs, device, workers and threads come from ``config``).
+    """
+    _check_config(config)
+    ds = dataset if isinstance(dataset, SegDataset) else open_dataset(dataset)
+    out_dir = Path(out_dir)
+    ckpt_path = out_dir / CHECKPOINT
+    world, rank, local_rank = _dist_context()
+
+    ckpt: dict[str, Any] | None = None
+    if resume:
+        if not ckpt_path.is_file():
+            raise CtemError(f"{ckpt_path}: no checkpoint to resume from")
+        _, ckpt = load_checkpoint(ckpt_path)
+        config = replace(
+            _config_from_json(ckpt["config"]),
+            epochs=config.epochs,
+            device=config.device,
+            workers=config.workers,
+            threads=config.threads,
+            validate=config.validate,
+        )
+    elif ckpt_path.exists() or (out_dir / METADATA).exists():
+        check_overwrite(ckpt_path if ckpt_path.exists() else out_dir / METADATA, overwrite)
+
+    train_items = items if items is not None else training_items(ds.split("train"))
+    if not train_items:
+        raise CtemError(f"{ds.root}: the train split has no samples")
+    if val_items is None:
+        val_items = training_items(ds.split("val")) if config.validate else []
+    if ds.proportions is None:
+        raise CtemError(f"{ds.root / 'stats.json'}: field splits/train/class_proportions is needed for the loss")
+    size = tuple(config.size) if config.size else native_size(train_items[0][0])
+    config = replace(config, size=(int(size[0]), int(size[1])))
+    if config.batch_size % world:
+        raise CtemError(f"--batch-size {config.batch_size} is not divisible by the {world} torchrun processes")
+
+    # --- device, threads, processes ---------------------------------------------------------------------
+    device = resolve_device(config.device)
+    if device.type == "cuda" and world > 1:
+        device = torch.device("cuda", local_rank)
+        torch.cuda.set_device(device)
+    torch.set_num_threads(config.threads or max(1, min(2, os.cpu_count() or 1)))
+    own_group = False
+    if world > 1 and not dist.is_initialized():
+        dist.init_process_group(backend="nccl" if device.type == "cuda" else "gloo")
+        own_group = True
+    main = rank == 0
+    if main:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        if not resume:
+            for name in (CHECKPOINT, METADATA):
+                (out_dir / name).unlink(missing_ok=True)
+
+    try:
+        return _run(ds, out_dir, config, train_items, val_items, ckpt, device, world, rank, main)
+    finally:
+        if own_group:
+            dist.destroy_process_group()
+
+
+def _run(
+    ds: SegDataset,
+    out_dir: Path,
+    config: TrainConfig,
+    train_items: list[tuple[Path, Path]],
+    val_items: list[tuple[Path, Path]],
+    ckpt: dict[str, Any] | None,
+    device: torch.device,
+    world: int,
+    rank: int,
+    main: bool,
+) -> TrainResult:
+    classes = ds.classes
+    k = classes.num_classes
+    torch.manual_seed(config.seed)
+    model = _build_model(config, k).to(device)
+    weights = class_weights(ds.proportions, config.class_weight_c)
+    criterion = WeightedCrossEntropy(weights, classes.ignore_index).to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    scheduler = torch.optim.lr_scheduler.ExponentialLR(optimizer, gamma=config.lr_decay)
+    history: list[dict[str, Any]] = []
+    start_epoch = 0
+    if ckpt is not None:
+        model.load_state_dict(ckpt["model_state"])
+        optimizer.load_state_dict(ckpt["optimizer_state"])
+        scheduler.load_state_dict(ckpt["scheduler_state"])
+        history = list(ckpt["history"])
+        start_epoch = int(ckpt["epoch"])
+        if main:
+            info(f"resuming {config.model} from epoch {start_epoch} ({out_dir / CHECKPOINT})")
+    net: nn.Module = model
+    if world > 1:
+        net = nn.parallel.DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None)
+
+    augment = AugmentConfig(ignore_index=classes.ignore_index) if config.augment else None
+    train_set = TrainSet(train_items, config.size, classes, augment, config.seed)
+    val_set = EvalSet(val_items, config.size, classes) if val_items else None
+    per_rank_batch = config.batch_size // world
+    pin = device.type == "cuda"
+    t_all = time.perf_counter()
+
+    for epoch in range(start_epoch, config.epochs):
+        train_set.set_epoch(epoch)
+        if world > 1:
+            sampler: Any = torch.utils.data.distributed.DistributedSampler(
+                train_set, num_replicas=world, rank=rank, shuffle=True, seed=config.seed
+            )
+            sampler.set_epoch(epoch)
+        else:
+            sampler = RandomSampler(train_set, generator=torch.Generator().manual_seed(config.seed * 100003 + epoch))
+        loader = DataLoader(
+            train_set,
+            batch_size=per_rank_batch,
+            sampler=sampler,
+            num_workers=config.workers,
+            worker_init_fn=worker_init if config.workers else None,
+            pin_memory=pin,
+            drop_last=False,
+        )
+        net.train()
+        loss_sum, n_images, data_s, compute_s = 0.0, 0, 0.0, 0.0
+        t_epoch = time.perf_counter()
+        with make_progress(
+            TextColumn("loss {task.fields[loss]:.4f}"), TextColumn("{task.fields[ips]:.1f} img/s")
+        ) as progress:
+            task = progress.add_task(
+                f"epoch {epoch + 1}/{config.epochs}", total=len(loader), loss=float("nan"), ips=0.0, visible=main
+            )
+            t_wait = time.perf_counter()
+            for batch in loader:
+                t_got = time.perf_counter()
+                data_s += t_got - t_wait
+                images = batch["image"].to(device, non_blocking=pin)
+                labels = batch["label"].to(device, non_blocking=pin)
+                logits = net(images)
+                loss = criterion(logits, labels)
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                optimizer.step()
+                loss_value = float(loss.detach())  # synchronises, so compute time is real
+                t_wait = time.perf_counter()
+                compute_s += t_wait - t_got
+                loss_sum += loss_value * images.shape[0]
+                n_images += images.shape[0]
+                elapsed = t_wait - t_epoch
+                progress.update(task, advance=1, loss=loss_sum / n_images, ips=n_images * world / max(elapsed, 1e-9))
+        epoch_s = time.perf_counter() - t_epoch
+        totals = torch.tensor([loss_sum, float(n_images)], dtype=torch.float64)
+        if world > 1:
+            dist.all_reduce(totals)
+        lr_used = optimizer.param_groups[0]["lr"]
+        scheduler.step()
+        record: dict[str, Any] = {
+            "epoch": epoch + 1,
+            "loss": float(totals[0] / max(totals[1], 1.0)),
+            "lr": lr_used,
+            "images": int(totals[1]),
+            "seconds": epoch_s,
+            "images_per_second": float(totals[1]) / max(epoch_s, 1e-9),
+            "data_seconds": data_s,
+            "compute_seconds": compute_s,
+            "loader_share": data_s / max(data_s + compute_s, 1e-9),
+            "val_miou": None,
+        }
+        if main and val_set is not None:
+            loader_v = DataLoader(
+                val_set,
+                batch_size=config.eval_batch_size,
+                num_workers=config.workers,
+                worker_init_fn=worker_init if config.workers else None,
+                collate_fn=collate_eval,
+            )
+            cm, _ = evaluate(model, loader_v, k, device, classes.ignore_index)
+            miou = scores(cm)["miou"]
+            record["val_miou"] = miou if np.isfinite(miou) else None
+        history.append(record)
+        if main:
+            val = f", val mIoU {100 * record['val_miou']:.1f} %" if record["val_miou"] is not None else ""
+            info(
+                f"epoch {epoch + 1}/{config.epochs}: loss {record['loss']:.4f}, lr {lr_used:.3g}, "
+                f"{record['images_per_second']:.1f} img/s (loader wait {100 * record['loader_share']:.0f} %){val}"
+            )
+            _save(out_dir, config, ds, model, optimizer, scheduler, epoch + 1, history, weights, world, device)
+        if world > 1:
+            dist.barrier()
+    model.eval()
+    return TrainResult(model, history, out_dir, config, time.perf_counter() - t_all)
+
+
+def _save(
+    out_dir: Path,
+    config: TrainConfig,
+    ds: SegDataset,
+    model: nn.Module,
+    optimizer: torch.optim.Optimizer,
+    scheduler: Any,
+    epoch: int,
+    history: list[dict[str, Any]],
+    weights: np.ndarray,
+    world: int,
+    device: torch.device,
+) -> None:
+    cfg = _config_to_json(config)
+    ckpt = {
+        "format": CHECKPOINT_FORMAT,
+        "version": 1,
+        "model": config.model,
+        "options": cfg["options"],
+        "num_classes": ds.classes.num_classes,
+        "class_names": ds.classes.names,
+        "size": list(config.size),
+        "epoch": epoch,
+        "config": cfg,
+        "model_state": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+        "optimizer_state": optimizer.state_dict(),
+        "scheduler_state": scheduler.state_dict(),
+        "history": history,
+    }
+    with atomic_file(out_dir / CHECKPOINT) as tmp:
+        torch.save(ckpt, tmp)
+    meta = {
+        "version": 1,
+        "model": config.model,
+        "options": cfg["options"],
+        "dataset": str(ds.root),
+        "classes": ds.classes.names,
+        "size": list(config.size),
+        "epochs_done": epoch,
+        "world_size": world,
+        "device": str(device),
+        "class_proportions": [float(p) for p in ds.proportions],
+        "class_weights": [float(w) for w in weights],
+        "config": cfg,
+        "history": history,
+        "checkpoint": CHECKPOINT,
+    }
+    write_json(out_dir / METADATA, meta, "train")
