@@ -1,0 +1,1 @@
+"""Label tools: partial labels from full or propagated label maps."""
