@@ -91,10 +91,10 @@ def tree_bytes(folder: Path) -> dict[str, bytes]:
 
 
 # --- definitive areas ----------------------------------------------------------------------------------------
-@pytest.mark.parametrize("margin", [1, 3, 8])
+@pytest.mark.parametrize("margin", [1, 3, 8, 12, 13, 20])  # up to 12 by disc erosion, beyond by distance transform
 def test_definitive_area_lies_between_exact_erosions(margin):
     rng = np.random.default_rng(margin)
-    lab = terrain(rng, 120, 200)
+    lab = terrain(rng, 240, 320)
     d = definitive_areas(lab, CLASSES, margin)
     ref = exact_other_distance(lab)
     labelled = d != IGN

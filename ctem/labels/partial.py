@@ -1,17 +1,22 @@
 """Random partial labels (``ctem make-partial``): shapes of diverse kinds drawn inside the *definitive areas*
 of full label maps, everything else left unlabelled (the class map's ignore index, 255).
 
-A pixel is definitive for its class ``c`` when every pixel centre closer than ``margin`` pixels to it
-(Euclidean) lies inside the frame, has class ``c`` and, for propagated labels, a confidence of at least the
-threshold. Equivalently: the distance transform of "class c, confident" (with everything outside the frame
-counting as not c) is at least ``margin``. Pixels of low confidence count as unknown, so the margin keeps
-shapes away from them as well. With ``margin`` 8 the outermost 7 rows and columns of a frame stay unlabelled.
+Definitive areas: call a pixel an *edge pixel* when one of its 4-neighbours has another value (another
+class, or unknown) or when it lies on the frame's outermost rows or columns. A labelled pixel is definitive
+when no edge pixel is closer than ``margin`` (Euclidean, pixel centres): the ``margin`` pixels of every
+region nearest to its edge are stripped, at class boundaries, unknown pixels and the frame border alike
+(with ``margin`` 8 the outermost 8 rows and columns stay unlabelled). A definitive pixel is therefore more
+than ``margin`` px from any pixel of another class or unknown, and a pixel ``margin + 1`` px or more from
+all of them (and from outside the frame) is always definitive: the per-class erosion by a distance
+transform, to within one pixel, computed once for all classes (a disc erosion up to margin 12, the exact
+distance transform beyond). For propagated labels, pixels of confidence below the threshold count as
+unknown, so the margin keeps shapes away from them too.
 
 Per frame, a target coverage (fraction of the frame's pixels) is drawn uniformly from ``coverage``; shapes
 are placed at random definitive pixels (the shape's anchor on the seed), clipped to the definitive area of
 the seed's class and to still-unlabelled pixels, until the target is reached. Requested shape areas are
-log-uniform between 0.05 % of the frame and the coverage still missing (at most 15 % of the frame), so
-shapes range from small to large. Coverage never exceeds the upper bound (the last shape is trimmed to the
+log-uniform between 0.05 % of the frame and the frame's target coverage (at most 15 % of the frame),
+so shapes range from small to large. Coverage never exceeds the upper bound (the last shape is trimmed to the
 pixels nearest its seed); it reaches the lower bound unless the definitive area is too small: the target
 is capped at 80 % of the definitive area so that partial labels stay shapes, not an eroded full label.
 With ``per_class`` each class present in the definitive areas first gets one shape of its own.
@@ -50,9 +55,6 @@ FILL_CAP = 0.8
 """At most this fraction of a frame's definitive area is labelled."""
 MIN_SHAPE_FRACTION = 0.0005
 MAX_SHAPE_FRACTION = 0.15
-SEED_CHOICES = 2
-"""A seed is the roomiest (largest definitive disc) of this many random free definitive pixels: shapes
-start away from region edges more often, as a person's would, and are clipped less."""
 MAX_SHAPES = 60
 MAX_ATTEMPTS = 200
 _WARN_FRAMES = 5  # console warnings about empty frames per trial before they are summarised
@@ -91,33 +93,48 @@ class PartialParams:
 
 
 # --- definitive areas -------------------------------------------------------------------------------------
+_CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+ERODE_MAX_MARGIN = 12
+"""Up to this margin the definitive test is an erosion by a disc (fast for small discs); beyond, a
+threshold on the exact Euclidean distance transform. Both give identical results."""
+
+
 def _confident(label: np.ndarray, confidence: np.ndarray | None, threshold: float, ignore: int) -> np.ndarray:
+    """The label with pixels of confidence below ``threshold`` set to ``ignore``."""
     if confidence is None:
         return label
     confidence = np.asarray(confidence)
     if confidence.shape != label.shape:
         raise CtemError(f"confidence map {confidence.shape} does not match the label map {label.shape}")
     if confidence.dtype == np.uint8:  # as stored: round(255 * confidence)
-        ok = confidence.astype(np.float32) >= np.float32(threshold * 255.0 - 1e-3)
+        ok = confidence >= math.ceil(threshold * 255.0 - 1e-3)
     else:
         ok = confidence >= threshold - 1e-6
     return np.where(ok, label, np.uint8(ignore)).astype(np.uint8)
 
 
-def _edge_distance(lab: np.ndarray) -> np.ndarray:
-    """(H, W) float32: exact Euclidean distance from each pixel to the nearest *edge pixel*, a pixel with a
-    4-neighbour of another value or on the frame's outermost rows and columns (0 on edge pixels)."""
-    H, W = lab.shape
-    edge = np.zeros((H, W), bool)
-    dx = lab[:, 1:] != lab[:, :-1]
-    edge[:, 1:] |= dx
-    edge[:, :-1] |= dx
-    dy = lab[1:] != lab[:-1]
-    edge[1:] |= dy
-    edge[:-1] |= dy
-    edge[0, :] = edge[-1, :] = True
-    edge[:, 0] = edge[:, -1] = True
-    return cv2.distanceTransform((~edge).view(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+def _non_edge(lab: np.ndarray) -> np.ndarray:
+    """(H, W) uint8: 0 on *edge pixels* (a 4-neighbour of another value, or on the frame's outermost rows and
+    columns), 1 elsewhere."""
+    grad = cv2.morphologyEx(lab, cv2.MORPH_GRADIENT, _CROSS)  # max - min over the 4-neighbourhood
+    non_edge = (grad == 0).view(np.uint8)
+    non_edge[0, :] = non_edge[-1, :] = 0
+    non_edge[:, 0] = non_edge[:, -1] = 0
+    return non_edge
+
+
+def _disc(margin: int) -> np.ndarray:
+    """(2 margin - 1)^2 uint8 kernel of the integer offsets closer than ``margin`` to the centre."""
+    r = np.arange(-(margin - 1), margin)
+    return ((r[:, None] ** 2 + r[None, :] ** 2) < margin * margin).astype(np.uint8)
+
+
+def _far_from_edges(lab: np.ndarray, margin: int) -> np.ndarray:
+    """(H, W) bool: no edge pixel closer than ``margin`` (Euclidean, pixel centres)."""
+    non_edge = _non_edge(lab)
+    if margin <= ERODE_MAX_MARGIN:
+        return cv2.erode(non_edge, _disc(margin)).view(bool)
+    return cv2.distanceTransform(non_edge, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) >= margin
 
 
 def definitive_areas(
@@ -132,26 +149,19 @@ def definitive_areas(
     label: (H, W) uint8 class ids (ignore = unknown); confidence: None, or (H, W) float in [0, 1] or uint8
     0-255 (as stored in confidence PNGs); pixels below ``threshold`` count as unknown.
 
-    A labelled pixel is definitive when its distance to the nearest edge pixel (one with a 4-neighbour of
-    another class or unknown, or on the frame's outermost rows/columns) is at least ``margin``: the ``margin``
-    pixels of each region nearest to its edge are stripped, on every side alike. Every definitive pixel is
-    then more than ``margin`` px (Euclidean, pixel centres) from any pixel of another class or unknown and
-    at least ``margin`` px from the frame's outermost pixels; and every pixel at least ``margin + 1`` px
-    from any other class, unknown pixel and from outside the frame is definitive. One distance transform
-    serves all classes (this is the per-class erosion, up to that one pixel).
+    A labelled pixel is definitive when no *edge pixel* (one with a 4-neighbour of another class or
+    unknown, or on the frame's outermost rows/columns) lies closer than ``margin``: the ``margin`` pixels of
+    each region nearest to its edge are stripped, on every side alike. Every definitive pixel is then more
+    than ``margin`` px (Euclidean, pixel centres) from any pixel of another class or unknown and at least
+    ``margin`` px from the frame's outermost pixels; and every pixel at least ``margin + 1`` px from any
+    other class, unknown pixel and from outside the frame is definitive. One test serves all classes: the
+    per-class erosion up to that one pixel.
     """
-    return _definitive(label, classes, margin, confidence, threshold)[0]
-
-
-def _definitive(
-    label: np.ndarray, classes: ClassMap, margin: int, confidence: np.ndarray | None, threshold: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`definitive_areas` and the (H, W) float32 edge distance it was cut from."""
     ignore = classes.ignore_index
     lab = _confident(np.asarray(label, np.uint8), confidence, threshold, ignore)
-    dist = _edge_distance(lab)
-    ok = (dist >= margin) & (lab != ignore)
-    return np.where(ok, lab, np.uint8(ignore)).astype(np.uint8), dist
+    if margin <= 0:
+        return lab.copy()
+    return np.where(_far_from_edges(lab, int(margin)), lab, np.uint8(ignore)).astype(np.uint8)
 
 
 def largest_margin(
@@ -162,7 +172,8 @@ def largest_margin(
     labelled = lab != classes.ignore_index
     if not labelled.any():
         return 0
-    return int(math.floor(float(_edge_distance(lab)[labelled].max())))
+    dist = cv2.distanceTransform(_non_edge(lab), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    return int(math.floor(float(dist[labelled].max())))
 
 
 # --- one frame --------------------------------------------------------------------------------------------
@@ -177,32 +188,23 @@ class _Canvas:
     """The frame being drawn: definitive areas, the partial mask and bookkeeping."""
 
     definitive: np.ndarray  # (H, W) uint8
-    room: np.ndarray  # (H, W) float32: radius of the definitive disc around each definitive pixel
     mask: np.ndarray  # (H, W) uint8
     ignore: int
     rng: np.random.Generator
     shape_types: tuple[str, ...]
     covered: int = 0
+    class_pixels: dict[int, int] = field(default_factory=dict)
     shapes: list[dict[str, Any]] = field(default_factory=list)
 
     def free_seed(self, candidates: np.ndarray) -> int | None:
-        """The roomiest of :data:`SEED_CHOICES` random still-unlabelled flat indices among ``candidates``
-        (None if none is left)."""
+        """A random still-unlabelled flat index among ``candidates`` (None if none is left)."""
         if candidates.size == 0:
             return None
-        flat, room = self.mask.ravel(), self.room.ravel()
-        best, tries = None, 0
-        for _ in range(64):
+        flat = self.mask.ravel()
+        for _ in range(32):
             i = int(candidates[self.rng.integers(candidates.size)])
-            if flat[i] != self.ignore:
-                continue
-            if best is None or room[i] > room[best]:
-                best = i
-            tries += 1
-            if tries == SEED_CHOICES:
-                return best
-        if best is not None:
-            return best
+            if flat[i] == self.ignore:
+                return i
         left = candidates[flat[candidates] == self.ignore]
         return int(left[self.rng.integers(left.size)]) if left.size else None
 
@@ -220,27 +222,25 @@ class _Canvas:
         h, w = shape.mask.shape
         y0, x0 = y - shape.anchor[0], x - shape.anchor[1]
         ty0, tx0, ty1, tx1 = max(0, y0), max(0, x0), min(H, y0 + h), min(W, x0 + w)
-        sub = (
-            shape.mask[ty0 - y0 : ty1 - y0, tx0 - x0 : tx1 - x0]
-            & (self.definitive[ty0:ty1, tx0:tx1] == c)
-            & (self.mask[ty0:ty1, tx0:tx1] == self.ignore)
-        )
-        n = int(np.count_nonzero(sub))
+        mask_view = self.mask[ty0:ty1, tx0:tx1]
+        sub = shape.mask[ty0 - y0 : ty1 - y0, tx0 - x0 : tx1 - x0] & (self.definitive[ty0:ty1, tx0:tx1] == c)
+        sub &= mask_view == self.ignore
+        sub8 = sub.view(np.uint8)
+        n = int(cv2.countNonZero(sub8))
         if n > budget:
             rr, cc = np.nonzero(sub)
             d2 = (rr + ty0 - y) ** 2 + (cc + tx0 - x) ** 2
             keep = np.argsort(d2, kind="stable")[:budget]
-            sub = np.zeros_like(sub)
+            sub[:] = False
             sub[rr[keep], cc[keep]] = True
             n = budget
         if n == 0:
             return 0
-        self.mask[ty0:ty1, tx0:tx1][sub] = c
+        mask_view[sub] = c
         self.covered += n
-        rows = np.flatnonzero(sub.any(axis=1))
-        cols = np.flatnonzero(sub.any(axis=0))
-        piece = sub[rows[0] : rows[-1] + 1, cols[0] : cols[-1] + 1]
-        px, solidity, ecc = shape_stats(piece)
+        self.class_pixels[c] = self.class_pixels.get(c, 0) + n
+        bx, by, bw, bh = cv2.boundingRect(sub8)
+        px, solidity, ecc = shape_stats(sub[by : by + bh, bx : bx + bw])
         self.shapes.append(
             {
                 "type": shape.type,
@@ -250,7 +250,7 @@ class _Canvas:
                 "requested_area": int(round(area)),
                 "solidity": round(solidity, 4),
                 "eccentricity": round(ecc, 4),
-                "bbox": [int(tx0 + cols[0]), int(ty0 + rows[0]), int(piece.shape[1]), int(piece.shape[0])],
+                "bbox": [tx0 + bx, ty0 + by, bw, bh],
             }
         )
         return n
@@ -278,9 +278,8 @@ def make_partial_mask(
     ignore = classes.ignore_index
     H, W = label.shape
     npx = H * W
-    definitive, dist = _definitive(label, classes, params.margin, confidence, params.confidence_threshold)
-    room = dist - np.float32(params.margin - 1)
-    canvas = _Canvas(definitive, room, np.full((H, W), ignore, np.uint8), ignore, rng, tuple(params.shapes))
+    definitive = definitive_areas(label, classes, params.margin, confidence, params.confidence_threshold)
+    canvas = _Canvas(definitive, np.full((H, W), ignore, np.uint8), ignore, rng, tuple(params.shapes))
     flat_def = definitive.ravel()
     candidates = np.flatnonzero(flat_def != ignore)
     lo, hi = params.coverage
@@ -307,13 +306,14 @@ def make_partial_mask(
     a_max = min(a_cap, max(a_min, target))
 
     if params.per_class:
-        present = np.flatnonzero(np.bincount(flat_def[candidates], minlength=256))
+        seed_classes = flat_def[candidates]
+        present = np.flatnonzero(np.bincount(seed_classes, minlength=256))
         order = [int(c) for c in rng.permutation(present)]
         for k, c in enumerate(order):
             left = len(order) - k
             share = max(1.0, (target - canvas.covered) / left)
             area = _loguniform(rng, min(a_min, share), min(share, a_cap))
-            seed = canvas.free_seed(candidates[flat_def[candidates] == c])
+            seed = canvas.free_seed(candidates[seed_classes == c])
             if seed is not None:  # a class's definitive pixels are only ever taken by its own shape
                 canvas.draw(seed, area, max(1, (hi_px - canvas.covered) // left))
 
@@ -329,11 +329,10 @@ def make_partial_mask(
             break
         canvas.draw(seed, area, budget)
 
-    counts = np.bincount(canvas.mask.ravel(), minlength=256)
     report["coverage"] = round(canvas.covered / npx, 6)
     report["target_coverage"] = round(target / npx, 6)
     report["below_coverage"] = canvas.covered < lo * npx
-    report["classes"] = {str(c): int(counts[c]) for c in classes.ids if counts[c]}
+    report["classes"] = {str(c): canvas.class_pixels[c] for c in classes.ids if c in canvas.class_pixels}
     return canvas.mask, report
 
 
