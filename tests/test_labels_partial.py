@@ -14,7 +14,7 @@ from skimage.measure import regionprops
 
 from ctem.cli import main
 from ctem.errors import CtemError
-from ctem.io.classes import default_ctem
+from ctem.io.classes import ClassInfo, ClassMap, default_ctem
 from ctem.io.labels import read_label, write_label
 from ctem.io.layout import Collection, Trial
 from ctem.io.schema import read_json
@@ -31,6 +31,8 @@ from ctem.labels.shapes import KINDS, SHAPE_TYPES, random_shape, shape_stats
 
 CLASSES = default_ctem()
 IGN = CLASSES.ignore_index
+SHARED_DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+MARSSCAPES = SHARED_DATA / "marsscapes-sample"
 
 
 # --- synthetic data -----------------------------------------------------------------------------------------
@@ -254,6 +256,23 @@ def test_frame_rng_depends_on_seed_trial_and_frame_only():
     assert np.array_equal(a, frame_rng(3, "t01", 7).integers(0, 2**62, 4))
     for other in (frame_rng(4, "t01", 7), frame_rng(3, "t02", 7), frame_rng(3, "t01", 8)):
         assert not np.array_equal(a, other.integers(0, 2**62, 4))
+
+
+@pytest.mark.skipif(not MARSSCAPES.is_dir(), reason="real data excerpts (../shared/data/marsscapes-sample) absent")
+def test_real_marsscapes_labels():
+    """Real Mars label maps (their own 8-class map, 255 = stitching gaps): every invariant holds."""
+    names = ["soil", "bedrock", "gravel", "sand", "big rock", "steep slope", "sky", "unknown"]
+    classes = ClassMap(tuple(ClassInfo(i, n, (30 * i, 255 - 30 * i, 100)) for i, n in enumerate(names)), 255)
+    params = PartialParams(margin=8, per_class=True)
+    for k, name in enumerate(["127_1", "344_1"]):
+        lab = read_label(MARSSCAPES / "labels" / f"{name}.png", classes=classes)
+        mask, rep = make_partial_mask(lab, None, classes, frame_rng(0, "marsscapes", k), params)
+        on = mask != IGN
+        assert np.array_equal(mask[on], lab[on])
+        assert exact_other_distance(lab)[on].min() > 8
+        assert 0.05 <= on.mean() <= 0.30 and not rep["below_coverage"]
+        d = definitive_areas(lab, classes, 8)
+        assert {int(c) for c in np.unique(mask[on])} == {int(c) for c in np.unique(d) if c != IGN}
 
 
 # --- collections -----------------------------------------------------------------------------------------------

@@ -522,7 +522,7 @@ def make_partial_collection(
         raise CtemError(f"--seed {seed}: must be >= 0")
     coll = Collection.open(root)
     classes = coll.classes
-    selected = coll.trials(list(trials) if trials else None)
+    selected = coll.trials(list(dict.fromkeys(trials)) if trials else None)  # each named trial once
     failures: list[str] = []
     todo: list[Trial] = []
     skipped: list[str] = []
