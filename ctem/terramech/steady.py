@@ -27,10 +27,12 @@ STEADY_REASONS = ("gap in the log", "acceleration", "terrain junction")
 
 @dataclass(frozen=True)
 class SteadyResult:
-    """keep: (M,) bool, True for steady samples; discarded: reason -> count (first reason of each sample)."""
+    """keep: (M,) bool, True for steady samples; discarded: reason -> count (first reason of each sample);
+    masks: reason -> (M,) bool, the samples each test rejects on its own (they may overlap)."""
 
     keep: np.ndarray
     discarded: dict[str, int]
+    masks: dict[str, np.ndarray]
 
 
 def window_slope(stamp: np.ndarray, values: np.ndarray, window: float) -> np.ndarray:
@@ -66,7 +68,7 @@ def steady_mask(
     *,
     classes=None,
     window: float = 0.5,
-    max_accel: float = 0.05,
+    max_accel: float = 0.1,
     junction_margin: float = 0.15,
     max_gap: float | None = None,
 ) -> SteadyResult:
@@ -84,7 +86,9 @@ def steady_mask(
         raise CtemError(f"steady_mask: stamp, speed and omega must be (M,) alike, got {t.shape}, {v.shape}, {om.shape}")
     m = t.size
     if m == 0:
-        return SteadyResult(np.zeros(0, bool), dict.fromkeys(STEADY_REASONS, 0))
+        return SteadyResult(
+            np.zeros(0, bool), dict.fromkeys(STEADY_REASONS, 0), {r: np.zeros(0, bool) for r in STEADY_REASONS}
+        )
     for name, a in (("stamp", t), ("speed", v), ("omega", om)):
         if not np.isfinite(a).all():
             first = int(np.argmin(np.isfinite(a)))
@@ -135,9 +139,10 @@ def steady_mask(
             junction[change + 1] = True
 
     discarded = {}
+    masks = dict(zip(STEADY_REASONS, (gap, accel, junction), strict=True))
     taken = np.zeros(m, bool)
-    for reason, mask in zip(STEADY_REASONS, (gap, accel, junction), strict=True):
+    for reason, mask in masks.items():
         new = mask & ~taken
         discarded[reason] = int(new.sum())
         taken |= new
-    return SteadyResult(~taken, discarded)
+    return SteadyResult(~taken, discarded, masks)

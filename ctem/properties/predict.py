@@ -1,0 +1,141 @@
+"""``ctem predict-properties``: dense maps of the mean and standard deviation of N and phi (eq. 7-9 with the
+corrected variance) from a segmentation network's class probabilities and ``properties.json``.
+
+Input: a dataset (``ctem build-splits`` layout: ``img_dir/<split>/*.png``) or a collection (frames of the
+trials' recordings). Output folder ``OUT``:
+
+* ``maps.h5``: one group per image (``<split>/<stem>`` or ``<trial>/<frame>``) with (H, W) float32 datasets
+  ``N_mean``, ``N_std``, ``phi_mean``, ``phi_std`` (deg) and ``class`` (uint8 arg-max class); root attributes
+  name the checkpoint, the properties file and the definitions;
+* ``pictures/<name>.png``: Fig. 13-style panels for up to ``pictures`` images, evenly spaced.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from ctem.console import info, track
+from ctem.errors import CtemError
+from ctem.io.atomic import atomic_dir
+from ctem.io.classes import ClassMap
+from ctem.io.labels import read_rgb
+from ctem.io.layout import Collection, frame_name
+from ctem.io.recording import Recording
+from ctem.properties.mixture import mixture
+from ctem.properties.network import class_probabilities, load_network
+from ctem.properties.table import PropertyTable, load_properties
+
+MAPS_FILE = "maps.h5"
+PICTURES = "pictures"
+
+
+def property_maps(probabilities: np.ndarray, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """(H, W, K) probabilities and per-class arrays (K,) -> {N_mean, N_std, phi_mean, phi_std} (H, W) float64."""
+    n_mean, n_std = mixture(probabilities, arrays["N_mu"], arrays["N_sigma"])
+    p_mean, p_std = mixture(probabilities, arrays["phi_mu"], arrays["phi_sigma"])
+    return {"N_mean": n_mean, "N_std": n_std, "phi_mean": p_mean, "phi_std": p_std}
+
+
+def _source_items(source: Path, trials: list[str] | None, splits: list[str] | None, every: int):
+    """(classes, [(name, loader)]) for a dataset or a collection."""
+    if (source / "trials").is_dir():
+        coll = Collection.open(source)
+        items: list[tuple[str, Callable[[], np.ndarray]]] = []
+        for trial in coll.trials(trials):
+            with Recording(trial.recording_path) as rec:
+                n = rec.num_frames
+            for k in range(0, n, every):
+                def load(path=trial.recording_path, k=k) -> np.ndarray:
+                    with Recording(path) as r:
+                        return r.color(k)
+
+                items.append((f"{trial.id}/{frame_name(k)}", load))
+        return coll.classes, items
+    if (source / "img_dir").is_dir() and (source / "classes.json").is_file():
+        classes = ClassMap.load(source / "classes.json")
+        items = []
+        names = splits or sorted(p.name for p in (source / "img_dir").iterdir() if p.is_dir())
+        for split in names:
+            folder = source / "img_dir" / split
+            if not folder.is_dir():
+                raise CtemError(f"{source}: no split {split!r} in img_dir/")
+            for k, p in enumerate(sorted(folder.glob("*.png"))):
+                if k % every == 0:
+                    items.append((f"{split}/{p.stem}", lambda p=p: read_rgb(p)))
+        return classes, items
+    raise CtemError(f"{source}: neither a collection (trials/, classes.json) nor a dataset (img_dir/, classes.json)")
+
+
+def iter_predictions(
+    model, ckpt: dict, items, arrays: dict[str, np.ndarray], device: str = "cpu"
+) -> Iterator[tuple[str, np.ndarray, np.ndarray, dict[str, np.ndarray]]]:
+    """Yield (name, image, probabilities (H, W, K), maps) per item."""
+    size = ckpt.get("size")
+    for name, load in items:
+        image = load()
+        prob = class_probabilities(model, image, tuple(size) if size else None, device)
+        yield name, image, prob, property_maps(prob, arrays)
+
+
+def predict_properties(
+    source: Path | str,
+    checkpoint: Path | str,
+    properties: Path | str,
+    out: Path | str,
+    trials: list[str] | None = None,
+    splits: list[str] | None = None,
+    every: int = 1,
+    pictures: int = 8,
+    device: str = "cpu",
+    overwrite: bool = False,
+) -> dict:
+    """Write dense property maps (see module doc); returns a summary (images, mean maps per property)."""
+    from ctem.properties.plots import plot_property_maps
+
+    if every < 1:
+        raise CtemError(f"--every must be at least 1, got {every}")
+    if pictures < 0:
+        raise CtemError(f"--pictures must be >= 0, got {pictures}")
+    source = Path(source)
+    classes, items = _source_items(source, trials, splits, every)
+    if not items:
+        raise CtemError(f"{source}: no images to predict")
+    table: PropertyTable = load_properties(properties, classes)
+    arrays = table.arrays(classes, str(properties))
+    model, ckpt = load_network(checkpoint, classes, device)
+    show = set(np.unique(np.linspace(0, len(items) - 1, min(pictures, len(items))).round().astype(int)).tolist()) \
+        if pictures else set()
+    out = Path(out)
+    sums = {k: 0.0 for k in ("N_mean", "N_std", "phi_mean", "phi_std")}
+    pixels = 0
+    with atomic_dir(out, overwrite) as tmp:
+        with h5py.File(tmp / MAPS_FILE, "w") as f:
+            f.attrs["checkpoint"] = str(checkpoint)
+            f.attrs["properties"] = str(properties)
+            f.attrs["classes"] = classes.names
+            f.attrs["definitions"] = (
+                "per pixel: mean = sum_i p_i mu_i, variance = sum_i p_i (mu_i^2 + sigma_i^2) - mean^2 "
+                "(law of total variance; the paper's eq. 9 with its typo corrected); phi in degrees"
+            )
+            for i, (name, image, prob, maps) in enumerate(
+                track(iter_predictions(model, ckpt, items, arrays, device), "property maps", total=len(items))
+            ):
+                g = f.create_group(name)
+                for k, v in maps.items():
+                    if not np.isfinite(v).all():
+                        raise CtemError(f"{name}: non-finite {k} in the property map")
+                    g.create_dataset(k, data=v.astype(np.float32), compression="gzip", compression_opts=1)
+                    sums[k] += float(v.sum())
+                g.create_dataset("class", data=prob.argmax(-1).astype(np.uint8), compression="gzip",
+                                 compression_opts=1)
+                pixels += v.size
+                if i in show:
+                    plot_property_maps(image, maps, tmp / PICTURES / f"{name.replace('/', '_')}.png",
+                                       title=f"{name}: terrain properties predicted from sight (Fig. 13)")
+    summary = {"images": len(items), "out": str(out), **{k: v / pixels for k, v in sums.items()}}
+    info(f"wrote property maps of {len(items)} image(s) to {out}")
+    return summary
