@@ -6,10 +6,11 @@ Steps:
    ``ground_truth`` (each selected frame must then have a label), the annotated key frames for
    ``annotations``, the frames with a ``partial/`` mask for a partially labelled trial;
 2. frame selection (:mod:`ctem.splits.select`): pose thinning, then image similarity to the last kept frame;
+   then a frame that is a near-duplicate (block SSIM above ``max_similarity``) of a kept frame of another
+   trial is dropped too (the later trial loses it; full trials come before partial ones), so that no
+   near-duplicate pair can straddle two splits;
 3. assignment of whole trials to train / val / test (:mod:`ctem.splits.assign`), partial trials in train;
-4. near-duplicates across splits (block SSIM above ``max_similarity`` between kept frames of different
-   splits) are dropped from the less precious side: from val when the other is test, from train otherwise;
-5. the dataset is written atomically (see :mod:`ctem.splits` for the layout), with ``splits.json``,
+4. the dataset is written atomically (see :mod:`ctem.splits` for the layout), with ``splits.json``,
    ``stats.json``, ``class_proportions.png`` (bar chart) and optional HDF5 packs; a summary table is printed.
 
 Same inputs and seed, same bytes.
@@ -53,15 +54,19 @@ class _TrialPlan:
     selection: Selection
     ann_folder: str
     shape: tuple[int, int]
-    class_pixels: np.ndarray  # (K,) of the kept frames' annotations
+    frame_pixels: dict[int, np.ndarray]  # kept frame -> (K,) class pixels of its annotation
     has_full: dict[int, bool] = field(default_factory=dict)
     has_partial: dict[int, bool] = field(default_factory=dict)
-    split: str = ""
+    split: str | None = None
     dropped_cross: set[int] = field(default_factory=set)
 
     @property
     def final(self) -> list[int]:
         return [f for f in self.selection.kept if f not in self.dropped_cross]
+
+    @property
+    def class_pixels(self) -> np.ndarray:
+        return sum((self.frame_pixels[f] for f in self.final), np.zeros_like(next(iter(self.frame_pixels.values()))))
 
 
 @dataclass
@@ -152,7 +157,7 @@ def _plan_trial(trial: Trial, kind: str, label_source: str, classes: ClassMap, m
         sel = select_frames(candidates, poses, lambda f: thumbnail(rec.color(f)), min_translation, min_rotation,
                             max_similarity)
         shape = rec.shape
-    counts = np.zeros(classes.num_classes, np.int64)
+    frame_pixels = {}
     full_folder = label_source
     has_full, has_partial = {}, {}
     for f in sel.kept:
@@ -160,28 +165,25 @@ def _plan_trial(trial: Trial, kind: str, label_source: str, classes: ClassMap, m
         if not path.is_file():
             raise CtemError(f"{path}: label missing for selected frame {f} of trial {trial.id} "
                             f"(--label-source {label_source})")
-        counts += _class_counts(read_label(path, shape, classes), classes)
+        frame_pixels[f] = _class_counts(read_label(path, shape, classes), classes)
         has_full[f] = trial.frame_path(full_folder, f).is_file()
         has_partial[f] = trial.frame_path("partial", f).is_file()
-    return _TrialPlan(trial, kind, n, len(candidates), sel, ann_folder, shape, counts, has_full, has_partial)
+    return _TrialPlan(trial, kind, n, len(candidates), sel, ann_folder, shape, frame_pixels, has_full, has_partial)
 
 
-def _drop_cross_split(plans: list[_TrialPlan], max_similarity: float) -> None:
-    """Drop kept frames that are near-duplicates of a kept frame in another split (val loses to test, train
-    to both)."""
-    def frames_of(split: str) -> list[tuple[_TrialPlan, int, np.ndarray]]:
-        return [(p, f, t) for p in plans if p.split == split
-                for f, t in zip(p.selection.kept, p.selection.thumbs, strict=True) if f not in p.dropped_cross]
-
-    for loser, winners in (("val", ("test",)), ("train", ("val", "test"))):
-        lose = frames_of(loser)
-        win = [x for s in winners for x in frames_of(s)]
-        if not lose or not win:
-            continue
-        sim = similarity_matrix(np.stack([t for _, _, t in lose]), np.stack([t for _, _, t in win]))
-        for (p, f, _), row in zip(lose, sim, strict=True):
-            if np.any(row > max_similarity):
-                p.dropped_cross.add(f)
+def _drop_cross_trial(plans: list[_TrialPlan], max_similarity: float) -> None:
+    """Drop kept frames that are near-duplicates (block SSIM > ``max_similarity``) of a kept frame of an earlier
+    trial, full trials before partial ones (by id within each), so no near-duplicate pair can end up in two
+    splits and none is counted twice."""
+    kept: list[np.ndarray] = []
+    for p in sorted(plans, key=lambda p: (p.kind == "partial", p.trial.id)):
+        thumbs = np.stack(p.selection.thumbs)
+        if kept:
+            sim = similarity_matrix(thumbs, np.stack(kept))
+            for f, row in zip(p.selection.kept, sim, strict=True):
+                if np.any(row > max_similarity):
+                    p.dropped_cross.add(f)
+        kept += [t for f, t in zip(p.selection.kept, thumbs, strict=True) if f not in p.dropped_cross]
 
 
 def _stats_split(images: int, counts: np.ndarray, trials: list[str]) -> dict[str, Any]:
@@ -236,9 +238,9 @@ def _print_summary(report: SplitsReport, ratios: Sequence[float], classes: Class
     console.print(table)
     console.print(props)
     dropped = {k: sum(r[k] for r in report.trial_rows) for k in ("dropped_still", "dropped_similar",
-                                                                   "dropped_cross_split")}
+                                                                   "dropped_cross_trial")}
     console.print(f"frames dropped: {dropped['dropped_still']} still, {dropped['dropped_similar']} similar, "
-                  f"{dropped['dropped_cross_split']} near-duplicates across splits; assignment by "
+                  f"{dropped['dropped_cross_trial']} near-duplicates of other trials; assignment by "
                   f"{report.assignment.method}, ratio error {report.assignment.ratio_error:.3f} "
                   f"(best {report.assignment.best_ratio_error:.3f}), class distance "
                   f"{report.assignment.class_distance:.3f}; chart {report.chart}")
@@ -291,16 +293,17 @@ def build_splits(
                     float(min_rotation), float(max_similarity))
         for t in track(trials, "select frames")
     ]
-    units = [Unit(p.trial.id, len(p.selection.kept), p.class_pixels, "train" if p.kind == "partial" else None)
-             for p in plans]
-    assignment = assign_trials(units, ratios, seed=seed, slack=RATIO_SLACK)
+    _drop_cross_trial(plans, float(max_similarity))
+    empty = [p.trial.id for p in plans if not p.final]
+    units = [Unit(p.trial.id, len(p.final), p.class_pixels, "train" if p.kind == "partial" else None)
+             for p in plans if p.final]
+    try:
+        assignment = assign_trials(units, ratios, seed=seed, slack=RATIO_SLACK)
+    except CtemError as e:
+        why = f" (trials {', '.join(empty)} are near-duplicates of other trials throughout)" if empty else ""
+        raise CtemError(f"{collection}: {e}{why}") from None
     for p in plans:
-        p.split = assignment.splits[p.trial.id]
-    _drop_cross_split(plans, float(max_similarity))
-    for s in SPLITS:
-        if not any(p.final for p in plans if p.split == s):
-            raise CtemError(f"{collection}: split {s} lost all its frames as near-duplicates of other splits "
-                            f"(raise --max-similarity)")
+        p.split = assignment.splits.get(p.trial.id)
 
     images = {s: sum(len(p.final) for p in plans if p.split == s) for s in SPLITS}
     total = sum(images.values())
@@ -308,7 +311,7 @@ def build_splits(
     trial_rows = [
         {"trial": p.trial.id, "kind": p.kind, "split": p.split, "frames": p.num_frames, "candidates": p.candidates,
          "kept": len(p.final), "dropped_still": len(p.selection.dropped_still),
-         "dropped_similar": len(p.selection.dropped_similar), "dropped_cross_split": len(p.dropped_cross)}
+         "dropped_similar": len(p.selection.dropped_similar), "dropped_cross_trial": len(p.dropped_cross)}
         for p in plans
     ]
     parameters = {
