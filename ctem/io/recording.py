@@ -357,12 +357,13 @@ class Recording:
         traj = self.trajectory(max_gap)
         try:
             traj.check(self.stamps[idx] + offset)
-        except CtemError as e:
-            t = self.stamps[idx] + offset
-            bad = (t < traj.start) | (t > traj.end)
-            k = int(idx[np.argmax(bad)]) if np.any(bad) else None
-            where = f"frame {k}: " if k is not None else ""
-            raise CtemError(f"{where}{e}") from None
+        except CtemError:
+            for k in idx:  # name the first frame at fault
+                try:
+                    traj.check(self.stamps[k] + offset)
+                except CtemError as e:
+                    raise CtemError(f"frame {int(k)}: {e}") from None
+            raise
         return camera_poses(traj, self.stamps[idx], self.info.T_body_camera, offset)
 
     def wheels(self):
