@@ -41,6 +41,22 @@ def frame_mocap_times(rec: Recording) -> np.ndarray:
     return rec.stamps + rec.info.clock_offset
 
 
+def frame_poses(rec: Recording, frames, max_gap: float = 0.1, trajectory=None) -> tuple[np.ndarray, np.ndarray]:
+    """Camera-to-world poses of ``frames`` (n,): (have (n,) bool, T_world_camera (n, 4, 4), identity where
+    the frame's stamp has no mocap pose). One trajectory for all frames (building it is the costly part)."""
+    from ctem.geometry.trajectory import camera_poses
+    from ctem.properties.insitu import pose_coverage
+
+    frames = np.asarray(frames, int)
+    traj = trajectory if trajectory is not None else rec.trajectory(max_gap)
+    t = rec.stamps[frames] + rec.info.clock_offset
+    have = pose_coverage(traj, t, max_gap)
+    T = np.tile(np.eye(4), (frames.size, 1, 1))
+    if have.any():
+        T[have] = camera_poses(traj, rec.stamps[frames[have]], rec.info.T_body_camera, rec.info.clock_offset)
+    return have, T
+
+
 def visible_pixels(
     rec: Recording, frame: int, T_world_camera: np.ndarray, points: np.ndarray, depth_tolerance: float = 0.05,
     depth: np.ndarray | None = None,
@@ -90,13 +106,16 @@ def classes_under_wheels(
     frames = trial.frames_in(kind)
     times = frame_mocap_times(rec)
     frames = [k for k in frames if 0 <= k < rec.num_frames]
+    if not frames:
+        return out, used
+    have, poses = frame_poses(rec, frames)
+    pose_of = {k: poses[i] for i, k in enumerate(frames) if have[i]}
     for k in sorted(frames, key=lambda f: times[f], reverse=True):
         cand = {n: np.flatnonzero(valid & (out[n] == classes.ignore_index) & (stamps >= times[k])) for n in points}
         if not any(c.size for c in cand.values()):
             continue
-        try:
-            T_wc = rec.camera_poses(np.array([k]))[0]
-        except CtemError:
+        T_wc = pose_of.get(k)
+        if T_wc is None:
             continue  # a frame without a camera pose sees nothing
         depth = None
         label = None

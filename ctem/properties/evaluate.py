@@ -25,7 +25,7 @@ from ctem.io.labels import read_label
 from ctem.io.layout import Collection
 from ctem.io.recording import Recording
 from ctem.io.schema import write_json
-from ctem.properties.assign import LABEL_SOURCES, frame_mocap_times, visible_pixels
+from ctem.properties.assign import LABEL_SOURCES, frame_mocap_times, frame_poses, visible_pixels
 from ctem.properties.fit_collection import trial_estimates
 from ctem.properties.insitu import InSituConfig
 from ctem.properties.mixture import mixture, mixture_coverage
@@ -90,13 +90,13 @@ def evaluate_routes(
             frames = list(range(0, rec.num_frames, every))
             mid_frame = frames[len(frames) // 2]
             mid_uv: dict[str, list] = {w: [] for w in te.samples}
-            for k in track(frames, f"routes {trial.id}"):
+            have_pose, poses = frame_poses(rec, frames)
+            for j, k in enumerate(track(frames, f"routes {trial.id}")):
                 counts["frames"] += 1
-                try:
-                    T_wc = rec.camera_poses(np.array([k]))[0]
-                except CtemError:
+                if not have_pose[j]:
                     counts["frames_without_pose"] += 1
                     continue
+                T_wc = poses[j]
                 depth = prob = label = None
                 for wname, s in te.samples.items():
                     idx = np.flatnonzero(s.ok & (s.stamp > times[k]) & (s.stamp <= times[k] + lookahead))
@@ -216,11 +216,12 @@ def _earliest_view(coll: Collection, trial_ids: list[str], config) -> float | No
         te = trial_estimates(trial, coll.classes, "auto", config)
         with Recording(trial.recording_path) as rec:
             times = frame_mocap_times(rec)
-            for k in range(0, rec.num_frames, max(1, rec.num_frames // 20)):
-                try:
-                    T_wc = rec.camera_poses(np.array([k]))[0]
-                except CtemError:
+            frames = np.arange(0, rec.num_frames, max(1, rec.num_frames // 20))
+            have, poses = frame_poses(rec, frames)
+            for j, k in enumerate(frames):
+                if not have[j]:
                     continue
+                T_wc = poses[j]
                 depth = rec.depth(k)
                 for s in te.samples.values():
                     idx = np.flatnonzero(s.ok & (s.stamp > times[k]))

@@ -33,6 +33,7 @@ from ctem.properties.table import ClassProperties, PropertyTable, save_propertie
 from ctem.terramech.wheel import SoilParams
 
 NOT_DRIVABLE_REASON = "class not drivable (values come from the class map)"
+FEW_REASON = "class with fewer than min_samples usable samples (values come from the class map)"
 PROPERTIES_FILE = "properties.json"
 HISTOGRAMS_FILE = "histograms.png"
 ESTIMATES_FILE = "estimates.csv"
@@ -153,11 +154,10 @@ def fit_properties(
     if not results:
         raise CtemError(f"{coll.root}: no trial has wheel logs (/wheels in recording.h5)")
 
-    rows_N, rows_phi, rows_c, csv_rows = [], [], [], []
+    parts: dict[str, list] = {k: [] for k in ("trial", "wheel", "stamp", "class", "N", "phi", "tN", "tphi")}
     skipped: dict[str, int] = {}
     total = 0
     agree = seen = 0
-    truth: dict[int, list[np.ndarray]] = {}
     has_truth = True
     for te in results:
         for r, n in te.skipped.items():
@@ -166,29 +166,44 @@ def fit_properties(
             total += s.stamp.size
             cls = te.classes[name]
             ok = s.ok
-            rows_N.append(s.N[ok])
-            rows_phi.append(s.phi[ok])
-            rows_c.append(cls[ok])
+            n_ok = int(ok.sum())
+            parts["trial"] += [te.trial] * n_ok
+            parts["wheel"] += [name] * n_ok
+            parts["stamp"].append(s.stamp[ok])
+            parts["class"].append(cls[ok])
+            parts["N"].append(s.N[ok])
+            parts["phi"].append(s.phi[ok])
             tc = s.truth.get("truth_class")
             if tc is not None:
                 known = cls != classes.ignore_index
                 seen += int(known.sum())
                 agree += int((cls[known] == tc[known]).sum())
             if "truth_N" in s.truth and "truth_phi" in s.truth:
-                for k in np.unique(cls[ok]):
-                    sel = ok & (cls == k)
-                    truth.setdefault(int(k), []).append(np.stack([s.truth["truth_N"][sel], s.truth["truth_phi"][sel]]))
+                parts["tN"].append(s.truth["truth_N"][ok])
+                parts["tphi"].append(s.truth["truth_phi"][ok])
             else:
                 has_truth = False
-            for i in np.flatnonzero(ok):
-                row = [te.trial, name, f"{s.stamp[i]:.4f}", str(int(cls[i])), f"{s.N[i]:.6f}", f"{s.phi[i]:.4f}"]
-                if "truth_N" in s.truth:
-                    row += [f"{s.truth['truth_N'][i]:.6f}", f"{s.truth['truth_phi'][i]:.4f}"]
-                csv_rows.append(",".join(row))
-    N = np.concatenate(rows_N)
-    phi = np.concatenate(rows_phi)
-    cls = np.concatenate(rows_c)
-    table, _ = fit_table(classes, N, phi, cls, min_samples)
+    cat = {k: np.concatenate(v) if k not in ("trial", "wheel") else np.asarray(v, str) for k, v in parts.items()
+           if k not in ("tN", "tphi") or has_truth}
+    table, _ = fit_table(classes, cat["N"], cat["phi"], cat["class"], min_samples)
+    # samples of classes that fell back to the class map are not part of any fit: count them as skipped
+    fitted = [c.id for c in table.classes if c.source == "fit"]
+    keep = np.isin(cat["class"], fitted)
+    skipped[FEW_REASON] = int((~keep).sum())
+    cat = {k: v[keep] for k, v in cat.items()}
+    N, phi, cls = cat["N"], cat["phi"], cat["class"]
+    csv_rows = []
+    for i in range(N.size):
+        row = [cat["trial"][i], cat["wheel"][i], f"{cat['stamp'][i]:.4f}", str(int(cls[i])), f"{N[i]:.6f}",
+               f"{phi[i]:.4f}"]
+        if has_truth:
+            row += [f"{cat['tN'][i]:.6f}", f"{cat['tphi'][i]:.4f}"]
+        csv_rows.append(",".join(row))
+    truth = {}
+    if has_truth:
+        for k in np.unique(cls):
+            sel = cls == k
+            truth[int(k)] = [np.stack([cat["tN"][sel], cat["tphi"][sel]])]
     meta = {
         "generator": "ctem fit-properties",
         "class_map": classes.name,

@@ -20,12 +20,14 @@ from ctem.terramech.wheel import SoilParams
 POSE_REASON = "no mocap pose at the stamp"
 TURN_REASON = "wheel not turning (|r_s omega| below min_rim_speed: slip undefined)"
 BACKWARD_REASON = "not driving forward (ground speed below min_speed)"
+AGAINST_REASON = "wheel turning against the direction of travel (slip undefined)"
 LOAD_REASON = "no load (F_N <= 0)"
 CLASS_REASON = "no frame sees the contact point with a label"
 SKIP_REASONS = (
     POSE_REASON,
     TURN_REASON,
     BACKWARD_REASON,
+    AGAINST_REASON,
     LOAD_REASON,
     *INVALID_REASONS[1:],
     *STEADY_REASONS,
@@ -142,6 +144,7 @@ def estimate_in_situ(
         add(POSE_REASON, ~have)
         add(TURN_REASON, np.abs(rim) < cfg.min_rim_speed)
         add(BACKWARD_REASON, speed < cfg.min_speed)
+        add(AGAINST_REASON, rim < 0)
         add(LOAD_REASON, ~(ch.force_normal > 0))
         slip = np.zeros(m)
         live = ~skips.taken
