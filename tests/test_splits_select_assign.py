@@ -48,7 +48,7 @@ def test_block_ssim_matches_a_loop_and_behaves():
     m = similarity_matrix(th[:2], th)
     for i in range(2):
         for j in range(5):
-            assert m[i, j] == pytest.approx(_block_ssim_loop(th[i], th[j]), abs=1e-12)
+            assert m[i, j] == pytest.approx(_block_ssim_loop(th[i], th[j]), abs=1e-6)
     assert similarity(th[0], th[0]) == pytest.approx(1.0)
     noisy = np.clip(imgs[0] + rng.normal(0, 2, imgs[0].shape), 0, 255).astype(np.uint8)
     assert similarity(th[0], thumbnail(noisy)) > 0.95  # the same view with sensor noise: a near-duplicate

@@ -116,11 +116,13 @@ def test_orphan_file_and_misplaced_path(ds):
     meta = _meta(ds)
     s = next(x for x in meta["samples"] if x["split"] == "val")
     s["stem"] = "other_000001"
+    meta["trials"][0]["kept"] += 1
     _save(ds, meta)
     problems = validate_dataset(ds)
     assert _has(problems, "stray.png: not listed in splits.json")
     assert _has(problems, "stem should be <trial>_<frame:06d>")
     assert _has(problems, "field image is img_dir/val/", "the layout puts it at img_dir/val/other_000001.png")
+    assert _has(problems, "trials/0 (trial_000): says")
 
 
 def test_stats_disagreeing_with_labels(ds):

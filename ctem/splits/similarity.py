@@ -50,24 +50,37 @@ def similarity(a: np.ndarray, b: np.ndarray) -> float:
     return float(similarity_matrix(a[None], b[None])[0, 0])
 
 
-def similarity_matrix(a: np.ndarray, b: np.ndarray, chunk: int = 256) -> np.ndarray:
-    """(na, nb) block SSIM of every thumbnail of ``a`` (na, 48, 64) against every one of ``b`` (nb, 48, 64)."""
-    a = np.asarray(a, np.float64)
-    b = np.asarray(b, np.float64)
+def similarity_matrix(a: np.ndarray, b: np.ndarray, chunk: int = 128) -> np.ndarray:
+    """(na, nb) block SSIM of every thumbnail of ``a`` (na, 48, 64) against every one of ``b`` (nb, 48, 64).
+
+    Computed in float32 (within 1e-6 of a float64 evaluation), chunked to bound memory.
+    """
+    f32 = np.float32
     out = np.empty((len(a), len(b)), np.float64)
     if len(a) == 0 or len(b) == 0:
         return out
-    ba, bb = _blocks(a), _blocks(b)
+    ba, bb = _blocks(np.asarray(a)).astype(f32), _blocks(np.asarray(b)).astype(f32)
     p = ba.shape[2]
     mu_a, mu_b = ba.mean(axis=2), bb.mean(axis=2)  # (n, B)
     ca, cb = ba - mu_a[..., None], bb - mu_b[..., None]
-    var_a, var_b = (ca**2).mean(axis=2), (cb**2).mean(axis=2)
-    cb_t = cb.transpose(1, 2, 0)  # (B, p, nb)
+    var_a, var_b = (ca**2).mean(axis=2).T, (cb**2).mean(axis=2).T  # (B, n)
+    ca_t = np.ascontiguousarray(ca.transpose(1, 0, 2))  # (B, na, p)
+    cb_t = np.ascontiguousarray((cb * f32(2.0 / p)).transpose(1, 2, 0))  # (B, p, nb), scaled: products = 2 cov
+    mu_a, mu_b = mu_a.T, mu_b.T
     for i in range(0, len(a), chunk):
         sl = slice(i, i + chunk)
-        cov = np.matmul(ca[sl].transpose(1, 0, 2), cb_t) / p  # (B, chunk, nb)
-        ma, va = mu_a[sl].T[:, :, None], var_a[sl].T[:, :, None]
-        mb, vb = mu_b.T[:, None, :], var_b.T[:, None, :]
-        s = ((2 * ma * mb + C1) * (2 * cov + C2)) / ((ma**2 + mb**2 + C1) * (va + vb + C2))
-        out[sl] = s.mean(axis=0)
+        ma, va = mu_a[:, sl, None], var_a[:, sl, None]
+        mb, vb = mu_b[:, None, :], var_b[:, None, :]
+        s = np.matmul(ca_t[:, sl], cb_t)  # (B, chunk, nb): 2 cov
+        s += f32(C2)
+        lum = 2 * ma * mb
+        lum += f32(C1)
+        s *= lum
+        den = ma**2 + mb**2
+        den += f32(C1)
+        den2 = va + vb
+        den2 += f32(C2)
+        den *= den2
+        s /= den
+        out[sl] = s.mean(axis=0, dtype=np.float64)
     return out

@@ -123,6 +123,12 @@ def _check(root: Path, classes: ClassMap | None, splits: dict[str, Any], stats: 
         if len(by_split) > 1:
             parts = ", ".join(f"{n} in {s}" for s, n in sorted(by_split.items(), key=lambda x: SPLITS.index(x[0])))
             problems.add(f"{sp}: trial {trial} sits in {len(by_split)} splits ({parts}); a trial belongs to one split")
+    for j, row in enumerate(splits.get("trials", [])):
+        by_split = trial_splits.get(row["trial"], {})
+        n = sum(by_split.values())
+        if n != row["kept"] or (n and set(by_split) != {row["split"]}):
+            problems.add(f"{sp}: trials/{j} ({row['trial']}): says {row['kept']} sample(s) in {row['split']}, the "
+                         f"samples have {n} in {', '.join(sorted(by_split)) or 'none'}")
     for folder in FOLDERS:
         base = root / folder
         if base.is_dir():
