@@ -24,7 +24,7 @@ def build_splits_cmd(
                                           "frame (or turn --min-rotation)."),
     min_rotation: float = typer.Option(3.0, "--min-rotation", help="Degrees the camera must turn to keep a frame."),
     max_similarity: float = typer.Option(0.95, "--max-similarity", help="Block SSIM above which a frame is a "
-                                         "near-duplicate of the last kept one."),
+                                         "near-duplicate (of the last kept frame or a kept frame of another trial)."),
     partial_trials: str = typer.Option("", "--partial-trials", help="Comma-separated trials trained on their "
                                        "partial/ masks (train only)."),
     label_source: str = typer.Option("labels", "--label-source", help="Full labels: labels (propagated), "
