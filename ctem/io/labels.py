@@ -20,18 +20,18 @@ from ctem.io.atomic import write_bytes
 from ctem.io.classes import ClassMap
 
 
-def _png_bytes(arr: np.ndarray, mode: str) -> bytes:
+def _png_bytes(arr: np.ndarray, mode: str, compress_level: int = 6) -> bytes:
     buf = io.BytesIO()
-    Image.fromarray(arr, mode=mode).save(buf, format="PNG", compress_level=6)
+    Image.fromarray(arr, mode=mode).save(buf, format="PNG", compress_level=compress_level)
     return buf.getvalue()
 
 
-def write_label(path: Path | str, label: np.ndarray) -> None:
-    """Write an (H, W) uint8 label map as an index PNG."""
+def write_label(path: Path | str, label: np.ndarray, compress_level: int = 6) -> None:
+    """Write an (H, W) uint8 label map as an index PNG (zlib ``compress_level`` 0-9: 1 is fastest)."""
     label = np.asarray(label)
     if label.ndim != 2 or label.dtype != np.uint8:
         raise CtemError(f"{path}: a label map must be (H, W) uint8, got {label.shape} {label.dtype}")
-    write_bytes(path, _png_bytes(np.ascontiguousarray(label), "L"))
+    write_bytes(path, _png_bytes(np.ascontiguousarray(label), "L", compress_level))
 
 
 def read_label(
@@ -57,10 +57,14 @@ def read_label(
     return label
 
 
-def write_confidence(path: Path | str, confidence: np.ndarray) -> None:
-    """Write an (H, W) float confidence in [0, 1] as an 8-bit PNG (0-255)."""
+def write_confidence(path: Path | str, confidence: np.ndarray, compress_level: int = 6) -> None:
+    """Write an (H, W) float confidence in [0, 1] as an 8-bit PNG (0-255); uint8 input is taken as already
+    scaled (0-255, as stored) and written unchanged."""
+    if np.asarray(confidence).dtype == np.uint8:
+        write_label(path, np.asarray(confidence), compress_level)
+        return
     c = np.clip(np.nan_to_num(np.asarray(confidence, np.float64), nan=0.0), 0.0, 1.0)
-    write_bytes(path, _png_bytes(np.round(c * 255.0).astype(np.uint8), "L"))
+    write_bytes(path, _png_bytes(np.round(c * 255.0).astype(np.uint8), "L", compress_level))
 
 
 def read_confidence(path: Path | str) -> np.ndarray:

@@ -1,0 +1,373 @@
+"""Label propagation on exact ray-cast scenes: identity, occlusion, pose error, multi-key fusion, splat fill,
+clock offset, bad input and the command line."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import h5py
+import numpy as np
+import propagate_fixtures as F
+import pytest
+
+from ctem.cli import main
+from ctem.errors import CtemError
+from ctem.geometry.se3 import apply, invert
+from ctem.io.labels import read_confidence, read_label, write_label
+from ctem.io.recording import Recording
+from ctem.io.schema import read_json
+from ctem.labels.propagate import (
+    CONTEST_MARGIN,
+    KeyFrame,
+    PropagationParams,
+    fuse_votes,
+    propagate_collection,
+    propagate_frame,
+    select_keys,
+)
+
+STATIC = F.Path2D((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 1.0)
+
+
+def _out(root: Path, trial: str, frame: int) -> tuple[np.ndarray, np.ndarray]:
+    t = root / "trials" / trial
+    return read_label(t / "labels" / f"{frame:06d}.png"), read_confidence(t / "confidence" / f"{frame:06d}.png")
+
+
+def _world_points(truth: dict, i: int, cam) -> np.ndarray:
+    return apply(truth["pose"][i], F.camera().backproject_depth(truth["exact_depth"][i])).reshape(-1, 3)
+
+
+# --- key selection and fusion ------------------------------------------------------------------------
+def test_select_keys_takes_the_nearest_on_each_side_within_the_window():
+    keys = [0, 10, 20, 30]
+    assert select_keys(12, keys, 20, 2) == [10, 20]
+    assert select_keys(10, keys, 20, 2) == [10]  # a key frame labels itself
+    assert select_keys(12, keys, 20, 1) == [10]
+    assert select_keys(17, keys, 20, 1) == [20]
+    assert select_keys(15, keys, 20, 1) == [10]  # tie: the earlier
+    assert select_keys(12, keys, 20, 3) == [0, 10, 20]  # 0 (12 away) beats 30 (18 away)
+    assert select_keys(12, keys, 5, 2) == [10]  # 20 is 8 frames away, outside the window
+    assert select_keys(40, keys, 9, 2) == []
+    assert select_keys(35, [0, 10, 20, 30], 20, 2) == [20, 30]  # all on one side
+
+
+def test_fusion_weighs_votes_and_leaves_a_tie_unresolved():
+    lab0 = np.array([1, 1, 1, 255], np.uint8)
+    lab1 = np.array([1, 2, 2, 3], np.uint8)
+    q0 = np.array([0.9, 0.9, 0.5, 0.0], np.float32)
+    q1 = np.array([0.8, 0.3, 0.5, 0.7], np.float32)
+    lab, conf, contested = fuse_votes([lab0, lab1], [q0, q1])
+    assert lab.tolist() == [1, 1, 255, 3]
+    assert contested.tolist() == [False, True, True, False]
+    assert conf[0] == pytest.approx(0.9)  # agreement: the best vote
+    assert conf[1] == pytest.approx(0.9 * 0.9 / 1.2)  # contested: agreement 0.75 times the best vote
+    assert conf[2] == 0.0 and conf[3] == pytest.approx(0.7)
+    assert CONTEST_MARGIN > 0
+    # three keys: two weak votes for class 2 outweigh one strong vote for class 1
+    lab, conf, _ = fuse_votes([np.array([1], np.uint8), np.array([2], np.uint8), np.array([2], np.uint8)],
+                              [np.array([0.9], np.float32), np.array([0.6], np.float32), np.array([0.6], np.float32)])
+    assert lab.tolist() == [2]
+    assert conf[0] == pytest.approx(1.2 / 2.1 * 0.6)
+
+
+# --- identity ----------------------------------------------------------------------------------------
+def test_identity_a_key_propagated_onto_itself_is_unchanged(tmp_path):
+    scene = F.Scene(F.rock_field().spheres, F.stripes)
+    truth = F.write_trial(tmp_path, "t0", scene, STATIC, [0.0, 0.2], [0])
+    cam = F.camera()
+    key = KeyFrame.build(0, truth["label"][0], truth["depth"][0].astype(np.float32), truth["pose"][0])
+    # the key frame as a target of itself under another index: every pixel with depth keeps its label
+    res = propagate_frame(truth["depth"][0].astype(np.float32), truth["pose"][0], 1, [key], cam, PropagationParams())
+    valid = truth["depth"][0] > 0
+    assert np.array_equal(res.label[valid], truth["label"][0][valid])
+    assert np.all(res.label[~valid] == 255)
+    # through the whole pipeline: frame 1 of a static camera gets the key's labels; the key keeps its bytes
+    propagate_collection(tmp_path)
+    lab, conf = _out(tmp_path, "t0", 1)
+    assert np.array_equal(lab[valid], truth["label"][0][valid])
+    assert conf[valid].min() > 0.5
+    lab0, conf0 = _out(tmp_path, "t0", 0)
+    assert np.array_equal(lab0, truth["label"][0]) and np.all(conf0 == 1.0)
+
+
+def test_key_frames_keep_their_annotation_including_unlabelled_pixels(tmp_path):
+    scene = F.Scene(F.rock_field().spheres, F.stripes)
+    path = F.Path2D((0.0, 0.0, 0.0), (0.4, 0.0, 0.0), 0.4)
+    exact = scene.render(F.camera(), path.at(0.0) @ F.mast_transform(1.0, 35.0))[1]
+    ann = exact.copy()
+    ann[:30, :50] = 255  # the annotator left a corner out
+    F.write_trial(tmp_path, "t0", scene, path, [0.0, 0.2, 0.4], {0: ann, 2: None})
+    propagate_collection(tmp_path)
+    lab0, conf0 = _out(tmp_path, "t0", 0)
+    assert np.array_equal(lab0, ann)
+    assert np.all(conf0[ann == 255] == 0.0) and np.all(conf0[ann != 255] == 1.0)
+
+
+# --- occlusion ---------------------------------------------------------------------------------------
+def test_ground_hidden_by_a_rock_in_the_key_comes_out_unknown_not_rock(tmp_path):
+    scene = F.rock_field()
+    path = F.Path2D((0.0, 0.0, 0.0), (0.4, 0.3, 0.15), 0.2)  # the target looks behind the rocks
+    truth = F.write_trial(tmp_path, "t0", scene, path, [0.0, 0.2], [0])
+    propagate_collection(tmp_path)
+    lab, _ = _out(tmp_path, "t0", 1)
+    cam = F.camera()
+    pts = _world_points(truth, 1, cam)
+    uv, z = cam.project(apply(invert(truth["pose"][0]), pts))
+    in_key_view = (cam.in_image(uv) & (z > 0)).reshape(lab.shape)
+    hidden = scene.hidden(truth["pose"][0][:3, 3], pts).reshape(lab.shape) & in_key_view
+    ground_hidden = hidden & (truth["label"][1] == F.SOIL)
+    assert ground_hidden.sum() > 200  # the case exists
+    assert np.count_nonzero(lab[ground_hidden] == F.ROCK) == 0
+    assert np.mean(lab[ground_hidden] == 255) > 0.9  # the rest lie on the silhouette, labelled soil
+    assert np.all(lab[ground_hidden & (lab != 255)] == F.SOIL)
+    labelled = lab != 255
+    assert np.mean(lab[labelled] == truth["label"][1][labelled]) > 0.995
+
+
+# --- pose error --------------------------------------------------------------------------------------
+def _naive_wrong_rate(truth: dict, poses: np.ndarray) -> float:
+    """Nearest-pixel warp with the same poses and no visibility test (the independent reference)."""
+    cam = F.camera()
+    z = truth["depth"][1]
+    pts = apply(poses[1], cam.backproject_depth(z))
+    uv, zz = cam.project(apply(invert(poses[0]), pts))
+    ok = cam.in_image(uv) & (zz > 0) & (z > 0)
+    ui = np.clip(np.floor(uv[..., 0] + 0.5), 0, cam.width - 1).astype(int)
+    vi = np.clip(np.floor(uv[..., 1] + 0.5), 0, cam.height - 1).astype(int)
+    warped = truth["label"][0][vi, ui]
+    return float(np.mean(warped[ok] != truth["label"][1][ok]))
+
+
+@pytest.mark.parametrize("axis", [1, 2])
+def test_a_2cm_pose_error_lowers_coverage_rather_than_labelling_wrong(tmp_path, axis):
+    scene = F.rock_field()
+    path = F.Path2D((0.0, 0.0, 0.0), (0.3, 0.05, 0.05), 0.2)
+    runs = {}
+    for name, err in (("exact", None), ("error", lambda t: 0.02 * np.eye(3)[axis] * max(0.0, 1.0 - t / 0.2))):
+        root = tmp_path / name
+        truth = F.write_trial(root, "t0", scene, path, [0.0, 0.2], [0], pose_error=err)
+        propagate_collection(root)
+        lab, _ = _out(root, "t0", 1)
+        with Recording(root / "trials/t0/recording.h5") as rec:
+            poses = rec.camera_poses()
+        # the key's pose really is 2 cm off, the target's is not
+        assert np.linalg.norm(poses[0][:3, 3] - truth["pose"][0][:3, 3]) == pytest.approx(0.02 if err else 0.0,
+                                                                                          abs=1e-6)
+        valid = truth["depth"][1] > 0
+        gt = truth["label"][1]
+        runs[name] = {
+            "unknown": int(np.count_nonzero(valid & (lab == 255))),
+            "wrong": int(np.count_nonzero(valid & (lab != 255) & (lab != gt))),
+            "labelled": int(np.count_nonzero(valid & (lab != 255))),
+            "naive": _naive_wrong_rate(truth, poses),
+        }
+    ex, er = runs["exact"], runs["error"]
+    assert er["unknown"] > ex["unknown"]  # coverage drops
+    assert er["wrong"] / er["labelled"] < 0.005
+    assert er["unknown"] - ex["unknown"] >= 3 * max(1, er["wrong"] - ex["wrong"])
+    assert er["wrong"] / er["labelled"] < 0.35 * er["naive"]  # a plain warp with the same poses errs far more
+
+
+# --- multi-key fusion --------------------------------------------------------------------------------
+def test_two_keys_that_disagree_nearer_key_wins_with_lower_confidence_and_a_tie_is_unknown(tmp_path):
+    scene = F.Scene([], F.stripes)
+    exact = scene.render(F.camera(), STATIC.at(0.0) @ F.mast_transform(1.0, 35.0))[1]
+    region = np.zeros(exact.shape, bool)
+    region[60:100, 40:120] = True
+    ann_a = exact.copy()
+    ann_a[region] = F.SOIL
+    ann_b = exact.copy()
+    ann_b[region] = F.GRAVEL
+    stamps = [0.2 * i for i in range(7)]
+    F.write_trial(tmp_path, "t0", scene, STATIC, stamps, {0: ann_a, 6: ann_b})
+    propagate_collection(tmp_path)
+    inner = np.zeros_like(region)
+    inner[62:98, 42:118] = True  # away from the annotation edges
+    agreed = np.zeros_like(region)
+    agreed[5:50, 5:150] = True
+    for frame, expect in ((1, F.SOIL), (5, F.GRAVEL)):
+        lab, conf = _out(tmp_path, "t0", frame)
+        assert np.all(lab[inner] == expect)
+        assert np.median(conf[inner]) < np.median(conf[agreed & (lab == exact)]) - 0.1
+    lab, conf = _out(tmp_path, "t0", 3)  # equidistant: neither key can be preferred
+    assert np.all(lab[inner] == 255) and np.all(conf[inner] == 0.0)
+    report = read_json(tmp_path / "trials/t0/propagation.json", "propagation")
+    contested = {f["frame"]: f["contested"] for f in report["frames"]}
+    share = region.sum() / region.size
+    assert contested[3] == pytest.approx(share, rel=0.05)
+    assert contested[0] == 0.0
+
+
+# --- splat fill --------------------------------------------------------------------------------------
+def test_splat_fills_pixels_without_depth_from_the_nearest_key_point(tmp_path):
+    scene = F.rock_field()
+    path = F.Path2D((0.0, 0.0, 0.0), (0.3, 0.0, 0.0), 0.4)
+    hole = np.zeros((120, 160), bool)
+    hole[40:75, 50:110] = True  # over the rocks and the ground between them
+
+    def punch(i, mm):
+        if i == 1:
+            mm = mm.copy()
+            mm[hole] = 0
+        return mm
+
+    truth = F.write_trial(tmp_path, "t0", scene, path, [0.0, 0.2, 0.4], [0, 2], depth_edit=punch)
+    propagate_collection(tmp_path)
+    lab, _ = _out(tmp_path, "t0", 1)
+    assert np.all(lab[hole] == 255)
+    propagate_collection(tmp_path, fill="splat", overwrite=True)
+    lab, conf = _out(tmp_path, "t0", 1)
+    gt = truth["label"][1]
+    filled = hole & (lab != 255)
+    assert filled.sum() > 0.8 * hole.sum()
+    assert np.mean(lab[filled] == gt[filled]) > 0.97
+    rock = hole & (gt == F.ROCK) & filled
+    assert rock.sum() > 50 and np.mean(lab[rock] == F.ROCK) > 0.95  # the z-buffer keeps the rock in front
+    assert conf[filled].max() <= 0.5 + 1 / 255  # SPLAT_FACTOR, stored in 8 bits
+    assert np.median(conf[~hole & (lab != 255)]) > conf[filled].max() + 0.3
+    report = read_json(tmp_path / "trials/t0/propagation.json", "propagation")
+    assert report["parameters"]["fill"] == "splat"
+    assert report["frames"][1]["filled"] == pytest.approx(filled.sum() / hole.size, abs=1e-6)
+
+
+# --- clock offset ------------------------------------------------------------------------------------
+def test_poses_use_the_recordings_clock_offset_and_time_offset_overrides_it(tmp_path):
+    scene = F.Scene(F.rock_field().spheres, F.stripes)
+    path = F.Path2D((0.0, 0.0, 0.0), (1.2, 0.0, 0.4), 1.2)
+    stamps = [0.2 * i for i in range(7)]
+    # the camera clock lags by 0.15 s; the recording knows it (clock_offset 0.15)
+    truth = F.write_trial(tmp_path, "t0", scene, path, stamps, [0, 6], clock_offset=0.15, camera_lag=0.15,
+                          mocap_span=(-1.0, 2.5))
+
+    def accuracy(root):
+        acc = []
+        for i in range(1, 6):
+            lab, _ = _out(root, "t0", i)
+            m = lab != 255
+            acc.append(np.mean(lab[m] == truth["label"][i][m]) * m.mean())  # share labelled right
+        return float(np.mean(acc))
+
+    propagate_collection(tmp_path)
+    good = accuracy(tmp_path)
+    report = read_json(tmp_path / "trials/t0/propagation.json", "propagation")
+    assert report["parameters"]["time_offset"] == 0.15 and report["parameters"]["time_offset_source"] == "recording"
+    propagate_collection(tmp_path, time_offset=0.0, overwrite=True)
+    bad = accuracy(tmp_path)
+    report = read_json(tmp_path / "trials/t0/propagation.json", "propagation")
+    assert report["parameters"]["time_offset"] == 0.0 and report["parameters"]["time_offset_source"] == "option"
+    assert good > 0.9 and bad < good - 0.1
+    assert main(["-q", "propagate-labels", str(tmp_path), "--time-offset", "0.15", "--overwrite"]) == 0
+    assert accuracy(tmp_path) == pytest.approx(good)
+
+
+# --- bad input ---------------------------------------------------------------------------------------
+def _simple(tmp_path: Path, **kw) -> dict:
+    path = F.Path2D((0.0, 0.0, 0.0), (0.4, 0.0, 0.0), 0.4)
+    return F.write_trial(tmp_path, "t0", F.rock_field(), path, [0.0, 0.2, 0.4], kw.pop("keys", [0, 2]), **kw)
+
+
+def _untouched(tmp_path: Path) -> None:
+    t = tmp_path / "trials" / "t0"
+    assert not (t / "labels").exists() and not (t / "confidence").exists() and not (t / "propagation.json").exists()
+    assert [p.name for p in t.iterdir() if p.name.startswith(".")] == []
+
+
+def _fails(tmp_path: Path, *words: str) -> str:
+    with pytest.raises(CtemError) as e:
+        propagate_collection(tmp_path)
+    msg = str(e.value)
+    for w in words:
+        assert w in msg, msg
+    assert main(["-q", "propagate-labels", str(tmp_path)]) == 1
+    _untouched(tmp_path)
+    return msg
+
+
+def test_bad_key_mask_size(tmp_path):
+    _simple(tmp_path)
+    write_label(tmp_path / "trials/t0/annotations/000002.png", np.zeros((60, 80), np.uint8))
+    _fails(tmp_path, "trial t0", "frame 2", "000002.png", "does not match")
+
+
+def test_bad_class_ids(tmp_path):
+    _simple(tmp_path)
+    ann = read_label(tmp_path / "trials/t0/annotations/000000.png")
+    ann[10, 10] = 17
+    write_label(tmp_path / "trials/t0/annotations/000000.png", ann)
+    _fails(tmp_path, "trial t0", "frame 0", "[17]", "class map")
+
+
+def test_frame_outside_mocap_coverage(tmp_path):
+    _simple(tmp_path, mocap_span=(-0.5, 0.3))
+    _fails(tmp_path, "trial t0", "frame 2", "outside the pose coverage")
+
+
+def test_trial_without_annotations(tmp_path):
+    _simple(tmp_path, keys=[])
+    _fails(tmp_path, "trial t0", "no annotations")
+
+
+def test_annotation_of_a_frame_the_recording_lacks(tmp_path):
+    truth = _simple(tmp_path)
+    write_label(tmp_path / "trials/t0/annotations/000009.png", truth["label"][0])
+    _fails(tmp_path, "trial t0", "frame 9", "3 frames")
+
+
+def _corrupt_depth_chunk(path: Path, frame: int) -> None:
+    with h5py.File(path, "r") as f:
+        info = f["camera/depth"].id.get_chunk_info_by_coord((frame, 0, 0))
+    with open(path, "r+b") as fh:
+        fh.seek(info.byte_offset + 8)
+        fh.write(b"\xff" * min(64, info.size - 8))
+
+
+def test_corrupt_depth_frame(tmp_path):
+    _simple(tmp_path)
+    _corrupt_depth_chunk(tmp_path / "trials/t0/recording.h5", 1)
+    _fails(tmp_path, "trial t0", "frame 1", "/camera/depth[1]")
+
+
+def test_missing_depth_frame(tmp_path):
+    _simple(tmp_path, depth_edit=lambda i, mm: np.zeros_like(mm) if i == 1 else mm)
+    _fails(tmp_path, "trial t0", "frame 1", "no valid pixel")
+
+
+def test_existing_labels_are_kept_without_overwrite(tmp_path):
+    _simple(tmp_path)
+    propagate_collection(tmp_path)
+    t = tmp_path / "trials" / "t0"
+    before = {p: p.read_bytes() for p in sorted(t.rglob("*.png")) + [t / "propagation.json"]}
+    assert main(["-q", "propagate-labels", str(tmp_path), "--window", "1"]) == 1
+    with pytest.raises(CtemError, match="already exists"):
+        propagate_collection(tmp_path, window=1)
+    assert {p: p.read_bytes() for p in before} == before
+    # with --overwrite they are replaced, all of them at once
+    assert main(["-q", "propagate-labels", str(tmp_path), "--window", "1", "--overwrite"]) == 0
+    report = json.loads((t / "propagation.json").read_text())
+    assert report["parameters"]["window"] == 1
+    assert [p.name for p in t.iterdir() if p.name.startswith(".")] == []
+
+
+def test_a_failure_with_overwrite_leaves_the_previous_outputs(tmp_path):
+    _simple(tmp_path)
+    propagate_collection(tmp_path)
+    t = tmp_path / "trials" / "t0"
+    before = {p: p.read_bytes() for p in sorted(t.rglob("*.png")) + [t / "propagation.json"]}
+    _corrupt_depth_chunk(t / "recording.h5", 1)
+    with pytest.raises(CtemError, match="frame 1"):
+        propagate_collection(tmp_path, overwrite=True)
+    assert {p: p.read_bytes() for p in before if p.exists()} == before
+    assert all(p.exists() for p in before)
+    assert [p.name for p in t.iterdir() if p.name.startswith(".")] == []
+
+
+def test_bad_options(tmp_path):
+    _simple(tmp_path)
+    for kw, word in (({"window": 0}, "--window"), ({"max_keys": 0}, "--max-keys"), ({"depth_tol": 1.5}, "--depth-tol"),
+                     ({"fill": "blur"}, "--fill"), ({"workers": 0}, "--workers"), ({"time_offset": "soon"},
+                                                                                    "--time-offset")):
+        with pytest.raises(CtemError, match=word):
+            propagate_collection(tmp_path, **kw)
+    _untouched(tmp_path)
