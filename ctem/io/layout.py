@@ -12,8 +12,21 @@
       trials/<trial>/propagation.json          propagation report
       trials/<trial>/partial/<frame>.png       partial labels (ctem make-partial)
       trials/<trial>/partial.json              partial-label report
+      trials/<trial>/import.json               imported trials: the source of every frame (schema import)
+      trials/<trial>/clock_offset.json         ctem estimate-clock-offset --store: estimate and curve (+ .png)
 
-``<frame>`` is the frame index in the recording, as 6 digits (``000042``).
+Image-only trials (``ctem import-images``: labelled image sets without depth or poses) have no
+``recording.h5``; instead::
+
+      trials/<trial>/images/<frame>.png        RGB image of the frame (sizes may differ between frames)
+      trials/<trial>/annotations/<frame>.png   its full label map, same size
+      trials/<trial>/import.json               kind "images": source image, mask and crop of every frame
+
+Every frame of an image-only trial is labelled; consumers that need depth or poses skip such trials,
+those that need images and labels (build-splits with ``annotations`` as the label source, training)
+read ``images/`` where a recording trial reads ``recording.h5``. ``Trial.image_only`` tells them apart.
+
+``<frame>`` is the frame index in the recording (or the image set), as 6 digits (``000042``).
 """
 
 from __future__ import annotations
@@ -25,6 +38,7 @@ from ctem.errors import CtemError
 from ctem.io.classes import ClassMap
 
 LABEL_FOLDERS = ("annotations", "ground_truth", "labels", "confidence", "partial")
+IMAGE_FOLDER = "images"  # image-only trials: RGB frames
 
 
 def frame_name(index: int) -> str:
@@ -54,9 +68,14 @@ class Trial:
     def recording_path(self) -> Path:
         return self.dir / "recording.h5"
 
+    @property
+    def image_only(self) -> bool:
+        """True for a trial of ``images/`` + ``annotations/`` without a recording (ctem import-images)."""
+        return not self.recording_path.exists() and (self.dir / IMAGE_FOLDER).is_dir()
+
     def folder(self, kind: str) -> Path:
-        """``annotations``, ``ground_truth``, ``labels``, ``confidence`` or ``partial``."""
-        if kind not in LABEL_FOLDERS:
+        """``annotations``, ``ground_truth``, ``labels``, ``confidence``, ``partial`` (or ``images``)."""
+        if kind not in LABEL_FOLDERS and kind != IMAGE_FOLDER:
             raise CtemError(f"unknown label folder {kind!r} (one of {', '.join(LABEL_FOLDERS)})")
         return self.dir / kind
 

@@ -1,0 +1,461 @@
+"""Estimate the camera-mocap clock offset from depth consistency between nearby frames.
+
+A wrong clock offset moves every camera pose along the trajectory; frames then disagree about the scene.
+For a candidate offset ``d`` (mocap time = camera time + d), every frame's pose is
+``T_world_body(t + d) @ T_body_camera``. Points of frame *i* (back-projected from its depth) are moved
+into frame *j* with those poses and compared with frame *j*'s own depth (bilinear, only where all four
+neighbours are valid). The consistency of a candidate is::
+
+    C(d) = mean over all sampled points of  1 - r^2 / (r^2 + tau^2),   r = (z_moved - z_j) / z_j
+
+(a Geman-McClure score in [0, 1]; points that leave the image or land on invalid depth score 0). The
+estimate maximises C over ``[centre - search, centre + search]``, where the centre is the recording's
+stored offset: a coarse grid (``search / 20`` steps), then a fine grid (a tenth of that) around the coarse
+peak with ``tau`` re-estimated from the residuals there (1.4826 x median absolute residual, within
+[0.002, 0.05]), then a parabola through the best fine point and its neighbours.
+
+Only changes of velocity make the offset observable (a uniform motion moves every frame by the same
+amount), so pairs of frames up to ``max_dt`` apart are used in both directions. The mocap is smoothed
+first (Savitzky-Golay, cubic, ``smooth`` seconds): its sample noise otherwise ripples C at the mocap period.
+
+Confidence: a delete-a-group jackknife over up to 20 contiguous blocks of frames gives the standard error
+of the offset; the report also gives C at the estimate, at the stored offset and at zero, and says when
+the peak lies on the edge of the search window (the true offset may then lie outside it).
+"""
+
+from __future__ import annotations
+
+import io
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+from scipy.signal import savgol_filter
+
+from ctem.errors import CtemError
+from ctem.geometry.rotation import continuous
+from ctem.geometry.se3 import invert
+from ctem.geometry.trajectory import PoseTrajectory
+from ctem.io.atomic import atomic_file
+from ctem.io.layout import Collection
+from ctem.io.recording import Recording
+from ctem.io.schema import write_json
+
+REPORT_SCHEMA = "clock_offset"
+REPORT_NAME = "clock_offset.json"
+PLOT_NAME = "clock_offset.png"
+MIN_TAU, MAX_TAU, START_TAU = 0.002, 0.05, 0.01
+JACKKNIFE_GROUPS = 20
+
+
+@dataclass
+class ClockOffsetEstimate:
+    """Result of :func:`estimate_clock_offset`; offsets in seconds, mocap time = camera time + offset."""
+
+    offset: float
+    stderr: float
+    consistency: float
+    consistency_at_stored: float
+    consistency_at_zero: float | None  # None when some frames have no mocap at offset 0
+    stored_offset: float
+    search: tuple[float, float]
+    at_edge: bool
+    tau: float
+    frames: list[int]
+    n_pairs: int
+    n_points: int
+    grid: np.ndarray = field(repr=False)  # (G,) coarse offsets
+    grid_scores: np.ndarray = field(repr=False)  # (G,) consistency
+    fine: np.ndarray = field(repr=False)  # (F,) fine offsets
+    fine_scores: np.ndarray = field(repr=False)  # (F,)
+    jackknife: np.ndarray = field(repr=False)  # (B,) leave-one-block-out offsets
+
+    @property
+    def interval95(self) -> tuple[float, float]:
+        return self.offset - 1.96 * self.stderr, self.offset + 1.96 * self.stderr
+
+    def to_json(self, trial: str = "", recording: str = "", stored: bool = False) -> dict[str, Any]:
+        lo, hi = self.interval95
+        return {
+            "version": 1,
+            "trial": trial,
+            "recording": recording,
+            "offset_s": self.offset,
+            "stderr_s": self.stderr,
+            "interval95_s": [lo, hi],
+            "consistency": self.consistency,
+            "consistency_at_stored": self.consistency_at_stored,
+            "consistency_at_zero": self.consistency_at_zero,
+            "previous_offset_s": self.stored_offset,
+            "stored": stored,
+            "search_s": list(self.search),
+            "at_edge": self.at_edge,
+            "tau": self.tau,
+            "frames": self.frames,
+            "pairs": self.n_pairs,
+            "points": self.n_points,
+            "curve": {"offset_s": self.grid.tolist(), "consistency": self.grid_scores.tolist()},
+            "fine_curve": {"offset_s": self.fine.tolist(), "consistency": self.fine_scores.tolist()},
+            "jackknife_s": self.jackknife.tolist(),
+        }
+
+
+# --- mocap smoothing -------------------------------------------------------------------------------
+
+def smooth_mocap(stamps: np.ndarray, poses: np.ndarray, window_s: float, max_gap: float) -> np.ndarray:
+    """(M,) stamps, (M, 7) poses -> (M, 7) poses smoothed by a cubic Savitzky-Golay filter of ``window_s``.
+
+    Segments separated by gaps longer than ``max_gap`` are filtered separately; segments (or windows) too
+    short for a cubic fit are left as they are. Quaternions are made sign-continuous and renormalised.
+    """
+    out = np.asarray(poses, np.float64).copy()
+    out[:, 3:7] = continuous(out[:, 3:7])
+    if window_s <= 0 or len(stamps) < 5:
+        return out
+    breaks = np.flatnonzero(np.diff(stamps) > max_gap) + 1
+    for seg in np.split(np.arange(len(stamps)), breaks):
+        if len(seg) < 5:
+            continue
+        dt = float(np.median(np.diff(stamps[seg])))
+        win = int(round(window_s / dt)) | 1  # odd
+        win = min(win, len(seg) if len(seg) % 2 else len(seg) - 1)
+        if win < 5:
+            continue
+        out[seg] = savgol_filter(out[seg], win, 3, axis=0)
+    out[:, 3:7] /= np.linalg.norm(out[:, 3:7], axis=1, keepdims=True)
+    return out
+
+
+def _covered(traj: PoseTrajectory, t: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """(n,) bool: [t + lo, t + hi] lies inside the coverage and crosses no gap longer than max_gap."""
+    s = traj.stamps
+    ok = (t + lo >= s[0]) & (t + hi <= s[-1])
+    gaps = np.diff(s) > traj.max_gap
+    if np.any(gaps):
+        cum = np.concatenate([[0], np.cumsum(gaps)])
+        a = np.clip(np.searchsorted(s, t + lo, side="right") - 1, 0, len(s) - 1)
+        b = np.clip(np.searchsorted(s, t + hi, side="left"), 0, len(s) - 1)
+        ok &= cum[b] == cum[a]
+    return ok
+
+
+# --- the consistency score ---------------------------------------------------------------------------
+
+class _Problem:
+    """Sampled points, frame pairs and depth maps of one recording, scored for any clock offset."""
+
+    def __init__(self, rec: Recording, frames: np.ndarray, traj: PoseTrajectory, max_dt: float, points: int,
+                 max_pairs: int, seed: int) -> None:
+        self.rec, self.frames, self.traj = rec, frames, traj
+        self.camera = rec.camera
+        self.T_bc = rec.info.T_body_camera
+        self.stamps = rec.stamps[frames]
+        rng = np.random.default_rng(seed)
+        n = len(frames)
+        self.depth = np.zeros((n, rec.shape[0], rec.shape[1]), np.float32)
+        pts = []
+        for k, f in enumerate(frames):
+            d = rec.depth(int(f))
+            self.depth[k] = d
+            v, u = np.nonzero(d > 0)
+            if len(u) == 0:
+                pts.append(np.zeros((0, 3)))
+                continue
+            sel = np.sort(rng.choice(len(u), min(points, len(u)), replace=False))
+            uv = np.stack([u[sel], v[sel]], -1).astype(np.float64)
+            pts.append(self.camera.backproject(uv, d[v[sel], u[sel]]))
+        pairs = [(i, j) for i in range(n) for j in range(n)
+                 if i != j and abs(self.stamps[j] - self.stamps[i]) <= max_dt and len(pts[i])]
+        if len(pairs) > max_pairs:
+            keep = np.unique(np.linspace(0, len(pairs) - 1, max_pairs).round().astype(int))
+            pairs = [pairs[k] for k in keep]
+        if not pairs:
+            raise CtemError(f"{rec.path}: no pair of frames within {max_dt} s of each other with valid depth; "
+                            "cannot estimate the clock offset (raise --max-dt?)")
+        self.pairs = np.asarray(pairs, int)  # (P, 2) positions in `frames`
+        counts = np.array([len(pts[i]) for i, _ in pairs])
+        self.pair_of_point = np.repeat(np.arange(len(pairs)), counts)
+        ends = np.cumsum(counts)
+        self.slices = list(zip((ends - counts).tolist(), ends.tolist(), strict=True))
+        self.points = np.concatenate([pts[i] for i, _ in pairs]).astype(np.float32)  # (K, 3) in frame i
+        self._moved = np.empty_like(self.points)
+        H, W = self.depth.shape[1:]
+        self._base = self.pairs[self.pair_of_point, 1].astype(np.int64) * (H * W)  # start of frame j's depth
+        self._flat = self.depth.ravel()
+        self.counts = counts
+
+    @property
+    def n_points(self) -> int:
+        return len(self.points)
+
+    def residuals(self, offset: float) -> tuple[np.ndarray, np.ndarray]:
+        """(K,) relative depth residuals and (K,) bool valid, for clock offset ``offset``."""
+        T_wc = self.traj.interpolate(self.stamps + offset) @ self.T_bc
+        T_ji = (invert(T_wc[self.pairs[:, 1]]) @ T_wc[self.pairs[:, 0]]).astype(np.float32)  # frame i -> j
+        p = self._moved
+        for k, (a, b) in enumerate(self.slices):
+            np.matmul(self.points[a:b], T_ji[k, :3, :3].T, out=p[a:b])
+            p[a:b] += T_ji[k, :3, 3]
+        z = p[:, 2]
+        cam = self.camera
+        H, W = self.depth.shape[1:]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = np.float32(1.0) / z
+            u = p[:, 0] * inv * np.float32(cam.fx) + np.float32(cam.cx)
+            v = p[:, 1] * inv * np.float32(cam.fy) + np.float32(cam.cy)
+            ok = (z > 1e-6) & (u >= 0) & (u <= W - 1) & (v >= 0) & (v <= H - 1)
+        u = np.where(ok, u, np.float32(0))
+        v = np.where(ok, v, np.float32(0))
+        u0 = np.minimum(u.astype(np.int64), W - 2)
+        v0 = np.minimum(v.astype(np.int64), H - 2)
+        a = u - u0
+        b = v - v0
+        idx = self._base + v0 * W + u0
+        D = self._flat
+        d00, d01, d10, d11 = D[idx], D[idx + 1], D[idx + W], D[idx + W + 1]
+        ok &= (d00 > 0) & (d01 > 0) & (d10 > 0) & (d11 > 0)
+        top = d00 + a * (d01 - d00)
+        zj = top + b * (d10 + a * (d11 - d10) - top)
+        zj = np.where(ok, zj, np.float32(1))
+        r = np.where(ok, (z - zj) / zj, np.float32(0))
+        return r, ok
+
+    def pair_scores(self, offset: float, tau: float) -> np.ndarray:
+        """(P,) mean Geman-McClure consistency of every pair's points at ``offset``."""
+        r, ok = self.residuals(offset)
+        t2 = np.float32(tau * tau)
+        s = np.where(ok, t2 / (r * r + t2), np.float32(0))
+        return np.bincount(self.pair_of_point, weights=s, minlength=len(self.pairs)) / self.counts
+
+    def score(self, pair_scores: np.ndarray, weights: np.ndarray | None = None) -> float:
+        w = self.counts if weights is None else self.counts * weights
+        return float(np.sum(pair_scores * w) / np.sum(w))
+
+    def scale(self, offset: float) -> float:
+        r, ok = self.residuals(offset)
+        r = np.abs(r[ok])
+        r = r[r < MAX_TAU]
+        if r.size < 100:
+            return START_TAU
+        return float(np.clip(1.4826 * np.median(r), MIN_TAU, MAX_TAU))
+
+
+def _peak(x: np.ndarray, y: np.ndarray) -> float:
+    """Location of the maximum of y(x) on a uniform grid, refined by a parabola through its neighbours."""
+    k = int(np.argmax(y))
+    if k == 0 or k == len(y) - 1:
+        return float(x[k])
+    y0, y1, y2 = y[k - 1], y[k], y[k + 1]
+    den = y0 - 2 * y1 + y2
+    shift = 0.0 if den >= 0 else 0.5 * (y0 - y2) / den
+    return float(x[k] + np.clip(shift, -0.5, 0.5) * (x[1] - x[0]))
+
+
+def estimate_clock_offset(
+    rec: Recording,
+    search: float = 0.2,
+    *,
+    max_dt: float = 1.0,
+    points: int = 3000,
+    max_pairs: int = 120,
+    max_frames: int = 60,
+    smooth: float = 0.2,
+    seed: int = 0,
+) -> ClockOffsetEstimate:
+    """Estimate the clock offset of ``rec`` (s; mocap = camera + offset) within ``stored +- search``.
+
+    ``max_dt``: largest time between the two frames of a pair (s); ``points``: depth pixels sampled per
+    frame; ``max_pairs`` / ``max_frames``: caps (evenly spread) on pairs and frames used; ``smooth``:
+    Savitzky-Golay window for the mocap (s, 0 = off); ``seed``: pixel sampling (same seed, same result).
+    """
+    for name, value, lo in (("search", search, 1e-4), ("max-dt", max_dt, 1e-6), ("points", points, 10),
+                            ("max-pairs", max_pairs, 1), ("max-frames", max_frames, 2), ("smooth", smooth, 0.0)):
+        if not np.isfinite(value) or value < lo:
+            raise CtemError(f"--{name} must be at least {lo}, got {value}")
+    stored = float(rec.info.clock_offset)
+    lo, hi = stored - search, stored + search
+    poses = smooth_mocap(rec.mocap_stamps, rec.mocap_poses, smooth, 0.1)
+    traj = PoseTrajectory(rec.mocap_stamps, poses, max_gap=0.1, name=f"{rec.path}: /mocap")
+    usable = np.flatnonzero(_covered(traj, rec.stamps, min(lo, 0.0), max(hi, 0.0)))
+    if len(usable) < 3:
+        raise CtemError(f"{rec.path}: fewer than three frames have mocap coverage over the whole search window "
+                        f"[{lo:.3f}, {hi:.3f}] s; cannot estimate the clock offset (smaller --search?)")
+    if len(usable) > max_frames:
+        usable = usable[np.unique(np.linspace(0, len(usable) - 1, max_frames).round().astype(int))]
+    prob = _Problem(rec, usable, traj, max_dt, points, max_pairs, seed)
+
+    step = search / 20.0
+    grid = np.linspace(lo, hi, 41)
+    coarse = np.array([prob.score(prob.pair_scores(d, START_TAU)) for d in grid])
+    best = float(grid[int(np.argmax(coarse))])
+    tau = prob.scale(best)
+    fine = best + np.linspace(-2 * step, 2 * step, 41)
+    fine = fine[(fine >= lo - 1e-12) & (fine <= hi + 1e-12)]
+    per_pair = np.array([prob.pair_scores(d, tau) for d in fine])  # (F, P)
+    fine_scores = np.array([prob.score(s) for s in per_pair])
+    offset = _peak(fine, fine_scores)
+
+    # delete-a-group jackknife over contiguous blocks of frames
+    n = len(usable)
+    groups = min(n, JACKKNIFE_GROUPS)
+    block = np.minimum((np.arange(n) * groups) // n, groups - 1)
+    estimates = []
+    for g in range(groups):
+        keep = ((block[prob.pairs[:, 0]] != g) & (block[prob.pairs[:, 1]] != g)).astype(np.float64)
+        if keep.sum() == 0:
+            continue
+        curve = np.array([prob.score(s, keep) for s in per_pair])
+        estimates.append(_peak(fine, curve))
+    jack = np.asarray(estimates)
+    m = len(jack)
+    stderr = float(np.sqrt((m - 1) / m * np.sum((jack - jack.mean()) ** 2))) if m > 1 else float(search)
+
+    def at(d: float) -> float | None:
+        if not np.all(_covered(traj, prob.stamps, d, d)):
+            return None  # some frames have no mocap at this offset
+        return prob.score(prob.pair_scores(d, tau))
+
+    edge = offset <= lo + step or offset >= hi - step
+    return ClockOffsetEstimate(
+        offset=offset, stderr=stderr, consistency=float(at(offset)), consistency_at_stored=float(at(stored)),
+        consistency_at_zero=at(0.0), stored_offset=stored, search=(lo, hi), at_edge=bool(edge), tau=tau,
+        frames=[int(f) for f in usable], n_pairs=len(prob.pairs), n_points=prob.n_points, grid=grid,
+        grid_scores=coarse, fine=fine, fine_scores=fine_scores, jackknife=jack,
+    )
+
+
+# --- storing -----------------------------------------------------------------------------------------
+
+def store_clock_offset(path: Path | str, offset: float) -> None:
+    """Set ``/camera`` attribute ``clock_offset`` of the recording at ``path``, atomically.
+
+    The file is copied to a temporary sibling, the copy is modified and checked by opening it as a
+    recording, and only then renamed onto ``path``: a failure leaves the original untouched.
+    """
+    path = Path(path)
+    if not np.isfinite(offset):
+        raise CtemError(f"{path}: refusing to store a non-finite clock offset ({offset})")
+    Recording(path).close()  # the original must be a valid recording
+    with atomic_file(path, overwrite=True) as tmp:
+        with open(path, "rb") as src, open(tmp, "wb") as dst:
+            while chunk := src.read(1 << 22):
+                dst.write(chunk)
+            dst.flush()
+            os.fsync(dst.fileno())
+        with h5py.File(tmp, "r+") as f:
+            f["camera"].attrs["clock_offset"] = float(offset)
+        Recording(tmp).close()
+
+
+def plot_estimate(est: ClockOffsetEstimate, path: Path | str, title: str = "") -> None:
+    """A picture of the consistency curve (coarse and fine) with the estimate and its 95 % interval."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ctem.io.atomic import write_bytes
+
+    fig, ax = plt.subplots(figsize=(7, 3.6), dpi=110)
+    ax.plot(est.grid * 1e3, est.grid_scores, "o-", ms=3, color="#4c72b0", label="coarse (start tau)")
+    ax2 = ax.twinx()
+    ax2.plot(est.fine * 1e3, est.fine_scores, "-", color="#dd8452", label=f"fine (tau {est.tau:.3f})")
+    lo, hi = est.interval95
+    ax.axvspan(lo * 1e3, hi * 1e3, color="#55a868", alpha=0.25, label="95 % interval")
+    ax.axvline(est.offset * 1e3, color="#55a868", lw=1.5)
+    ax.set_xlabel("clock offset (ms), mocap = camera + offset")
+    ax.set_ylabel("consistency (coarse)")
+    ax2.set_ylabel("consistency (fine)")
+    ax.set_title(title or f"clock offset {est.offset * 1e3:.1f} +- {est.stderr * 1e3:.1f} ms")
+    h1, l1 = ax.get_legend_handles_labels()
+    h2, l2 = ax2.get_legend_handles_labels()
+    ax.legend(h1 + h2, l1 + l2, fontsize=8, loc="lower center")
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    write_bytes(path, buf.getvalue())
+
+
+def estimate_trial_clock_offset(
+    collection: Path | str,
+    trial: str,
+    search: float = 0.2,
+    *,
+    store: bool = False,
+    **options: Any,
+) -> ClockOffsetEstimate:
+    """Estimate the clock offset of one trial of a collection; with ``store``, write it into the recording
+    (atomically) and write ``trials/<trial>/clock_offset.json`` and ``clock_offset.png`` beside it.
+
+    ``options`` are passed to :func:`estimate_clock_offset`.
+    """
+    t = Collection.open(collection).trial(trial)
+    with Recording(t.recording_path) as rec:
+        est = estimate_clock_offset(rec, search, **options)
+    if store:
+        store_clock_offset(t.recording_path, est.offset)
+        write_json(t.dir / REPORT_NAME, est.to_json(trial, str(t.recording_path), True), REPORT_SCHEMA)
+        plot_estimate(est, t.dir / PLOT_NAME, f"trial {trial}: clock offset {est.offset * 1e3:.1f} "
+                                              f"+- {est.stderr * 1e3:.1f} ms")
+    return est
+
+
+def estimate_clock_offsets(
+    collection: Path | str,
+    trials: list[str] | None = None,
+    search: float = 0.2,
+    *,
+    store: bool = False,
+    **options: Any,
+) -> dict[str, ClockOffsetEstimate]:
+    """Estimate (and with ``store``, store) the clock offset of the named trials (all trials with a recording
+    when None) and print a table; returns {trial: estimate}. ``options`` as :func:`estimate_clock_offset`."""
+    from rich.table import Table
+
+    from ctem.console import console, is_quiet, warn
+
+    coll = Collection.open(collection)
+    chosen = coll.trials(trials)
+    if not trials:
+        chosen = [t for t in chosen if t.recording_path.is_file()]
+        if not chosen:
+            raise CtemError(f"{coll.root}: no trial with a recording")
+    results = {}
+    for t in chosen:
+        results[t.id] = estimate_trial_clock_offset(coll.root, t.id, search, store=store, **options)
+    table = Table(title="camera-mocap clock offset (mocap = camera + offset)")
+    for col in ("trial", "offset ms", "+- ms", "95 % interval ms", "consistency", "at stored", "frames", "pairs",
+                "stored"):
+        table.add_column(col, justify="left" if col == "trial" else "right")
+    for tid, e in results.items():
+        lo, hi = e.interval95
+        table.add_row(tid, f"{e.offset * 1e3:+.1f}", f"{e.stderr * 1e3:.1f}", f"{lo * 1e3:+.1f} .. {hi * 1e3:+.1f}",
+                      f"{e.consistency:.4f}", f"{e.consistency_at_stored:.4f}", str(len(e.frames)), str(e.n_pairs),
+                      "yes" if store else "no")
+    if not is_quiet():
+        console.print(table)
+    for tid, e in results.items():
+        if e.at_edge:
+            warn(f"trial {tid}: the peak is at the edge of the search window; the true offset may lie outside "
+                 "(raise --search)")
+    return results
+
+
+def describe(est: ClockOffsetEstimate) -> str:
+    """One line for people."""
+    lo, hi = est.interval95
+    text = (f"clock offset {est.offset * 1e3:+.1f} ms +- {est.stderr * 1e3:.1f} ms (95 % {lo * 1e3:+.1f} to "
+            f"{hi * 1e3:+.1f} ms); consistency {est.consistency:.4f} (stored offset {est.stored_offset * 1e3:+.1f} ms: "
+            f"{est.consistency_at_stored:.4f})")
+    if est.at_edge:
+        text += "; the peak is at the edge of the search window: the true offset may lie outside (raise --search)"
+    return text
+
+
+__all__ = ["ClockOffsetEstimate", "describe", "estimate_clock_offset", "estimate_clock_offsets",
+           "estimate_trial_clock_offset",
+           "plot_estimate", "smooth_mocap", "store_clock_offset"]
