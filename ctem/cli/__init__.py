@@ -13,6 +13,7 @@ from ctem.cli import seg as _seg  # noqa: F401
 from ctem.cli import labels_partial as _labels_partial  # noqa: F401
 from ctem.cli import properties as _properties  # noqa: F401
 from ctem.cli import splits as _splits  # noqa: F401
+from ctem.cli import imports as _imports  # noqa: F401
 from ctem.cli.app import app
 from ctem.console import console
 from ctem.errors import CtemError
