@@ -17,7 +17,8 @@ def _time_offset(text: str | None) -> float | str | None:
     return None if text is None else text.strip()
 
 
-_TIME_OFFSET_HELP = "Clock offset for the poses, seconds (mocap = camera + offset); default: the recording's."
+_TIME_OFFSET_HELP = ("Clock offset for the poses, seconds (mocap = camera + offset), or auto (estimate it first, "
+                     "as ctem estimate-clock-offset); default: the recording's.")
 
 
 @app.command("propagate-labels")

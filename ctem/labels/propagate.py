@@ -123,6 +123,10 @@ def resolve_time_offset(recording: Recording, value: float | str | None) -> tupl
     """
     if value is None:
         return float(recording.info.clock_offset), "recording"
+    if isinstance(value, str) and value.strip().lower() == "auto":  # ctem estimate-clock-offset, not stored
+        from ctem.labels.clock import estimate_clock_offset
+
+        return estimate_clock_offset(recording).offset, "estimated"
     try:
         offset = float(value)
     except (TypeError, ValueError):
