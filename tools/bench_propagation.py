@@ -1,0 +1,390 @@
+"""Label propagation on the synthetic yard: accuracy against ground truth as a function of the distance to
+the key frame, beside an optical-flow baseline measured in the same run; end-to-end speed and peak memory;
+key-frame planning against a key every 10th frame.
+
+1. Accuracy. Each trial is annotated (from its ground truth) on frames 0 and 40 only and propagated with one
+   key per target (``--max-keys 1``, window 20), so frame t is labelled from the key d = min(t, 40 - t)
+   frames away, d = 1..20. Per distance: pixel accuracy on labelled pixels, coverage (labelled share of the
+   pixels with valid depth) and mIoU (classes accumulated over the frames, mmseg convention), over both
+   trials and both sides. The baseline labels the same pixels by OpenCV DIS optical flow (preset medium)
+   chained frame by frame from the same key, with a nearest-neighbour label warp; its coverage counts the
+   pixels that land inside the key image.
+2. Speed. ``propagate_collection`` end to end (HDF5 reads, PNG writes, the report) with the synth's own
+   annotations (a key every 10th frame, so 2 keys per target), each run in a fresh process: wall time, CPU
+   time, target frames per second, peak resident memory. A palindromic trial 3x as long (the frames of the
+   first trial forward, back, forward) shows that memory does not grow with trial length.
+3. Key-frame plan. ``plan_keyframes`` with goal 95 % against a key every 10th frame (predicted coverage), and
+   the coverage propagation actually gets from the planned keys.
+
+The machine may be shared: the load average is printed before and after each timed run; CPU time is the
+less load-sensitive figure.
+
+    python tools/bench_propagation.py [--trials 2] [--frames 41] [--size 540x960] [--work DIR] [--keep]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ctem.console import set_quiet
+
+TARGETS = {"accuracy": 0.99, "coverage": 0.95, "fps": 25.0}
+
+
+# --- data ----------------------------------------------------------------------------------------------
+def make_yard(work: Path, trials: int, frames: int, h: int, w: int, seed: int) -> Path:
+    from ctem.synth.generate import synth_collection
+
+    root = work / "yard"
+    marker = work / "yard.json"
+    want = {"trials": trials, "frames": frames, "h": h, "w": w, "seed": seed}
+    if root.is_dir() and marker.is_file() and json.loads(marker.read_text()) == want:
+        return root
+    t0 = time.perf_counter()
+    synth_collection(root, trials=trials, frames=frames, height=h, width=w, seed=seed, key_every=10, overwrite=True)
+    marker.write_text(json.dumps(want))
+    print(f"synthetic yard: {trials} trial(s) x {frames} frames at {w}x{h} in {time.perf_counter() - t0:.0f} s")
+    return root
+
+
+def linked_collection(yard: Path, dest: Path, keys: dict[str, list[int]]) -> Path:
+    """A collection sharing the yard's recordings and ground truth, annotated on ``keys[trial]`` from the
+    ground truth."""
+    from ctem.io.labels import read_label, write_label
+
+    if dest.exists():
+        shutil.rmtree(dest)
+    (dest / "trials").mkdir(parents=True)
+    shutil.copy(yard / "classes.json", dest / "classes.json")
+    for trial, ks in keys.items():
+        src, dst = yard / "trials" / trial, dest / "trials" / trial
+        dst.mkdir()
+        os.symlink(src / "recording.h5", dst / "recording.h5")
+        os.symlink(src / "ground_truth", dst / "ground_truth")
+        for k in ks:
+            write_label(dst / "annotations" / f"{k:06d}.png", read_label(src / "ground_truth" / f"{k:06d}.png"))
+    return dest
+
+
+def palindrome_trial(yard: Path, dest: Path, repeats: int = 3) -> Path:
+    """A collection with one trial: the first trial's frames forward, backward, forward, ... (poses kept
+    consistent: mocap written at the camera stamps), annotated every 10th frame from the ground truth."""
+    from ctem.geometry.se3 import to_quat_trans
+    from ctem.io.labels import read_label, write_label
+    from ctem.io.recording import CameraInfo, Recording, RecordingWriter
+
+    trial = sorted(p.name for p in (yard / "trials").iterdir())[0]
+    if dest.exists():
+        shutil.rmtree(dest)
+    (dest / "trials").mkdir(parents=True)
+    shutil.copy(yard / "classes.json", dest / "classes.json")
+    tdir = dest / "trials" / "long"
+    with Recording(yard / "trials" / trial / "recording.h5") as rec:
+        n = rec.num_frames
+        order = []
+        for r in range(repeats):
+            seq = list(range(n)) if r % 2 == 0 else list(range(n - 2, 0, -1))
+            order += seq
+        poses = rec.camera_poses()
+        T_bc = rec.info.T_body_camera
+        info = CameraInfo(K=rec.info.K, width=rec.info.width, height=rec.info.height,
+                          depth_scale=rec.info.depth_scale, T_body_camera=T_bc, clock_offset=0.0)
+        stamps = 0.2 * np.arange(len(order))
+        body = [to_quat_trans(poses[i] @ np.linalg.inv(T_bc)) for i in order]
+        with RecordingWriter(tdir / "recording.h5", "long", info) as w:
+            w.set_mocap(stamps, np.array(body))
+            for j, i in enumerate(order):
+                w.add_frame(rec.color(i), rec.depth_raw(i), float(stamps[j]))
+                if j % 10 == 0:
+                    write_label(tdir / "annotations" / f"{j:06d}.png",
+                                read_label(yard / "trials" / trial / "ground_truth" / f"{i:06d}.png"))
+    return dest
+
+
+# --- accuracy ------------------------------------------------------------------------------------------
+def _cm(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray, k: int) -> np.ndarray:
+    m = mask & (pred != 255) & (gt != 255)
+    return np.bincount(gt[m].astype(np.int64) * k + pred[m], minlength=k * k).reshape(k, k)
+
+
+def _miou(cm: np.ndarray) -> float:
+    tp = np.diag(cm).astype(np.float64)
+    union = cm.sum(0) + cm.sum(1) - tp
+    return float(np.mean(tp[union > 0] / union[union > 0])) if np.any(union > 0) else float("nan")
+
+
+def flow_labels(rec, key: int, targets: list[int], key_label: np.ndarray):
+    """Yield (target, label) for ``targets`` (ordered away from ``key``), labels warped by chained DIS flow."""
+    import cv2
+
+    dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
+    H, W = key_label.shape
+    gx, gy = np.meshgrid(np.arange(W, dtype=np.float32), np.arange(H, dtype=np.float32))
+    mx, my = gx.copy(), gy.copy()  # position in the key of each pixel of the previous frame
+    prev = cv2.cvtColor(rec.color(key), cv2.COLOR_RGB2GRAY)
+    for t in targets:
+        cur = cv2.cvtColor(rec.color(t), cv2.COLOR_RGB2GRAY)
+        f = dis.calc(cur, prev, None)  # cur(p) ~ prev(p + f(p))
+        px, py = gx + f[..., 0], gy + f[..., 1]
+        nx = cv2.remap(mx, px, py, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan)
+        ny = cv2.remap(my, px, py, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan)
+        mx, my = nx, ny
+        with np.errstate(invalid="ignore"):
+            inside = (mx >= -0.5) & (mx < W - 0.5) & (my >= -0.5) & (my < H - 0.5)
+        ui = np.where(inside, np.floor(mx + 0.5), 0).astype(np.int64)
+        vi = np.where(inside, np.floor(my + 0.5), 0).astype(np.int64)
+        lab = np.where(inside, key_label[vi, ui], 255).astype(np.uint8)
+        prev = cur
+        yield t, lab
+
+
+def _in_view(rec, poses: np.ndarray, t: int, keys: list[int], valid: np.ndarray) -> np.ndarray:
+    """(H, W) bool: pixels of frame t with depth that project into at least one key image (geometry only)."""
+    from ctem.geometry.se3 import apply, invert
+
+    cam = rec.camera
+    pts = apply(poses[t], cam.backproject_depth(rec.depth(t)))
+    seen = np.zeros(valid.shape, bool)
+    for k in keys:
+        uv, z = cam.project(apply(invert(poses[k]), pts))
+        seen |= cam.in_image(uv) & (z > 0)
+    return seen & valid
+
+
+def _add(table: dict, d: int, pred: np.ndarray, gt: np.ndarray, valid: np.ndarray, seen: np.ndarray, k: int) -> None:
+    e = table.setdefault(d, {"cm": np.zeros((k, k), np.int64), "lab": 0, "valid": 0, "seen": 0, "n": 0})
+    e["cm"] += _cm(pred, gt, valid, k)
+    e["lab"] += int(np.count_nonzero(valid & (pred != 255)))
+    e["valid"] += int(np.count_nonzero(valid))
+    e["seen"] += int(np.count_nonzero(seen))
+    e["n"] += 1
+
+
+def accuracy_by_distance(yard: Path, work: Path, frames: int) -> tuple[dict, dict, dict, dict]:
+    """Run A: one key (frames 0 and 40), ours and flow by distance 1..20. Run B: keys every 20 frames, two
+    keys per target (before and after), ours by distance to the nearest key 1..10."""
+    from ctem.io.classes import ClassMap
+    from ctem.io.labels import read_label
+    from ctem.io.recording import Recording
+    from ctem.labels.propagate import propagate_collection
+
+    trials = sorted(p.name for p in (yard / "trials").iterdir() if p.is_dir())
+    far = min(40, frames - 1)
+    sparse = linked_collection(yard, work / "one_key", {t: [0, far] for t in trials})
+    t0 = time.perf_counter()
+    propagate_collection(sparse, max_keys=1, window=20)
+    prop_s = time.perf_counter() - t0
+    pair = linked_collection(yard, work / "two_keys", {t: list(range(0, frames, 20)) for t in trials})
+    propagate_collection(pair, max_keys=2, window=20)
+    k = ClassMap.load(yard / "classes.json").num_classes
+    ours: dict[int, dict] = {}
+    flow: dict[int, dict] = {}
+    both: dict[int, dict] = {}
+    flow_s, flow_n = 0.0, 0
+    for trial in trials:
+        tdir, pdir = sparse / "trials" / trial, pair / "trials" / trial
+        with Recording(tdir / "recording.h5") as rec:
+            poses = rec.camera_poses()
+            for key, targets in ((0, list(range(1, far // 2 + 1))), (far, list(range(far - 1, far // 2 - 1, -1)))):
+                key_label = read_label(tdir / "annotations" / f"{key:06d}.png")
+                tf = time.perf_counter()
+                for t, lab in flow_labels(rec, key, targets, key_label):
+                    flow_s += time.perf_counter() - tf
+                    flow_n += 1
+                    if not (key == far and t == far // 2):  # the middle frame is labelled from the first key
+                        gt = read_label(tdir / "ground_truth" / f"{t:06d}.png")
+                        valid = rec.depth(t) > 0
+                        seen = _in_view(rec, poses, t, [key], valid)
+                        _add(ours, abs(t - key), read_label(tdir / "labels" / f"{t:06d}.png"), gt, valid, seen, k)
+                        _add(flow, abs(t - key), lab, gt, valid, seen, k)
+                    tf = time.perf_counter()
+            report = json.loads((pdir / "propagation.json").read_text())
+            for f in report["frames"]:
+                if f["is_key"] or not f["keys"]:
+                    continue
+                t = f["frame"]
+                gt = read_label(pdir / "ground_truth" / f"{t:06d}.png")
+                valid = rec.depth(t) > 0
+                seen = _in_view(rec, poses, t, f["keys"], valid)
+                d = min(abs(t - kk) for kk in f["keys"])
+                _add(both, d, read_label(pdir / "labels" / f"{t:06d}.png"), gt, valid, seen, k)
+    speed = {"ours_s": prop_s, "ours_targets": len(trials) * (far - 1), "flow_s": flow_s, "flow_targets": flow_n}
+    return ours, flow, both, speed
+
+
+def _scores(e: dict) -> tuple[float, float, float, float]:
+    """(accuracy, coverage of valid-depth pixels, mIoU, share of valid-depth pixels in view of the keys)."""
+    cm = e["cm"]
+    return (float(np.trace(cm) / max(1, cm.sum())), e["lab"] / max(1, e["valid"]), _miou(cm),
+            e["seen"] / max(1, e["valid"]))
+
+
+def _merge(entries: list[dict]) -> dict:
+    out = {"cm": 0, "lab": 0, "valid": 0, "seen": 0, "n": 0}
+    for e in entries:
+        for key in out:
+            out[key] = out[key] + e[key]
+    return out
+
+
+# --- speed ---------------------------------------------------------------------------------------------
+def _vm_hwm_mb() -> float:
+    """Peak resident memory of this process (VmHWM; ru_maxrss would include the parent's before exec)."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def _child(args: dict) -> None:
+    """Run one propagation in this (fresh) process and print its figures as JSON."""
+    set_quiet(True)
+    from ctem.labels.propagate import propagate_collection
+
+    rss0 = _vm_hwm_mb()
+    load0 = os.getloadavg()[0]
+    c0, w0 = time.process_time(), time.perf_counter()
+    r = propagate_collection(args["root"], workers=args["workers"], overwrite=True)
+    wall = time.perf_counter() - w0
+    cpu = time.process_time() - c0
+    ch = resource.getrusage(resource.RUSAGE_CHILDREN)
+    out = {
+        "wall": wall,
+        "cpu": cpu + ch.ru_utime + ch.ru_stime,
+        "targets": sum(t["summary"]["targets"] for t in r["trials"]),
+        "frames": sum(t["summary"]["frames"] for t in r["trials"]),
+        "rss_start_mb": rss0,
+        "rss_peak_mb": _vm_hwm_mb(),
+        "child_rss_peak_mb": ch.ru_maxrss / 1024,
+        "load": [load0, os.getloadavg()[0]],
+    }
+    print(json.dumps(out))
+
+
+def timed_run(root: Path, workers: int) -> dict:
+    cmd = [sys.executable, __file__, "--child", json.dumps({"root": str(root), "workers": workers})]
+    p = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if p.returncode != 0:
+        raise SystemExit(f"timed run failed:\n{p.stderr}")
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+# --- main ----------------------------------------------------------------------------------------------
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--trials", type=int, default=2)
+    ap.add_argument("--frames", type=int, default=41)
+    ap.add_argument("--size", default="540x960", help="HxW")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--work", type=Path, default=None, help="work folder (kept; the yard is reused when it matches)")
+    ap.add_argument("--keep", action="store_true", help="keep the temporary work folder")
+    ap.add_argument("--child", default=None, help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.child:
+        _child(json.loads(args.child))
+        return 0
+    set_quiet(True)
+    h, w = (int(v) for v in args.size.lower().split("x"))
+    work = args.work or Path(tempfile.mkdtemp(prefix="bench_propagation_"))
+    work.mkdir(parents=True, exist_ok=True)
+    print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at start")
+    try:
+        yard = make_yard(work, args.trials, args.frames, h, w, args.seed)
+        ours, flow, both, sp = accuracy_by_distance(yard, work, args.frames)
+        print(f"\n1a. one key per target (annotated frames 0 and 40, --max-keys 1), {args.trials} trial(s) at {w}x{h}: "
+              f"accuracy on labelled pixels, coverage of valid-depth pixels, mIoU; 'in view' = valid-depth pixels "
+              f"inside the key's image (the geometric ceiling of coverage); flow = OpenCV DIS chained from the key")
+        print(f"{'d':>3} {'n':>3} {'in view':>8} | {'accuracy':>9} {'coverage':>9} {'mIoU':>6} | {'flow acc':>9} "
+              f"{'flow cov':>9} {'mIoU':>6} | {'acc gain':>8}")
+        worse_from_3 = []
+        for d in sorted(ours):
+            a, c, m, v = _scores(ours[d])
+            fa, fc, fm, _ = _scores(flow[d])
+            if ours[d]["lab"] == 0 and flow[d]["lab"] == 0:
+                print(f"{d:>3} {ours[d]['n']:>3} {v:>8.2%} | nothing in view")
+                continue
+            print(f"{d:>3} {ours[d]['n']:>3} {v:>8.2%} | {a:>9.3%} {c:>9.2%} {m:>6.3f} | {fa:>9.3%} {fc:>9.2%} "
+                  f"{fm:>6.3f} | {(a - fa) * 100:>+7.2f}p")
+            if d >= 3 and ours[d]["lab"] > 0 and not a > fa:
+                worse_from_3.append(d)
+        print("\n1b. two keys per target (annotated every 20th frame, the nearest before and after), by distance to "
+              "the nearer key")
+        print(f"{'d':>3} {'n':>3} {'in view':>8} | {'accuracy':>9} {'coverage':>9} {'mIoU':>6} | {'cov/in view':>11}")
+        for d in sorted(both):
+            a, c, m, v = _scores(both[d])
+            print(f"{d:>3} {both[d]['n']:>3} {v:>8.2%} | {a:>9.3%} {c:>9.2%} {m:>6.3f} | {c / max(v, 1e-9):>11.2%}")
+        a10, c10, m10, v10 = _scores(_merge([both[d] for d in both if d <= 10]))
+        print(f"d<=10       {v10:>8.2%} | {a10:>9.3%} {c10:>9.2%} {m10:>6.3f} | {c10 / max(v10, 1e-9):>11.2%}")
+        print(f"targets within 10 frames of a key (1b): accuracy {a10:.3%} (>= 99.0 %: "
+              f"{'met' if a10 >= 0.99 else 'NOT met'}), coverage {c10:.2%} (>= 95 %: "
+              f"{'met' if c10 >= 0.95 else 'NOT met'}; {c10 / max(v10, 1e-9):.2%} of the pixels in view); better "
+              f"than flow at every distance from 3 on (1a): "
+              f"{'yes' if not worse_from_3 else 'no, not at ' + str(worse_from_3)}")
+        print(f"speed in run 1a: propagation {sp['ours_targets'] / sp['ours_s']:.1f} targets/s (1 key, 1 process, end "
+              f"to end), flow baseline {sp['flow_targets'] / sp['flow_s']:.1f} targets/s (colour read + DIS + warp, "
+              f"no PNG writes); ratio {(sp['ours_targets'] / sp['ours_s']) / (sp['flow_targets'] / sp['flow_s']):.1f}x")
+
+        print(f"\n2. speed end to end (HDF5 reads, PNG writes, report), keys every 10th frame = 2 keys per target, "
+              f"{w}x{h}, each run in a fresh process")
+        print(f"{'run':<22} {'workers':>7} {'targets':>7} {'wall s':>7} {'targets/s':>9} {'CPU s':>6} "
+              f"{'targets/CPU-s':>13} {'peak RSS MB':>11} {'load before/after':>17}")
+        runs = [("yard", yard, 1), ("yard", yard, 2)]
+        long = palindrome_trial(yard, work / "long")
+        runs += [("palindrome 3x", long, 1)]
+        results = {}
+        for name, root, nw in runs:
+            r = timed_run(root, nw)
+            results[(name, nw)] = r
+            rss = max(r["rss_peak_mb"], r["child_rss_peak_mb"])
+            print(f"{name + ' (' + str(r['frames']) + ' frames)':<22} {nw:>7} {r['targets']:>7} {r['wall']:>7.2f} "
+                  f"{r['targets'] / r['wall']:>9.1f} {r['cpu']:>6.2f} {r['targets'] / r['cpu']:>13.1f} {rss:>11.0f} "
+                  f"{r['load'][0]:>8.1f}/{r['load'][1]:<8.1f}")
+        short, lng = results[("yard", 1)], results[("palindrome 3x", 1)]
+        print(f"peak RSS with {lng['frames']} frames / with {short['frames']} frames: "
+              f"{lng['rss_peak_mb'] / short['rss_peak_mb']:.2f} (imports alone: {short['rss_start_mb']:.0f} MB)")
+        best = max(r["targets"] / r["wall"] for (name, _), r in results.items() if name == "yard")
+        two = results[("yard", 2)]
+        print(f">= 25 target frames/s on 2 cores: measured {best:.1f} (wall; {2 * two['targets'] / two['cpu']:.1f} "
+              f"from CPU time with 2 cores free) -> {'met' if best >= 25 else 'NOT met on this load'}")
+
+        print("\n3. key-frame plan against a key every 10th frame (predicted coverage of every frame's valid pixels; "
+              "actual = propagate-labels with the planned keys, annotated from the ground truth)")
+        from ctem.labels.keyframes import plan_keyframes
+        from ctem.labels.propagate import propagate_collection
+
+        print(f"{'trial':<10} {'goal':>6} {'plan keys':>9} {'pred min':>8} {'pred mean':>9} {'actual min':>10} "
+              f"{'actual mean':>11} | {'every 10 keys':>13} {'pred min':>8} {'pred mean':>9}")
+        plans = plan_keyframes(yard, coverage=0.95, write=False)
+        rows = [(p, 0.95) for p in plans]
+        for p in plans:  # the goal that annotating every 10th frame reaches, planned
+            goal = p["baseline"]["min_coverage"]
+            rows.append((plan_keyframes(yard, trials=[p["trial"]], coverage=goal, write=False)[0], goal))
+        for i, (p, goal) in enumerate(rows):
+            planned = linked_collection(yard, work / f"planned{i}", {p["trial"]: p["key_frames"]})
+            cov = [f["coverage"] for f in propagate_collection(planned)["trials"][0]["report"]["frames"]]
+            b = p["baseline"]
+            print(f"{p['trial']:<10} {goal:>6.1%} {len(p['key_frames']):>9} {p['predicted']['min_coverage']:>8.2%} "
+                  f"{p['predicted']['mean_coverage']:>9.2%} {min(cov):>10.2%} {np.mean(cov):>11.2%} | "
+                  f"{len(b['key_frames']):>13} {b['min_coverage']:>8.2%} {b['mean_coverage']:>9.2%}")
+        print(f"machine load average at end: {os.getloadavg()[0]:.1f}")
+    finally:
+        if args.work is None and not args.keep:
+            shutil.rmtree(work, ignore_errors=True)
+        elif args.keep:
+            print(f"work folder kept: {work}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
