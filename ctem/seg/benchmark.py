@@ -36,7 +36,7 @@ from ctem.io.atomic import atomic_dir, check_overwrite, write_bytes
 from ctem.io.schema import write_json
 from ctem.seg.data import EvalSet, Sample, SegDataset, collate_eval, native_size, open_dataset, worker_init
 from ctem.seg.metrics import evaluate, jsonable, scores
-from ctem.seg.profile import profile_in_fresh_process, resolve_device
+from ctem.seg.profile import profile_in_fresh_process, profile_model, resolve_device
 from ctem.seg.train import TrainConfig, train
 
 STUDIES = ("none", "blocks", "partial-ratio")
@@ -66,6 +66,7 @@ class BenchmarkConfig:
     fps_warmup: int = 3
     fps_repeats: int = 10
     overlays: int = 4  #: test images in each predictions picture
+    fresh_process: bool = True  #: profile each model in a new Python process (False: in this one, faster)
     note: str = ""  #: a line printed above the table (e.g. that the budget is a toy one)
 
 
@@ -149,8 +150,10 @@ class _Runner:
         key = f"{model}:{sorted(options.items())}"
         if key not in self.profiles:
             h, w = self.config.profile_size
-            info(f"profiling {model} {options or ''} at {h}x{w} in a fresh process")
-            self.profiles[key] = profile_in_fresh_process(
+            where = "in a fresh process" if self.config.fresh_process else "in this process"
+            info(f"profiling {model} {options or ''} at {h}x{w} {where}")
+            profiler = profile_in_fresh_process if self.config.fresh_process else profile_model
+            self.profiles[key] = profiler(
                 model,
                 self.ds.classes.num_classes,
                 h,
@@ -445,14 +448,18 @@ def run_demo_benchmark(
     device: str = "cpu",
     overwrite: bool = False,
     seed: int = 0,
+    profile_size: tuple[int, int] = (540, 960),
+    fresh_process: bool = True,
 ) -> dict[str, Any]:
     """The demo's tiny benchmark: a few models, one or two epochs at a small size, no loader workers, FPS
-    from 3 repeats; writes the table and both pictures (Fig. 8, Fig. 9) with a toy-budget note."""
+    from 3 repeats at ``profile_size``; writes ``table.md``, ``benchmark.json`` and both pictures per model
+    (``confusion_<model>.png`` like Fig. 8, ``predictions_<model>.png`` like Fig. 9) with a toy-budget note."""
     note = (f"Toy budget ({epochs} epoch(s) at {size[0]}x{size[1]} on {device}): these figures show the "
             "pipeline working and are not comparable with the paper's.")
     config = BenchmarkConfig(
         models=tuple(models), study="none", epochs=epochs, size=size, device=device, seed=seed, workers=0,
-        fps_warmup=1, fps_repeats=3, overlays=3, note=note,
+        fps_warmup=1, fps_repeats=3, overlays=3, note=note, profile_size=profile_size,
+        fresh_process=fresh_process,
     )
     return benchmark_models(dataset_dir, out_dir, config, overwrite=overwrite)
 

@@ -159,23 +159,27 @@ def profile_model(
     """
     from ctem.seg.models import build
 
+    old_threads = torch.get_num_threads()
     if threads:
         torch.set_num_threads(threads)
-    torch.manual_seed(0)
-    model = build(name, num_classes, **(options or {}))
-    out: dict[str, Any] = {
-        "name": name,
-        "options": options or {},
-        "size": [height, width],
-        "params": count_parameters(model),
-        "gmac": complexity_gmac(model, height, width),
-        "torch_gflops": torch_gflops(model, height, width),
-        "threads": torch.get_num_threads(),
-        "latency": {},
-    }
-    for device in devices:
-        out["latency"][device] = measure_latency(model, height, width, device, warmup, repeats)
-        model = model.cpu()
+    try:
+        torch.manual_seed(0)
+        model = build(name, num_classes, **(options or {}))
+        out: dict[str, Any] = {
+            "name": name,
+            "options": options or {},
+            "size": [height, width],
+            "params": count_parameters(model),
+            "gmac": complexity_gmac(model, height, width),
+            "torch_gflops": torch_gflops(model, height, width),
+            "threads": torch.get_num_threads(),
+            "latency": {},
+        }
+        for device in devices:
+            out["latency"][device] = measure_latency(model, height, width, device, warmup, repeats)
+            model = model.cpu()
+    finally:
+        torch.set_num_threads(old_threads)
     return out
 
 
@@ -280,5 +284,8 @@ def show_models(height: int = 540, width: int = 960, num_classes: int = 6) -> li
     table.add_column("torch GFLOPs (FlopCounterMode)", justify="right")
     for r in rows:
         table.add_row(r["name"], f"{r['params']:,}", f"{r['gmac']:.3f}", f"{r['torch_gflops']:.3f}")
-    Console(highlight=False).print(table)
+    out = Console(highlight=False)
+    if not out.is_terminal:
+        out = Console(highlight=False, width=160)
+    out.print(table)
     return rows

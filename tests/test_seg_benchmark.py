@@ -1,0 +1,131 @@
+"""benchmark-models: Table V comparison, the blocks grid (Table IV), the partial-ratio study (Fig. 11)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+from seg_fixtures import make_tiny_dataset
+
+from ctem.cli import main
+from ctem.errors import CtemError
+from ctem.io.schema import read_json
+from ctem.seg.benchmark import (
+    BenchmarkConfig,
+    _items,
+    benchmark_models,
+    partial_ratio_selection,
+    run_demo_benchmark,
+)
+from ctem.seg.data import open_dataset
+from ctem.seg.models import build
+from ctem.seg.profile import complexity_gmac
+
+torch.set_num_threads(1)
+
+FAST = dict(epochs=1, batch_size=4, workers=0, threads=1, profile_size=(32, 48), profile_threads=1,
+            fps_warmup=1, fps_repeats=2, fresh_process=False)
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory) -> Path:
+    return make_tiny_dataset(tmp_path_factory.mktemp("bench") / "ds", n_train=10, n_val=1, n_test=2, n_partial=3)
+
+
+def test_partial_ratio_selection_uses_the_stated_shares(dataset):
+    ds = open_dataset(dataset)
+    ratios = (0, 10, 20, 40, 60, 80, 100)
+    sel = partial_ratio_selection(ds.samples, 10, ratios, seed=3)
+    counts = {r: sum(kind == "full" for _, kind in v) for r, v in sel.items()}
+    assert counts == {0: 0, 10: 1, 20: 2, 40: 4, 60: 6, 80: 8, 100: 10}
+    stems = [[s.stem for s, _ in v] for v in sel.values()]
+    assert all(st == stems[0] for st in stems) and len(stems[0]) == 10
+    fulls = [{s.stem for s, kind in v if kind == "full"} for v in sel.values()]
+    assert all(a <= b for a, b in zip(fulls, fulls[1:], strict=False))  # nested shares
+    items = _items(sel[40])
+    for (s, kind), (img, lab) in zip(sel[40], items, strict=True):
+        assert img == s.image and lab == (s.full_annotation if kind == "full" else s.partial_annotation)
+        assert "ann_full_dir" in str(lab) if kind == "full" else "ann_partial_dir" in str(lab)
+    # a fixed number of images: fewer available -> all of them; more -> a seeded subset
+    assert len(partial_ratio_selection(ds.samples, 500, (50,), 0)[50]) == 10
+    sub = partial_ratio_selection(ds.samples, 4, (50,), 0)[50]
+    assert len(sub) == 4 and sum(kind == "full" for _, kind in sub) == 2
+    assert [s.stem for s, _ in sub] == [s.stem for s, _ in partial_ratio_selection(ds.samples, 4, (50,), 0)[50]]
+
+
+def test_partial_ratio_needs_samples_with_both_labels(dataset):
+    ds = open_dataset(dataset)
+    no_partial = [s for s in ds.samples if s.split != "train"]
+    with pytest.raises(CtemError, match="full_annotation and partial_annotation"):
+        partial_ratio_selection(no_partial, 500, (0, 100))
+
+
+def test_cli_benchmark_models_writes_json_table_and_pictures(dataset, tmp_path):
+    out = tmp_path / "bench"
+    rc = main(["--quiet", "benchmark-models", str(dataset), "--models", "dabnet-lite", "--epochs", "1",
+               "--size", "32x48", "--batch-size", "4", "--workers", "0", "--threads", "1", "--profile-size", "36x60",
+               "--fps-repeats", "2", str(out)])
+    assert rc == 0
+    result = read_json(out / "benchmark.json", "benchmark")
+    (row,) = result["runs"]
+    assert row["model"] == "dabnet-lite" and row["params"] == 394_748
+    assert row["train_images"] == 10 and result["profile"]["size"] == [36, 60]
+    assert row["gmac"] == pytest.approx(complexity_gmac(build("dabnet-lite", 6), 36, 60))  # from a fresh process
+    assert row["fps"]["cpu"] == pytest.approx(1e3 / row["latency_ms"]["cpu"])
+    assert sum(map(sum, row["confusion"])) == 2 * 32 * 48  # every test pixel labelled
+    assert 0.0 <= row["miou"] <= 1.0 and len(row["iou"]) == 6
+    text = (out / "table.md").read_text()
+    header = next(ln for ln in text.splitlines() if ln.startswith("| Method"))
+    for col in ("mIoU (%)", "Params (M)", "FLOPs (G)", "torch GFLOPs", "FPS (cpu)", "IoU soil", "IoU background"):
+        assert col in header
+    assert "| dabnet-lite | " in text and "| 0.39 |" in text
+    for pic in ("confusion_dabnet-lite.png", "predictions_dabnet-lite.png"):
+        assert (out / pic).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (out / "runs" / "dabnet-lite" / "checkpoint.pt").is_file()
+    # no overwrite without --overwrite
+    assert main(["--quiet", "benchmark-models", str(dataset), "--models", "dabnet-lite", str(out)]) == 1
+
+
+def test_blocks_study_runs_the_table_iv_grid(dataset, tmp_path):
+    result = benchmark_models(dataset, tmp_path / "blocks", BenchmarkConfig(study="blocks", **FAST))
+    grid = [(r["modules"][0], r["modules"][1], r["batch_size"]) for r in result["runs"]]
+    assert grid == [(3, 6, 4), (2, 4, 4), (2, 2, 4), (2, 2, 8)]
+    assert [r["params"] for r in result["runs"]] == [753_276, 563_196, 394_748, 394_748]
+    text = (tmp_path / "blocks" / "table.md").read_text()
+    assert "| M | N | Batch-size | mIoU (%) |" in text
+
+
+def test_partial_ratio_study_writes_the_curve(dataset, tmp_path):
+    cfg = BenchmarkConfig(study="partial-ratio", ratios=(0, 50, 100), ratio_images=6, **FAST)
+    result = benchmark_models(dataset, tmp_path / "ratio", cfg)
+    assert [(r["full_ratio"], r["n_full"], r["n_partial"]) for r in result["runs"]] == [
+        (0.0, 0, 6), (50.0, 3, 3), (100.0, 6, 0)]
+    assert all(r["train_images"] == 6 for r in result["runs"])
+    assert (tmp_path / "ratio" / "partial_ratio.png").is_file()
+    assert "| Model | Full (%) | Full imgs | Partial imgs |" in (tmp_path / "ratio" / "table.md").read_text()
+
+
+def test_demo_benchmark_marks_the_toy_budget(dataset, tmp_path):
+    result = run_demo_benchmark(dataset, tmp_path / "demo", models=("dabnet-lite",), epochs=1, size=(32, 48),
+                                profile_size=(32, 48), fresh_process=False)
+    text = (tmp_path / "demo" / "table.md").read_text()
+    assert "Toy budget" in text and "not comparable" in text
+    assert result["budget"]["note"].startswith("Toy budget")
+    assert {"confusion_dabnet-lite.png", "predictions_dabnet-lite.png"} <= set(result["files"]["pictures"])
+
+
+def test_bad_input_gives_clear_messages(dataset, tmp_path, capsys):
+    assert main(["benchmark-models", str(dataset), "--models", "dabnet,nonet", str(tmp_path / "o")]) == 1
+    assert "unknown model(s) nonet" in capsys.readouterr().err
+    assert main(["benchmark-models", str(dataset), "--study", "everything", str(tmp_path / "o")]) == 1
+    assert main(["benchmark-models", str(dataset), "--size", "big", str(tmp_path / "o")]) == 1
+    assert "--size must be HxW" in capsys.readouterr().err
+    if not torch.cuda.is_available():
+        assert main(["benchmark-models", str(dataset), "--device", "cuda", str(tmp_path / "o")]) == 1
+        assert "CUDA is not available" in capsys.readouterr().err
+    broken = make_tiny_dataset(tmp_path / "broken", n_train=2, n_val=0, n_test=1)
+    (broken / "stats.json").unlink()
+    with pytest.raises(CtemError, match="fails validation.*stats.json"):
+        benchmark_models(broken, tmp_path / "o2", BenchmarkConfig(models=("dabnet-lite",), **FAST))
+    assert not (tmp_path / "o").exists() and not (tmp_path / "o2").exists()
