@@ -7,10 +7,9 @@ import sys
 
 # command modules register themselves on import: one line per stage
 from ctem.cli import synth as _synth  # noqa: F401
-from ctem.cli import labels_partial as _labels_partial  # noqa: F401
-from ctem.cli import labels_propagate as _labels_propagate  # noqa: F401
 from ctem.cli import seg as _seg  # noqa: F401
 from ctem.cli import labels_partial as _labels_partial  # noqa: F401
+from ctem.cli import labels_propagate as _labels_propagate  # noqa: F401
 from ctem.cli import properties as _properties  # noqa: F401
 from ctem.cli import splits as _splits  # noqa: F401
 from ctem.cli import imports as _imports  # noqa: F401
@@ -33,13 +32,12 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     except SystemExit as e:  # typer/click exit codes
         return int(e.code or 0)
-    except Exception as e:  # click usage errors
-        import click
-
-        if isinstance(e, click.exceptions.ClickException):
+    except Exception as e:
+        # usage errors of typer's (vendored) click: print them the click way, exit 2
+        if callable(getattr(e, "show", None)) and isinstance(getattr(e, "exit_code", None), int):
             e.show()
             return e.exit_code
-        if isinstance(e, click.exceptions.Abort):
+        if type(e).__name__ == "Abort":
             return 1
         raise
     return 0

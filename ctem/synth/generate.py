@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
+import multiprocessing as mp
+import os
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -60,18 +64,26 @@ def make_trial(
     times = sensors.camera_times(frames, rng)
     duration = max(float(times[-1]), 1.0)
     path = RoverPath.random(rng, duration, pad=1.0 + abs(clock_offset))
-    # rocks are placed preferably a few metres ahead of the rover, where they are in view
+    mast, pitch = rng.uniform(*MAST_HEIGHT), rng.uniform(*PITCH_DEG)
+    T_bc = mast_transform(mast, pitch)
+    # rocks, and one patch of each terrain type, are placed preferably where the camera looks: around the
+    # ground point on the optical axis, ahead of the rover
+    look = mast / np.tan(np.radians(pitch))
     sel = np.linspace(0, len(path.xy) - 1, 40).astype(int)
-    ahead = path.xy[sel] + np.stack([np.cos(path.yaw[sel]), np.sin(path.yaw[sel])], -1) * rng.uniform(1.2, 3.5, (40, 1))
+    dist = look * rng.uniform(0.7, 1.4, (40, 1))
+    ahead = path.xy[sel] + np.stack([np.cos(path.yaw[sel]), np.sin(path.yaw[sel])], -1) * dist
     yard = Yard(rng, classes, avoid=path.xy[:: max(1, len(path.xy) // 400)], view_points=ahead)
     path.height_at = yard.height_at
-    T_bc = mast_transform(rng.uniform(*MAST_HEIGHT), rng.uniform(*PITCH_DEG))
     camera = BASE_CAMERA.scaled(width, height)
     return SynthTrial(f"trial_{index:03d}", yard, path, camera, T_bc, times, clock_offset)
 
 
-def render_frame(trial: SynthTrial, k: int, rng: np.random.Generator):
-    """Render frame k: (color uint8, depth uint16 mm, ground-truth label uint8)."""
+def render_frame(trial: SynthTrial, k: int, seed: int, index: int):
+    """Render frame k: (color uint8, depth uint16 mm, ground-truth label uint8).
+
+    Sensor noise has its own random stream per frame, so frames can be rendered in any order or process.
+    """
+    rng = np.random.default_rng([seed, index, 1, k])
     T_wc = trial.path.pose(trial.times[k : k + 1])[0] @ trial.T_body_camera
     r = trial.yard.render(trial.camera, T_wc)
     depth = sensors.measure_depth(r.depth, r.incidence, rng)
@@ -79,21 +91,44 @@ def render_frame(trial: SynthTrial, k: int, rng: np.random.Generator):
     return color, depth, r.label
 
 
-def write_trial(trial: SynthTrial, trial_dir: Path, seed: int, index: int, key_every: int, progress=None,
+# --- worker processes: each builds (and caches) the trial itself from its seed, then renders frames ------
+_WORKER_TRIAL: dict[tuple, SynthTrial] = {}
+
+
+def _worker_render(args: tuple) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+    key, k = args
+    seed, index, frames, height, width, clock_offset = key
+    trial = _WORKER_TRIAL.get(key)
+    if trial is None:
+        _WORKER_TRIAL.clear()
+        trial = make_trial(seed, index, frames, height, width, default_ctem(), clock_offset)
+        _WORKER_TRIAL[key] = trial
+    return (k, *render_frame(trial, k, seed, index))
+
+
+def _frames(trial: SynthTrial, key: tuple, pool) -> Iterator[tuple[int, np.ndarray, np.ndarray, np.ndarray]]:
+    n = len(trial.times)
+    if pool is None:
+        for k in range(n):
+            yield (k, *render_frame(trial, k, key[0], key[1]))
+    else:
+        yield from pool.imap(_worker_render, [(key, k) for k in range(n)], chunksize=1)
+
+
+def write_trial(trial: SynthTrial, trial_dir: Path, key: tuple, key_every: int, pool=None, progress=None,
                 task=None) -> None:
     """Render and write one trial: recording.h5, ground_truth/ and annotations/ PNGs."""
-    rng = np.random.default_rng([seed, index, 1])  # sensor noise stream
+    seed, index = key[0], key[1]
     info = CameraInfo(K=trial.camera.K, width=trial.camera.width, height=trial.camera.height,
                       depth_scale=sensors.DEPTH_SCALE, T_body_camera=trial.T_body_camera, clock_offset=0.0)
     t0 = float(trial.times[0]) - 0.5
     t1 = float(trial.times[-1]) + 0.5
-    m_stamps, m_poses = sensors.mocap_samples(trial.path.pose, t0, t1, rng)
+    m_stamps, m_poses = sensors.mocap_samples(trial.path.pose, t0, t1, np.random.default_rng([seed, index, 2]))
     source = json.dumps({"generator": "ctem synth", "seed": seed, "trial_index": index,
                          "true_clock_offset": trial.clock_offset})
     with RecordingWriter(trial_dir / "recording.h5", trial.trial_id, info, source=source, yard_seed=seed) as w:
         w.set_mocap(m_stamps, m_poses)
-        for k in range(len(trial.times)):
-            color, depth, label = render_frame(trial, k, rng)
+        for k, color, depth, label in _frames(trial, key, pool):
             # the camera clock runs behind the mocap clock by clock_offset: mocap = camera + offset
             w.add_frame(color, depth, float(trial.times[k]) - trial.clock_offset)
             write_label(trial_dir / "ground_truth" / f"{frame_name(k)}.png", label)
@@ -113,11 +148,14 @@ def synth_collection(
     key_every: int = 10,
     clock_offset: float = 0.0,
     overwrite: bool = False,
+    workers: int | None = None,
 ) -> Path:
     """Write a synthetic collection to ``out`` (atomically: it appears complete or not at all).
 
     ``clock_offset`` (s) shifts the camera clock against mocap (mocap = camera + offset); the recording
     stores offset 0, as a real rig would before calibration, and the true value in its ``source`` attribute.
+    ``workers`` processes render frames in parallel (default: up to 2, the CPU count); the bytes written do
+    not depend on it.
     """
     for name, value, lo in (("trials", trials, 1), ("frames", frames, 1), ("height", height, 16),
                             ("width", width, 16), ("key-every", key_every, 1)):
@@ -127,13 +165,20 @@ def synth_collection(
         raise CtemError(f"--clock-offset must be within +-0.5 s, got {clock_offset}")
     out = Path(out)
     classes = default_ctem()
-    with atomic_dir(out, overwrite) as tmp:
+    if workers is None:
+        workers = min(2, os.cpu_count() or 1)
+    with contextlib.ExitStack() as stack:
+        tmp = stack.enter_context(atomic_dir(out, overwrite))
+        pool = None
+        if workers > 1 and trials * frames > 4:
+            pool = stack.enter_context(mp.get_context("spawn").Pool(workers))
         classes.save(tmp / "classes.json")
         (tmp / "trials").mkdir()
-        with make_progress() as progress:
-            task = progress.add_task("synth", total=trials * frames)
-            for i in range(trials):
-                trial = make_trial(seed, i, frames, height, width, classes, clock_offset)
-                progress.update(task, description=f"synth {trial.trial_id}")
-                write_trial(trial, tmp / "trials" / trial.trial_id, seed, i, key_every, progress, task)
+        progress = stack.enter_context(make_progress())
+        task = progress.add_task("synth", total=trials * frames)
+        for i in range(trials):
+            trial = make_trial(seed, i, frames, height, width, classes, clock_offset)
+            progress.update(task, description=f"synth {trial.trial_id}")
+            key = (seed, i, frames, height, width, clock_offset)
+            write_trial(trial, tmp / "trials" / trial.trial_id, key, key_every, pool, progress, task)
     return out

@@ -56,9 +56,14 @@ class RoverPath:
         speed = (lo + hi) / 2 + (hi - lo) / 2 * np.tanh(smooth_noise(rng, (1, n), max(2, duration / 8))[0])
         turn = 0.25 * smooth_noise(rng, (1, n), max(2, duration / 6))[0]  # rad/s
         centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
-        pos = np.array([rng.uniform(x0 + 1.5, x1 - 1.5), rng.uniform(y0 + 1.5, y1 - 1.5)])
-        to_centre = np.arctan2(*(centre - pos)[::-1])
-        yaw = to_centre + rng.uniform(-1.0, 1.0)
+        # start 2.4-3.2 m from a random edge of the yard, facing it obliquely, so that the hall is in view before the
+        # rover turns away along the edge
+        edge = int(rng.integers(4))
+        d = rng.uniform(2.4, 3.2)
+        along = rng.uniform(0.25, 0.75)
+        pos = [np.array([x0 + along * (x1 - x0), y0 + d]), np.array([x0 + along * (x1 - x0), y1 - d]),
+               np.array([x0 + d, y0 + along * (y1 - y0)]), np.array([x1 - d, y0 + along * (y1 - y0)])][edge]
+        yaw = [-np.pi / 2, np.pi / 2, np.pi, 0.0][edge] + rng.choice([-1, 1]) * rng.uniform(0.5, 1.3)
         xy = np.zeros((n, 2))
         yaws = np.zeros(n)
         for k in range(n):

@@ -93,7 +93,7 @@ class Yard:
         self.rock_id = np.uint8(classes.id_of(ROCK_NAME))
         self.background_id = np.uint8(classes.id_of(BACKGROUND_NAME))
         self.tw, self.th = int(round(YARD_X / TEXEL)), int(round(YARD_Y / TEXEL))
-        self._make_patches()
+        self._make_patches(view_points)
         self._make_heights()
         self._make_textures()
         self._make_rocks(avoid, view_points)
@@ -103,12 +103,24 @@ class Yard:
 
     # ------------------------------------------------------------------------------------------
     # terrain patches: a warped, weighted Voronoi partition with irregular boundaries
-    def _make_patches(self) -> None:
+    def _make_patches(self, view_points: np.ndarray | None) -> None:
         rng = self.rng
         n = int(rng.integers(11, 17))
         types = np.concatenate([rng.permutation(4), rng.choice(4, n - 4, p=[0.42, 0.22, 0.18, 0.18])])
         seeds = np.stack([rng.uniform(0, YARD_X, n), rng.uniform(0, YARD_Y, n)], 1)
-        weight = rng.uniform(0.0, 0.6, n) + np.where(types == SOIL, 0.5, 0.0)
+        weight = rng.uniform(0.0, 0.4, n) + np.where(types == SOIL, 0.3, 0.0)
+        if view_points is not None and len(view_points) >= 4:
+            # one patch of every terrain type lies where the rover's camera looks
+            # four seeds around the centre of view, a quadrant each
+            a = rng.uniform(0, 2 * np.pi) + np.arange(4) * np.pi / 2
+            near = np.mean(view_points, axis=0) + 0.6 * np.stack([np.cos(a), np.sin(a)], -1)
+            seeds[:4] = np.clip(near, [0.1, 0.1], [YARD_X - 0.1, YARD_Y - 0.1])
+            weight[:4] = 0.5  # equal weights: none of the four swallows the others
+            for k in range(4, n):  # other patches keep their distance from the four
+                for _ in range(50):
+                    if np.min(np.hypot(*(seeds[:4] - seeds[k]).T)) > 1.0:
+                        break
+                    seeds[k] = rng.uniform([0, 0], [YARD_X, YARD_Y])
         h, w = self.th, self.tw
         ys, xs = (np.mgrid[0:h, 0:w].astype(np.float32) + 0.5) * np.float32(TEXEL)
         warp = 0.35
@@ -187,7 +199,7 @@ class Yard:
         rng = self.rng
         th, tw = self.th, self.tw
         shape = (th, tw)
-        tint = rng.uniform(0.92, 1.08, 3).astype(np.float32)  # per-trial colour cast of the sand
+        tint = rng.uniform(0.95, 1.05, 3).astype(np.float32)  # per-trial colour cast of the sand
         low = fbm(rng, shape, 6, 4)  # large-scale colour variation
         grain = white(rng, shape)
         fine = cv2.GaussianBlur(white(rng, shape), (0, 0), 1.0) * 2.0
@@ -206,21 +218,21 @@ class Yard:
         ripple_phase = 3.0 * smooth_noise(rng, shape, 20)
         m = t == SOIL
         ripples = 0.0025 * np.sin((np.cos(ang) * xx[m] + np.sin(ang) * yy[m]) * wave + ripple_phase[m])
-        albedo[m] = palette((196, 152, 106), 0.10, m, 0.06 * grain[m] + 0.04 * fine[m])
+        albedo[m] = palette((190, 150, 110), 0.16, m, 0.08 * grain[m] + 0.05 * fine[m])
         height[m] = ripples + 0.0004 * grain[m]
 
         # stony soil: sandy base, slightly darker, with scattered pebbles
         m = t == STONY
-        albedo[m] = palette((180, 138, 98), 0.12, m, 0.07 * grain[m])
+        albedo[m] = palette((186, 146, 108), 0.16, m, 0.08 * grain[m])
         height[m] = 0.001 * np.sin((np.cos(ang) * xx[m] + np.sin(ang) * yy[m]) * wave + ripple_phase[m])
         self._stones(albedo, height, m, density=0.30, radius=(1.5, 4.0), relief=0.006,
-                     colors=((150, 120, 95), (205, 180, 150), (115, 95, 80)))
+                     colors=((150, 120, 95), (205, 175, 140), (120, 100, 85), (185, 150, 115)))
 
         # gravel: dense stones of mixed colours over a darker bed
         m = t == GRAVEL
-        albedo[m] = palette((150, 122, 100), 0.08, m, 0.1 * grain[m])
+        albedo[m] = palette((170, 138, 108), 0.12, m, 0.1 * grain[m])
         self._stones(albedo, height, m, density=1.6, radius=(1.5, 5.0), relief=0.012,
-                     colors=((175, 150, 125), (130, 120, 115), (200, 170, 135), (110, 90, 75)))
+                     colors=((185, 150, 118), (140, 120, 105), (205, 170, 132), (120, 98, 80), (170, 140, 112)))
 
         # bedrock: layered slabs with strata bands and cracks
         m = t == BEDROCK
@@ -229,7 +241,7 @@ class Yard:
         wobble = 0.05 * smooth_noise(rng, shape, 8)
         strata = np.sin((np.cos(band_ang) * xx[m] + np.sin(band_ang) * yy[m] + wobble[m]) * period)
         crack = (np.abs(smooth_noise(rng, shape, 30)[m]) < 0.05) | (np.abs(smooth_noise(rng, shape, 12)[m]) < 0.03)
-        rock = palette((175, 135, 100), 0.15, m, 0.07 * strata + 0.03 * grain[m])
+        rock = palette((182, 142, 106), 0.16, m, 0.08 * strata + 0.04 * grain[m])
         rock[crack] *= 0.55
         albedo[m] = rock
         height[m] = 0.002 * strata - 0.006 * crack
@@ -318,7 +330,7 @@ class Yard:
         self.rock_faces = np.concatenate(faces)
         self.rock_face_rock = np.concatenate(tints)
         k = len(centers)
-        self.rock_tints = ((np.asarray([150, 118, 92], np.float32) / 255.0) * rng.uniform(0.75, 1.25, (k, 1))
+        self.rock_tints = ((np.asarray([168, 132, 102], np.float32) / 255.0) * rng.uniform(0.75, 1.2, (k, 1))
                            * (1.0 + rng.normal(0, 0.04, (k, 3)))).astype(np.float32)
         # smooth shading: per-vertex normals, interpolated at the hit with the barycentric coordinates
         mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(self.rock_vertices),
@@ -355,8 +367,11 @@ class Yard:
         self.hall_vertices = np.concatenate(verts)
         self.hall_faces = np.concatenate(faces)
         self.hall_face_kind = np.concatenate(kinds)  # 0 floor, 1 ceiling, 2 wall, 3 box
-        self.hall_colors = np.array([[0.55, 0.55, 0.53], [0.8, 0.8, 0.8], [0.72, 0.68, 0.6], [0.35, 0.4, 0.45]],
-                                    np.float32) * rng.uniform(0.85, 1.15, (4, 1))
+        # warm concrete floor, beige walls, equipment: colours within the yard's range, so that the hall must
+        # be told apart by its geometry and texture, not by its colour
+        self.hall_colors = (np.array([[0.72, 0.57, 0.43], [0.8, 0.74, 0.66], [0.76, 0.62, 0.5], [0.62, 0.5, 0.4]],
+                                     np.float32) * rng.uniform(0.85, 1.15, (4, 1))
+                            * (1.0 + rng.normal(0, 0.03, (4, 3)))).astype(np.float32)
         tile = 1.0 + 0.08 * fbm(rng, (512, 512), 16, 4) + 0.04 * white(rng, (512, 512))
         self.hall_tile = tile.astype(np.float32)
 
@@ -366,7 +381,7 @@ class Yard:
         self.light_dir = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
         self.brightness = float(rng.uniform(0.8, 1.2))
         self.ambient = float(rng.uniform(0.3, 0.45))
-        self.light_color = rng.uniform(0.93, 1.07, 3).astype(np.float32)
+        self.light_color = rng.uniform(0.96, 1.04, 3).astype(np.float32)
 
     def _build_scenes(self) -> None:
         rows, cols = len(self.gy), len(self.gx)

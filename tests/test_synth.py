@@ -1,0 +1,147 @@
+"""The synthetic yard: geometric self-consistency, classes, occlusion, determinism, appearance bound."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ctem.cli import main
+from ctem.geometry.se3 import relative
+from ctem.io.labels import read_label
+from ctem.io.layout import Collection
+from ctem.io.recording import Recording
+from ctem.synth.generate import make_trial, synth_collection
+
+
+@pytest.fixture(scope="session")
+def yard(tmp_path_factory):
+    root = tmp_path_factory.mktemp("synth") / "yard"
+    synth_collection(root, trials=2, frames=14, height=135, width=240, seed=0, workers=1)
+    return Collection.open(root)
+
+
+def _load_trial(col: Collection, trial: str):
+    t = col.trial(trial)
+    rec = Recording(t.recording_path)
+    colors = np.stack([rec.color(i) for i in range(rec.num_frames)])
+    labels = np.stack([read_label(t.frame_path("ground_truth", i)) for i in range(rec.num_frames)])
+    return rec, colors, labels
+
+
+def test_layout_and_annotations(yard):
+    assert yard.trial_ids() == ["trial_000", "trial_001"]
+    t = yard.trial("trial_000")
+    assert t.frames_in("ground_truth") == list(range(14))
+    assert t.frames_in("annotations") == [0, 10]
+    np.testing.assert_array_equal(read_label(t.frame_path("annotations", 10)),
+                                  read_label(t.frame_path("ground_truth", 10)))
+    with Recording(t.recording_path) as rec:
+        assert rec.num_frames == 14 and rec.shape == (135, 240)
+        np.testing.assert_allclose(np.diff(rec.stamps), 0.2, atol=0.01)  # 5 Hz
+        np.testing.assert_allclose(np.median(np.diff(rec.mocap_stamps)), 1 / 120, atol=1e-4)  # 120 Hz
+        assert rec.mocap_stamps[0] < rec.stamps[0] and rec.mocap_stamps[-1] > rec.stamps[-1]
+
+
+def test_geometric_self_consistency(yard):
+    """Back-project frame i, move it with the recorded mocap poses into frame i+3: depths agree."""
+    rec = Recording(yard.trial("trial_000").recording_path)
+    cam = rec.camera
+    poses = rec.camera_poses()
+    agree_shares = []
+    for i in (0, 5, 10):
+        j = i + 3
+        di, dj = rec.depth(i), rec.depth(j)
+        valid = di > 0
+        pts = cam.backproject_depth(di)[valid]
+        T_j_i = relative(poses[i], poses[j])
+        pj = pts @ T_j_i[:3, :3].T + T_j_i[:3, 3]
+        uv, z = cam.project(pj)
+        inside = cam.in_image(uv) & (z > 0)
+        u = np.round(uv[inside, 0]).astype(int)
+        v = np.round(uv[inside, 1]).astype(int)
+        zj = dj[v, u]
+        z = z[inside]
+        covisible = zj > 0
+        # co-visible: not hidden behind something nearer in frame j (z-test with a loose margin)
+        rel = np.abs(zj[covisible] - z[covisible]) / z[covisible]
+        agree_shares.append(np.mean(rel < 0.03))
+        assert covisible.sum() > 0.3 * valid.sum()
+    assert min(agree_shares) >= 0.90, agree_shares
+
+
+def test_all_six_classes_and_rocks_occlude(yard):
+    classes = yard.classes
+    for trial in yard.trial_ids():
+        _, _, labels = _load_trial(yard, trial)
+        present = set(np.unique(labels).tolist())
+        assert present == set(classes.ids), (trial, present)
+
+
+def test_rocks_occlude_what_lies_behind():
+    from ctem.io.classes import default_ctem
+
+    classes = default_ctem()
+    trial = make_trial(0, 0, 14, 135, 240, classes)
+    rock = classes.id_of("rock")
+    hidden_total = 0
+    for k in (0, 7, 13):
+        T_wc = trial.path.pose(trial.times[k : k + 1])[0] @ trial.T_body_camera
+        r = trial.yard.render(trial.camera, T_wc, shadows=False)
+        m = (r.label == rock).ravel()
+        d_world = trial.camera.rays().reshape(-1, 3)[m] @ T_wc[:3, :3].T
+        behind = trial.yard.raycast(np.broadcast_to(T_wc[:3, 3], d_world.shape), d_world, terrain_only=True)
+        t_terrain = behind["t_hit"]
+        # rays that meet a rock would have met the ground farther away: the rock hides it
+        hit_ground = np.isfinite(t_terrain)
+        assert np.all(t_terrain[hit_ground] > r.depth.ravel()[m][hit_ground] - 1e-4)
+        hidden_total += int(hit_ground.sum())
+    assert hidden_total > 200
+
+
+def test_same_seed_same_bytes_and_workers_do_not_matter(tmp_path):
+    a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
+    synth_collection(a, trials=1, frames=6, height=36, width=64, seed=3, workers=1)
+    synth_collection(b, trials=1, frames=6, height=36, width=64, seed=3, workers=2)
+    synth_collection(c, trials=1, frames=6, height=36, width=64, seed=4, workers=1)
+    files = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file())
+    assert files == sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file())
+    for f in files:
+        assert (a / f).read_bytes() == (b / f).read_bytes(), f
+    rec = "trials/trial_000/recording.h5"
+    assert (a / rec).read_bytes() != (c / rec).read_bytes()
+
+
+def test_colour_only_classifier_stays_below_75_percent(yard):
+    """A Gaussian RGB model per class, trained on one trial, must fail to label another from colour alone."""
+    _, colors_a, labels_a = _load_trial(yard, "trial_000")
+    _, colors_b, labels_b = _load_trial(yard, "trial_001")
+    xa, ya = colors_a.reshape(-1, 3).astype(np.float64), labels_a.ravel()
+    xb, yb = colors_b.reshape(-1, 3).astype(np.float64), labels_b.ravel()
+    classes = np.unique(ya)
+    scores = []
+    for c in classes:
+        x = xa[ya == c]
+        mu, cov = x.mean(0), np.cov(x.T) + 1e-3 * np.eye(3)
+        inv = np.linalg.inv(cov)
+        d = xb - mu
+        scores.append(-0.5 * np.einsum("ij,jk,ik->i", d, inv, d) - 0.5 * np.linalg.slogdet(cov)[1]
+                      + np.log(np.mean(ya == c)))
+    pred = classes[np.argmax(scores, axis=0)]
+    accuracy = float(np.mean(pred == yb))
+    # the same model on its own training trial does better: colour carries some signal, texture the rest
+    assert accuracy < 0.75, accuracy
+
+
+def test_cli_bad_input(tmp_path, capsys):
+    out = tmp_path / "col"
+    assert main(["synth", str(out), "--trials", "0"]) == 1
+    assert "--trials must be at least 1" in capsys.readouterr().err
+    assert main(["synth", str(out), "--height", "-5"]) == 1
+    assert not out.exists()
+    assert main(["synth", str(out), "--bogus"]) == 2
+    assert "No such option" in capsys.readouterr().err
+    out.mkdir()
+    assert main(["synth", str(out), "--frames", "1", "--height", "16", "--width", "16"]) == 1
+    assert "already exists; pass --overwrite" in capsys.readouterr().err
+    assert main(["-q", "synth", str(out), "--frames", "2", "--height", "16", "--width", "16", "--overwrite"]) == 0
+    assert Collection.open(out).trial("trial_000").frames_in("ground_truth") == [0, 1]
