@@ -156,3 +156,22 @@ def test_fit_cli_refuses_to_overwrite_and_is_deterministic(world, tmp_path):
     for f in ("properties.json", "estimates.csv", "histograms.png"):
         assert (a / f).read_bytes() == (b / f).read_bytes()
     assert main(["-q", "fit-properties", str(world["coll"]), str(a)]) == 1
+
+
+def test_trials_without_wheel_logs_or_labels_are_skipped_with_a_count(world, tmp_path):
+    import shutil
+
+    coll = tmp_path / "c"
+    shutil.copytree(world["coll"], coll)
+    make_collection(coll, duration=4.0, wheels=False, trial_id="trial_001")
+    t2 = coll / "trials" / "trial_002"
+    shutil.copytree(coll / "trials" / "trial_000", t2)
+    shutil.rmtree(t2 / "annotations")
+    shutil.rmtree(t2 / "ground_truth")
+    table = fit_properties(coll, tmp_path / "fit")
+    data = table.meta["data"]
+    assert data["trials"] == ["trial_000"]
+    assert data["trials_without_wheel_logs"] == ["trial_001"]
+    assert data["trials_without_labels"] == ["trial_002"]
+    with pytest.raises(CtemError, match="no trial has both wheel logs"):
+        fit_properties(coll, tmp_path / "fit2", trials=["trial_001", "trial_002"])

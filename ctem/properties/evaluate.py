@@ -69,12 +69,17 @@ def evaluate_routes(
     size = tuple(ckpt["size"]) if ckpt.get("size") else None
     cols = _empty_pairs()
     vals: dict[str, list[float]] = {}
-    counts = {"frames": 0, "frames_without_pose": 0, "trials_without_wheel_logs": 0, "pairs": 0,
+    counts = {"frames": 0, "frames_without_pose": 0, "trials_without_wheel_logs": 0, "trials_without_labels": 0,
+              "pairs": 0,
               "pairs_without_oracle_label": 0}
     plots = {}
     trial_ids = []
     have_truth = True
     for trial in coll.trials(trials):
+        if not any(trial.frames_in(k) for k in LABEL_SOURCES):
+            counts["trials_without_labels"] += 1
+            warn(f"{trial.dir}: no label maps (needed for the class under the wheels); trial skipped")
+            continue
         te = trial_estimates(trial, classes, "auto", config)
         if te is None:
             counts["trials_without_wheel_logs"] += 1
@@ -84,12 +89,10 @@ def evaluate_routes(
         oracle_kind = next((k for k in ORACLE_SOURCES if trial.frames_in(k)), None)
         oracle_frames = set(trial.frames_in(oracle_kind)) if oracle_kind else set()
         latest: dict[str, dict[int, tuple]] = {w: {} for w in te.samples}
-        mid_frame = None
         with Recording(trial.recording_path) as rec:
             times = frame_mocap_times(rec)
             frames = list(range(0, rec.num_frames, every))
-            mid_frame = frames[len(frames) // 2]
-            mid_uv: dict[str, list] = {w: [] for w in te.samples}
+            uv_of: dict[int, dict[str, np.ndarray]] = {}  # per frame: the route pixels it sees
             have_pose, poses = frame_poses(rec, frames)
             for j, k in enumerate(track(frames, f"routes {trial.id}")):
                 counts["frames"] += 1
@@ -154,14 +157,15 @@ def evaluate_routes(
                         vals.setdefault(key, []).append(np.asarray(v, np.float64))
                     for j, i in enumerate(idx):  # frames come in increasing order: the last one wins
                         latest[wname][int(i)] = tuple(rec_vals[key][j] for key in _SERIES_KEYS) + (bool(has[j]),)
-                    if k == mid_frame:
-                        mid_uv[wname].append(np.stack([cc, rows], 1).astype(float))
-            mid_image = rec.color(mid_frame) if mid_frame is not None else None
+                    uv_of.setdefault(k, {})[wname] = np.stack([cc, rows], 1).astype(float)
+            # the picture: the frame that sees the most of the route ahead
+            best = max(uv_of, key=lambda f: sum(len(v) for v in uv_of[f].values())) if uv_of else None
+            best_image = rec.color(best) if best is not None else None
+            best_uv = uv_of.get(best, {})
         series = _series(te, latest)
-        plots[trial.id] = (mid_image, {w: np.concatenate(v) if v else np.zeros((0, 2)) for w, v in mid_uv.items()},
-                           series)
+        plots[trial.id] = (best_image, best_uv, series)
     if not trial_ids:
-        raise CtemError(f"{coll.root}: no trial has wheel logs (/wheels in recording.h5)")
+        raise CtemError(f"{coll.root}: no trial has both wheel logs (/wheels in recording.h5) and label maps")
     if not cols["t"]:
         hint = _earliest_view(coll, trial_ids, config)
         raise CtemError(f"{coll.root}: no route sample was seen ahead in any frame within --lookahead {lookahead} s"

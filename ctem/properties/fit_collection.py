@@ -19,7 +19,7 @@ from ctem.io.atomic import atomic_dir, write_bytes
 from ctem.io.classes import ClassMap
 from ctem.io.layout import Collection, Trial
 from ctem.io.recording import Recording
-from ctem.properties.assign import classes_under_wheels, pick_label_source
+from ctem.properties.assign import LABEL_SOURCES, classes_under_wheels, pick_label_source
 from ctem.properties.fit import fit_gaussian
 from ctem.properties.insitu import (
     CLASS_REASON,
@@ -142,8 +142,13 @@ def fit_properties(
     classes = coll.classes
     results: list[TrialEstimates] = []
     no_wheels = []
+    no_labels = []
     wheel_params = {}
     for trial in track(coll.trials(trials), "in-situ estimates"):
+        if label_source == "auto" and not any(trial.frames_in(k) for k in LABEL_SOURCES):
+            no_labels.append(trial.id)
+            warn(f"{trial.dir}: no label maps ({', '.join(k + '/' for k in LABEL_SOURCES)}); trial skipped")
+            continue
         te = trial_estimates(trial, classes, label_source, cfg, soil)
         if te is None:
             no_wheels.append(trial.id)
@@ -152,7 +157,7 @@ def fit_properties(
         results.append(te)
         wheel_params[trial.id] = te.wheel
     if not results:
-        raise CtemError(f"{coll.root}: no trial has wheel logs (/wheels in recording.h5)")
+        raise CtemError(f"{coll.root}: no trial has both wheel logs (/wheels in recording.h5) and label maps")
 
     parts: dict[str, list] = {k: [] for k in ("trial", "wheel", "stamp", "class", "N", "phi", "tN", "tphi")}
     skipped: dict[str, int] = {}
@@ -212,6 +217,7 @@ def fit_properties(
             "collection": str(coll.root),
             "trials": [te.trial for te in results],
             "trials_without_wheel_logs": no_wheels,
+            "trials_without_labels": no_labels,
             "label_source": {te.trial: te.label_source for te in results},
             "wheel_samples": int(total),
             "used_samples": int(N.size),

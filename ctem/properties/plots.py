@@ -106,10 +106,13 @@ def plot_route(
     ax = fig.add_subplot(gs[:, 0])
     if image is not None:
         ax.imshow(image)
+        drawn = False
         for wheel, uv in (route_uv or {}).items():
             if uv.size:
                 ax.plot(uv[:, 0], uv[:, 1], ".", ms=2, label=f"{wheel} wheel")
-        ax.legend(fontsize=7, loc="lower right")
+                drawn = True
+        if drawn:
+            ax.legend(fontsize=7, loc="lower right")
     ax.set_title("(a) the image and the route ahead", fontsize=9)
     ax.axis("off")
     letters = iter("bcde")
