@@ -329,6 +329,14 @@ def test_corrupt_depth_frame(tmp_path):
     _fails(tmp_path, "trial t0", "frame 1", "/camera/depth[1]")
 
 
+def test_corrupt_depth_frame_in_a_worker_process(tmp_path):
+    _simple(tmp_path)
+    _corrupt_depth_chunk(tmp_path / "trials/t0/recording.h5", 1)
+    with pytest.raises(CtemError, match=r"trial t0, frame 1: .*/camera/depth\[1\]"):
+        propagate_collection(tmp_path, workers=2)
+    _untouched(tmp_path)
+
+
 def test_missing_depth_frame(tmp_path):
     _simple(tmp_path, depth_edit=lambda i, mm: np.zeros_like(mm) if i == 1 else mm)
     _fails(tmp_path, "trial t0", "frame 1", "no valid pixel")

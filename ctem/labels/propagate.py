@@ -758,6 +758,7 @@ def propagate_collection(
                 # every job is submitted (and every worker forked) before the progress bar's thread starts
                 pool = pool_stack.enter_context(_pool(workers))
                 futures = [pool.submit(propagate_frames, b, list(ch)) for b, ch in jobs]
+                pool_stack.callback(lambda: [f.cancel() for f in futures])  # on error: drop the jobs not started
             with make_progress() as progress:
                 task = progress.add_task("propagate labels", total=total)
                 for j, (b, ch) in enumerate(jobs):
