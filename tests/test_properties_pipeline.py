@@ -175,3 +175,21 @@ def test_trials_without_wheel_logs_or_labels_are_skipped_with_a_count(world, tmp
     assert data["trials_without_labels"] == ["trial_002"]
     with pytest.raises(CtemError, match="no trial has both wheel logs"):
         fit_properties(coll, tmp_path / "fit2", trials=["trial_001", "trial_002"])
+
+
+def test_predict_on_a_dataset_folder(world, tmp_path):
+    from ctem.io.labels import write_rgb
+
+    ds = tmp_path / "ds"
+    default_ctem().save(ds / "classes.json")
+    rng = np.random.default_rng(0)
+    for stem in ("a", "b"):
+        write_rgb(ds / "img_dir" / "test" / f"{stem}.png", rng.integers(0, 255, (48, 64, 3), dtype=np.uint8))
+    out = tmp_path / "maps"
+    assert main(["-q", "predict-properties", str(ds), str(out), "--model", str(world["ckpt"]), "--properties",
+                 str(world["out"] / "properties.json"), "--pictures", "0"]) == 0
+    with h5py.File(out / "maps.h5") as f:
+        assert sorted(f["test"]) == ["a", "b"]
+        assert f["test/a/N_std"].shape == (48, 64)
+    assert main(["-q", "predict-properties", str(tmp_path / "nothing"), str(tmp_path / "m2"), "--model",
+                 str(world["ckpt"]), "--properties", str(world["out"] / "properties.json")]) == 1
