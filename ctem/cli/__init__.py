@@ -7,6 +7,7 @@ import sys
 
 # command modules register themselves on import: one line per stage
 from ctem.cli import synth as _synth  # noqa: F401
+from ctem.cli import demo as _demo  # noqa: F401
 from ctem.cli import seg as _seg  # noqa: F401
 from ctem.cli import labels_partial as _labels_partial  # noqa: F401
 from ctem.cli import labels_propagate as _labels_propagate  # noqa: F401

@@ -23,6 +23,7 @@ from ctem.io.layout import frame_name
 from ctem.io.recording import CameraInfo, RecordingWriter
 from ctem.synth import sensors
 from ctem.synth.path import RoverPath
+from ctem.synth.wheels import simulate_wheels
 from ctem.synth.yard import Yard
 
 # intrinsics of a 540x960 RGB-D camera (about 70 deg horizontal field of view), scaled to the asked size
@@ -54,6 +55,7 @@ class SynthTrial:
     T_body_camera: np.ndarray
     times: np.ndarray  # true capture times (s)
     clock_offset: float
+    classes: ClassMap
 
 
 def make_trial(
@@ -75,7 +77,7 @@ def make_trial(
     yard = Yard(rng, classes, avoid=path.xy[:: max(1, len(path.xy) // 400)], view_points=ahead)
     path.height_at = yard.height_at
     camera = BASE_CAMERA.scaled(width, height)
-    return SynthTrial(f"trial_{index:03d}", yard, path, camera, T_bc, times, clock_offset)
+    return SynthTrial(f"trial_{index:03d}", yard, path, camera, T_bc, times, clock_offset, classes)
 
 
 def render_frame(trial: SynthTrial, k: int, seed: int, index: int):
@@ -128,6 +130,9 @@ def write_trial(trial: SynthTrial, trial_dir: Path, key: tuple, key_every: int, 
                          "true_clock_offset": trial.clock_offset})
     with RecordingWriter(trial_dir / "recording.h5", trial.trial_id, info, source=source, yard_seed=seed) as w:
         w.set_mocap(m_stamps, m_poses)
+        # wheel force/torque/encoder logs at 100 Hz (mocap clock), from the terramechanics forward model
+        w.set_wheels(simulate_wheels(trial.yard, trial.path, trial.classes, np.random.default_rng([seed, index, 3]),
+                                     t0=t0, t1=t1))
         for k, color, depth, label in _frames(trial, key, pool):
             # the camera clock runs behind the mocap clock by clock_offset: mocap = camera + offset
             w.add_frame(color, depth, float(trial.times[k]) - trial.clock_offset)

@@ -95,7 +95,10 @@ class Yard:
         self.tw, self.th = int(round(YARD_X / TEXEL)), int(round(YARD_Y / TEXEL))
         self._make_patches(view_points)
         self._make_heights()
-        self._make_textures()
+        # textures are the costly part and only rendering needs them: made on first use, from their own
+        # random stream, so that the yard is the same whether or not (and when) they are made
+        self._texture_seed = int(rng.integers(2**63))
+        self._albedo: np.ndarray | None = None
         self._make_rocks(avoid, view_points)
         self._make_hall()
         self._make_light()
@@ -195,8 +198,22 @@ class Yard:
 
     # ------------------------------------------------------------------------------------------
     # textures: albedo (th, tw, 3) and detail height gradients for shading
+    @property
+    def albedo(self) -> np.ndarray:
+        """(th, tw, 3) float32 albedo of the yard's surface (made on first use)."""
+        if self._albedo is None:
+            self._make_textures()
+        return self._albedo
+
+    @property
+    def slope(self) -> np.ndarray:
+        """(th, tw, 2) float32 gradient (dh/dx, dh/dy) of the surface's fine relief, for shading."""
+        if self._albedo is None:
+            self._make_textures()
+        return self._slope
+
     def _make_textures(self) -> None:
-        rng = self.rng
+        rng = np.random.default_rng(self._texture_seed)
         th, tw = self.th, self.tw
         shape = (th, tw)
         tint = rng.uniform(0.95, 1.05, 3).astype(np.float32)  # per-trial colour cast of the sand
@@ -225,13 +242,13 @@ class Yard:
         m = t == STONY
         albedo[m] = palette((186, 146, 108), 0.16, m, 0.08 * grain[m])
         height[m] = 0.001 * np.sin((np.cos(ang) * xx[m] + np.sin(ang) * yy[m]) * wave + ripple_phase[m])
-        self._stones(albedo, height, m, density=0.30, radius=(1.5, 4.0), relief=0.006,
+        self._stones(rng, albedo, height, m, density=0.30, radius=(1.5, 4.0), relief=0.006,
                      colors=((150, 120, 95), (205, 175, 140), (120, 100, 85), (185, 150, 115)))
 
         # gravel: dense stones of mixed colours over a darker bed
         m = t == GRAVEL
         albedo[m] = palette((170, 138, 108), 0.12, m, 0.1 * grain[m])
-        self._stones(albedo, height, m, density=1.6, radius=(1.5, 5.0), relief=0.012,
+        self._stones(rng, albedo, height, m, density=1.6, radius=(1.5, 5.0), relief=0.012,
                      colors=((185, 150, 118), (140, 120, 105), (205, 170, 132), (120, 98, 80), (170, 140, 112)))
 
         # bedrock: layered slabs with strata bands and cracks
@@ -246,12 +263,11 @@ class Yard:
         albedo[m] = rock
         height[m] = 0.002 * strata - 0.006 * crack
 
-        self.albedo = np.clip(albedo, 0, 1).astype(np.float32)
         gy, gx = np.gradient(cv2.GaussianBlur(height, (0, 0), 0.8), TEXEL)
-        self.slope = np.stack([gx, gy], -1).astype(np.float32)  # dh/dx, dh/dy
+        self._slope = np.stack([gx, gy], -1).astype(np.float32)
+        self._albedo = np.clip(albedo, 0, 1).astype(np.float32)
 
-    def _stones(self, albedo, height, mask, density, radius, relief, colors) -> None:
-        rng = self.rng
+    def _stones(self, rng, albedo, height, mask, density, radius, relief, colors) -> None:
         ii, jj = np.nonzero(mask[::4, ::4])
         if len(ii) == 0:
             return

@@ -1,0 +1,106 @@
+"""``ctem demo``: a small synthetic yard through every stage of ctem, with pictures and a summary.
+
+The whole demo folder is written atomically: it appears complete, or not at all.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ctem.console import console, info, is_quiet
+from ctem.io.atomic import atomic_dir
+from ctem.io.layout import Collection, frame_name
+from ctem.io.recording import Recording
+
+DEMO_TRIALS = 4  # build-splits needs at least one trial per split, plus one partially labelled trial
+DEMO_FRAMES = 30
+DEMO_SIZE = (270, 480)
+
+
+@dataclass
+class DemoReport:
+    out: Path
+    stages: list[tuple[str, float, str]] = field(default_factory=list)  # (stage, seconds, where)
+
+
+def overview_picture(collection: Path, out_png: Path, frames_per_trial: int = 3, trials: int = 2) -> Path:
+    """Colour, depth and label overlay for a few frames of the first trials (one row per frame)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ctem.io.labels import read_label
+
+    coll = Collection.open(collection)
+    classes = coll.classes
+    rows = []
+    for t in coll.trials()[:trials]:
+        with Recording(t.recording_path) as rec:
+            for i in np.linspace(0, rec.num_frames - 1, frames_per_trial).astype(int):
+                label = read_label(t.frame_path("ground_truth", int(i)), classes=classes)
+                rows.append((f"{t.id} {frame_name(int(i))}", rec.color(int(i)), rec.depth(int(i)), label))
+    fig, axes = plt.subplots(len(rows), 3, figsize=(12, 2.4 * len(rows)), squeeze=False)
+    for r, (title, color, depth, label) in enumerate(rows):
+        overlay = (0.5 * color + 0.5 * classes.colorize(label)).astype(np.uint8)
+        shown = np.where(depth > 0, depth, np.nan)
+        axes[r, 0].imshow(color)
+        im = axes[r, 1].imshow(shown, cmap="viridis")
+        fig.colorbar(im, ax=axes[r, 1], fraction=0.03, label="depth (m)")
+        axes[r, 2].imshow(overlay)
+        axes[r, 0].set_ylabel(title, fontsize=8)
+        for c, name in enumerate(("colour", "depth (holes white)", "ground truth overlay")):
+            axes[r, c].set_xticks([])
+            axes[r, c].set_yticks([])
+            if r == 0:
+                axes[r, c].set_title(name)
+    handles = [matplotlib.patches.Patch(color=np.asarray(c.color) / 255.0, label=c.name) for c in classes.classes]
+    fig.legend(handles=handles, loc="lower center", ncol=len(handles))
+    fig.tight_layout(rect=(0, 0.04, 1, 1))
+    fig.savefig(out_png, dpi=80)
+    plt.close(fig)
+    return out_png
+
+
+def _stage(report: DemoReport, name: str, where: str, fn: Callable[[], object]) -> None:
+    """Run one stage; ``where`` is its output, relative to the demo folder."""
+    info(f"[bold cyan]demo:[/bold cyan] {name}")
+    t0 = time.perf_counter()
+    fn()
+    report.stages.append((name, time.perf_counter() - t0, str(report.out / where)))
+
+
+def run_demo(out: Path | str = "ctem-demo", overwrite: bool = False, seed: int = 0) -> DemoReport:
+    """Run every stage on a small synthetic yard into ``out``; returns where everything went."""
+    from ctem.synth.generate import synth_collection
+
+    out = Path(out)
+    report = DemoReport(out)
+    with atomic_dir(out, overwrite) as tmp:
+        col = tmp / "collection"
+        h, w = DEMO_SIZE
+        _stage(report, f"synth: {DEMO_TRIALS} trials x {DEMO_FRAMES} frames at {w}x{h}", "collection",
+               lambda: synth_collection(col, DEMO_TRIALS, DEMO_FRAMES, h, w, seed=seed))
+        _stage(report, "overview picture (colour, depth, labels)", "overview.png",
+               lambda: overview_picture(col, tmp / "overview.png"))
+    _summary(report)
+    return report
+
+
+def _summary(report: DemoReport) -> None:
+    if is_quiet():
+        return
+    from rich.table import Table
+
+    table = Table(title=f"ctem demo: everything is in {report.out}")
+    table.add_column("stage")
+    table.add_column("seconds", justify="right")
+    table.add_column("where")
+    for name, seconds, where in report.stages:
+        table.add_row(name, f"{seconds:.1f}", where)
+    console.print(table)

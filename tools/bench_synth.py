@@ -1,0 +1,49 @@
+"""Benchmark of ``ctem synth``: frames per second end to end (yard, rendering, sensors, HDF5 and PNG writing).
+
+Prints a table at 540x960 and 270x480, with the parallel renderer (2 worker processes, the default on 2
+cores) against the single-process renderer measured in the same run. Target: >= 4 frames/s at 540x960.
+
+    python tools/bench_synth.py [--trials 2] [--frames 20]
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+from rich.console import Console
+from rich.table import Table
+
+from ctem.console import set_quiet
+from ctem.synth.generate import synth_collection
+
+
+def run(size: tuple[int, int], trials: int, frames: int, workers: int) -> float:
+    with tempfile.TemporaryDirectory() as d:
+        t0 = time.perf_counter()
+        synth_collection(Path(d) / "c", trials, frames, size[0], size[1], seed=0, workers=workers)
+        return trials * frames / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--trials", type=int, default=2)
+    ap.add_argument("--frames", type=int, default=20)
+    args = ap.parse_args()
+    set_quiet(True)
+    table = Table(title=f"ctem synth, {args.trials} trials x {args.frames} frames, end to end")
+    for col in ("size", "workers", "frames/s", "x baseline (1 process)", "target"):
+        table.add_column(col, justify="right")
+    for size in ((540, 960), (270, 480)):
+        base = run(size, args.trials, args.frames, 1)
+        par = run(size, args.trials, args.frames, 2)
+        target = ">= 4" if size == (540, 960) else ""
+        table.add_row(f"{size[1]}x{size[0]}", "1", f"{base:.2f}", "1.00", target)
+        table.add_row(f"{size[1]}x{size[0]}", "2", f"{par:.2f}", f"{par / base:.2f}", target)
+    Console().print(table)
+
+
+if __name__ == "__main__":
+    main()
