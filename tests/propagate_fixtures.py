@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from ctem.geometry.camera import PinholeCamera
 from ctem.geometry.se3 import make, to_quat_trans
@@ -88,14 +89,17 @@ def body_pose(x: float, y: float, yaw: float) -> np.ndarray:
 
 @dataclass
 class Path2D:
-    """Body path: position and yaw linear in time, from ``start`` (x, y, yaw) to ``end`` over ``duration``."""
+    """Body path from ``start`` (x, y, yaw) at 0 to ``end`` at ``duration``, linear in time (and on, at the same
+    rates, before and after), or with ``accelerate`` quadratic in time (at rest at 0)."""
 
     start: tuple[float, float, float]
     end: tuple[float, float, float]
     duration: float
+    accelerate: bool = False
 
     def at(self, t: float) -> np.ndarray:
-        a = 0.0 if self.duration <= 0 else float(np.clip(t / self.duration, 0.0, 1.0))
+        a = float(t) / self.duration
+        a = a * a if self.accelerate else a
         p = [(1 - a) * s + a * e for s, e in zip(self.start, self.end, strict=True)]
         return body_pose(*p)
 
@@ -114,11 +118,13 @@ def write_trial(
     camera_lag: float = 0.0,
     depth_edit: Callable[[int, np.ndarray], np.ndarray] | None = None,
     mocap_span: tuple[float, float] | None = None,
+    mocap_noise: tuple[float, float, int] | None = None,
 ) -> dict[str, np.ndarray]:
     """Write ``root/trials/<trial_id>/`` (recording.h5, ground_truth/, annotations/); ``root/classes.json``.
 
     keys: frame -> annotation (None: the exact label) or a list of frames. pose_error(t) -> (3,) added to the
-    mocap translation. The camera records frame i at true time ``stamps[i]`` but stamps it
+    mocap translation; mocap_noise = (metres, degrees, seed): white noise on every mocap sample's translation
+    (per axis) and rotation (per axis, body frame). The camera records frame i at true time ``stamps[i]`` but stamps it
     ``stamps[i] - camera_lag``; the recording stores ``clock_offset``. depth_edit(i, depth_mm) may change
     the stored depth. Returns per frame the stored depth (m), the exact depth, labels and camera poses.
     """
@@ -133,11 +139,14 @@ def write_trial(
     t0, t1 = mocap_span or (min(stamps) - 0.5, max(stamps) + 0.5)
     m_stamps = np.arange(t0, t1 + 1e-9, 0.01)
     m_poses = []
+    rng = np.random.default_rng(mocap_noise[2] if mocap_noise else 0)
     for t in m_stamps:
-        T = path.at(t)
+        T = path.at(t).copy()
         if pose_error is not None:
-            T = T.copy()
             T[:3, 3] += pose_error(t)
+        if mocap_noise is not None:
+            T[:3, 3] += rng.normal(0.0, mocap_noise[0], 3)
+            T[:3, :3] = T[:3, :3] @ Rotation.from_rotvec(rng.normal(0.0, np.radians(mocap_noise[1]), 3)).as_matrix()
         m_poses.append(to_quat_trans(T))
     key_map = dict(keys) if isinstance(keys, dict) else {int(k): None for k in keys}
     depths, exact, labels, poses = [], [], [], []

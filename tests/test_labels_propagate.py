@@ -17,6 +17,7 @@ from ctem.geometry.se3 import apply, invert
 from ctem.io.labels import read_confidence, read_label, write_label
 from ctem.io.recording import Recording
 from ctem.io.schema import read_json
+from ctem.labels.poses import smoothed_camera_poses
 from ctem.labels.propagate import (
     CONTEST_MARGIN,
     KeyFrame,
@@ -145,16 +146,17 @@ def test_a_2cm_pose_error_lowers_coverage_rather_than_labelling_wrong(tmp_path, 
     scene = F.rock_field()
     path = F.Path2D((0.0, 0.0, 0.0), (0.3, 0.05, 0.05), 0.2)
     runs = {}
-    for name, err in (("exact", None), ("error", lambda t: 0.02 * np.eye(3)[axis] * max(0.0, 1.0 - t / 0.2))):
+    for name, err in (("exact", None), ("error", lambda t: 0.02 * np.eye(3)[axis] * (1.0 - t / 0.2))):
         root = tmp_path / name
         truth = F.write_trial(root, "t0", scene, path, [0.0, 0.2], [0], pose_error=err)
         propagate_collection(root)
         lab, _ = _out(root, "t0", 1)
         with Recording(root / "trials/t0/recording.h5") as rec:
-            poses = rec.camera_poses()
-        # the key's pose really is 2 cm off, the target's is not
+            poses = smoothed_camera_poses(rec)
+        # the key's pose really is 2 cm off, the target's is not (the error ramps linearly: smoothing keeps it)
         assert np.linalg.norm(poses[0][:3, 3] - truth["pose"][0][:3, 3]) == pytest.approx(0.02 if err else 0.0,
                                                                                           abs=1e-6)
+        assert np.linalg.norm(poses[1][:3, 3] - truth["pose"][1][:3, 3]) < 1e-6
         valid = truth["depth"][1] > 0
         gt = truth["label"][1]
         runs[name] = {
@@ -168,6 +170,36 @@ def test_a_2cm_pose_error_lowers_coverage_rather_than_labelling_wrong(tmp_path, 
     assert er["wrong"] / er["labelled"] < 0.005
     assert er["unknown"] - ex["unknown"] >= 3 * max(1, er["wrong"] - ex["wrong"])
     assert er["wrong"] / er["labelled"] < 0.35 * er["naive"]  # a plain warp with the same poses errs far more
+
+
+# --- mocap jitter ------------------------------------------------------------------------------------
+def _pose_error(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """(translation mm, rotation degrees) between two (4, 4) poses."""
+    c = np.clip((np.trace(a[:3, :3].T @ b[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)
+    return float(np.linalg.norm(a[:3, 3] - b[:3, 3]) * 1000.0), float(np.degrees(np.arccos(c)))
+
+
+def test_pose_smoothing_removes_mocap_jitter_and_keeps_smooth_motion(tmp_path):
+    scene = F.Scene([], F.stripes)
+    path = F.Path2D((0.0, 0.0, 0.0), (0.3, 0.05, 0.1), 1.0, accelerate=True)
+    stamps = [0.2 * i + 0.0037 for i in range(30)]  # between mocap samples
+    small = F.camera(32, 24, 24.0)
+    truth = F.write_trial(tmp_path / "exact", "t0", scene, path, stamps, [0], cam=small)
+    with Recording(tmp_path / "exact/trials/t0/recording.h5") as rec:
+        for T, T_true in zip(smoothed_camera_poses(rec), truth["pose"], strict=True):
+            mm, deg = _pose_error(T, T_true)
+            assert mm < 1e-6 and deg < 1e-4  # quadratic motion: the quadratic fit is exact (arccos rounding)
+    truth = F.write_trial(tmp_path / "noisy", "t0", scene, path, stamps, [0, 5], mocap_noise=(0.0005, 0.05, 1),
+                          cam=small)
+    with Recording(tmp_path / "noisy/trials/t0/recording.h5") as rec:
+        plain = np.array([_pose_error(T, Tt) for T, Tt in zip(rec.camera_poses(), truth["pose"], strict=True)])
+        smooth = np.array([_pose_error(T, Tt) for T, Tt in zip(smoothed_camera_poses(rec), truth["pose"],
+                                                                   strict=True)])
+        assert np.array_equal(smoothed_camera_poses(rec, half_window=0.0), rec.camera_poses())
+    # +-0.1 s at 100 Hz: 21 samples, the fit's value at the centre has 1/3 of one sample's noise
+    assert smooth.mean(0)[0] < 0.6 * plain.mean(0)[0] and smooth.mean(0)[1] < 0.6 * plain.mean(0)[1]
+    report = propagate_collection(tmp_path / "noisy")["trials"][0]["report"]
+    assert report["parameters"]["pose_smoothing"] == 0.1
 
 
 # --- multi-key fusion --------------------------------------------------------------------------------
@@ -235,7 +267,7 @@ def test_splat_fills_pixels_without_depth_from_the_nearest_key_point(tmp_path):
 # --- clock offset ------------------------------------------------------------------------------------
 def test_poses_use_the_recordings_clock_offset_and_time_offset_overrides_it(tmp_path):
     scene = F.Scene(F.rock_field().spheres, F.stripes)
-    path = F.Path2D((0.0, 0.0, 0.0), (1.2, 0.0, 0.4), 1.2)
+    path = F.Path2D((0.0, 0.0, 0.0), (1.2, 0.0, 0.4), 1.2, accelerate=True)  # a time shift changes relative poses
     stamps = [0.2 * i for i in range(7)]
     # the camera clock lags by 0.15 s; the recording knows it (clock_offset 0.15)
     truth = F.write_trial(tmp_path, "t0", scene, path, stamps, [0, 6], clock_offset=0.15, camera_lag=0.15,
@@ -375,7 +407,8 @@ def test_bad_options(tmp_path):
     _simple(tmp_path)
     for kw, word in (({"window": 0}, "--window"), ({"max_keys": 0}, "--max-keys"), ({"depth_tol": 1.5}, "--depth-tol"),
                      ({"fill": "blur"}, "--fill"), ({"workers": 0}, "--workers"), ({"time_offset": "soon"},
-                                                                                    "--time-offset")):
+                                                                                    "--time-offset"),
+                     ({"pose_smoothing": -1.0}, "--pose-smoothing")):
         with pytest.raises(CtemError, match=word):
             propagate_collection(tmp_path, **kw)
     _untouched(tmp_path)

@@ -17,6 +17,7 @@ from ctem.io.recording import Recording
 from ctem.io.schema import read_json
 from ctem.labels import propagate as P
 from ctem.labels.keyframes import plan_keyframes
+from ctem.labels.poses import smoothed_camera_poses
 from ctem.labels.propagate_overlay import save_propagation_overlay
 from ctem.synth.generate import synth_collection
 
@@ -64,7 +65,7 @@ def test_propagation_matches_ground_truth_on_a_synthetic_trial(coll):
     cm = np.zeros((classes.num_classes, classes.num_classes), np.int64)
     hi = lo = np.zeros(2)
     with Recording(trial.recording_path) as rec:
-        poses = rec.camera_poses()
+        poses = smoothed_camera_poses(rec)  # as propagation uses them
         for f in report["frames"]:
             i = f["frame"]
             lab = read_label(trial.frame_path("labels", i), (H, W), classes)

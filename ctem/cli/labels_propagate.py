@@ -19,6 +19,7 @@ def _time_offset(text: str | None) -> float | str | None:
 
 _TIME_OFFSET_HELP = ("Clock offset for the poses, seconds (mocap = camera + offset), or auto (estimate it first, "
                      "as ctem estimate-clock-offset); default: the recording's.")
+_POSE_SMOOTHING_HELP = "Half-window (s) of the fit that denoises the mocap at each frame; 0 = plain interpolation."
 
 
 @app.command("propagate-labels")
@@ -31,6 +32,7 @@ def propagate_labels(
     fill: str = typer.Option("none", help="none, or splat: fill pixels without depth by splatting key points."),
     workers: int = typer.Option(1, "--workers", "-j", help="Processes (frames are split into chunks)."),
     time_offset: str = typer.Option(None, "--time-offset", help=_TIME_OFFSET_HELP),
+    pose_smoothing: float = typer.Option(0.1, "--pose-smoothing", help=_POSE_SMOOTHING_HELP),
     overwrite: bool = typer.Option(False, "--overwrite",
                                    help="Replace existing labels/, confidence/ and propagation.json."),
 ) -> None:
@@ -39,7 +41,7 @@ def propagate_labels(
 
     result = propagate_collection(collection, trials=trial or None, window=window, max_keys=max_keys,
                                   depth_tol=depth_tol, fill=fill, workers=workers, overwrite=overwrite,
-                                  time_offset=_time_offset(time_offset))
+                                  time_offset=_time_offset(time_offset), pose_smoothing=pose_smoothing)
     if is_quiet():
         return
     table = Table(title=f"propagated labels ({result['seconds']:.1f} s)")
@@ -64,6 +66,7 @@ def plan_keyframes(
     stride: int = typer.Option(None, help="Sample grid stride in pixels; default: about 8000 samples per frame."),
     compare_every: int = typer.Option(10, "--compare-every", help="Compare with a key every N frames."),
     time_offset: str = typer.Option(None, "--time-offset", help=_TIME_OFFSET_HELP),
+    pose_smoothing: float = typer.Option(0.1, "--pose-smoothing", help=_POSE_SMOOTHING_HELP),
     no_write: bool = typer.Option(False, "--no-write", help="Print only; do not write keyframe_plan.json."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing keyframe_plan.json."),
 ) -> None:
@@ -72,7 +75,8 @@ def plan_keyframes(
 
     plans = plan(collection, trials=trial or None, coverage=coverage, window=window, max_keys=max_keys,
                  depth_tol=depth_tol, stride=stride, compare_every=compare_every,
-                 time_offset=_time_offset(time_offset), write=not no_write, overwrite=overwrite)
+                 time_offset=_time_offset(time_offset), pose_smoothing=pose_smoothing, write=not no_write,
+                 overwrite=overwrite)
     for p in plans:  # the result, on stdout even when quiet
         typer.echo(f"{p['trial']}: annotate frames {' '.join(str(k) for k in p['key_frames'])}")
     if is_quiet():

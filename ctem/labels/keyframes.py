@@ -31,11 +31,13 @@ from ctem.io.schema import read_json, write_json
 from ctem.labels.propagate import (
     HOLE_RADIUS,
     PropagationParams,
+    check_pose_smoothing,
     fill_holes,
     project_to_key,
     residual_step,
     resolve_time_offset,
     select_keys,
+    trial_poses,
 )
 
 SCHEMA = "keyframe_plan"
@@ -162,13 +164,10 @@ def every_nth(num_frames: int, every: int) -> list[int]:
 
 
 def _plan_trial(trial: Trial, goal: float, params: PropagationParams, stride: int | None, compare_every: int,
-                time_offset: float | str | None) -> dict[str, Any]:
+                time_offset: float | str | None, pose_smoothing: float) -> dict[str, Any]:
     with Recording(trial.recording_path) as rec:
         offset, source = resolve_time_offset(rec, time_offset)
-        try:
-            poses = rec.camera_poses(clock_offset=offset)
-        except CtemError as e:
-            raise CtemError(f"trial {trial.id}: {e}") from None
+        poses = trial_poses(trial, rec, offset, pose_smoothing)
         H, W = rec.shape
         s = sample_stride(H, W) if stride is None else int(stride)
         try:
@@ -185,7 +184,7 @@ def _plan_trial(trial: Trial, goal: float, params: PropagationParams, stride: in
         "ctem_version": __version__,
         "parameters": {"coverage": goal, "window": params.window, "max_keys": params.max_keys,
                        "depth_tol": params.depth_tol, "stride": s, "time_offset": offset,
-                       "time_offset_source": source},
+                       "time_offset_source": source, "pose_smoothing": pose_smoothing},
         "num_frames": model.num_frames,
         "key_frames": keys,
         "predicted": {"min_coverage": round(float(cov.min()), 6), "mean_coverage": round(float(cov.mean()), 6)},
@@ -210,6 +209,7 @@ def plan_keyframes(
     stride: int | None = None,
     compare_every: int = 10,
     time_offset: float | str | None = None,
+    pose_smoothing: float = 0.1,
     write: bool = True,
     overwrite: bool = False,
 ) -> list[dict[str, Any]]:
@@ -223,6 +223,7 @@ def plan_keyframes(
         raise CtemError(f"--stride must be at least 1, got {stride}")
     params = PropagationParams(int(window), int(max_keys), float(depth_tol))
     params.check()
+    check_pose_smoothing(pose_smoothing)
     coll = Collection.open(root)
     chosen = coll.trials(list(trials) if trials else None)
     if write:
@@ -230,7 +231,8 @@ def plan_keyframes(
             check_overwrite(trial.dir / PLAN_NAME, overwrite)
     plans = []
     for trial in chosen:
-        plan = _plan_trial(trial, float(coverage), params, stride, int(compare_every), time_offset)
+        plan = _plan_trial(trial, float(coverage), params, stride, int(compare_every), time_offset,
+                           float(pose_smoothing))
         if write:
             write_json(trial.dir / PLAN_NAME, plan, SCHEMA)
         plans.append(plan)

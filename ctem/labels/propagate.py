@@ -28,10 +28,12 @@ without valid depth stay 255, unless ``fill="splat"``: then the labelled key pix
 forward-projected (splatted, nearest pixel) into the target, a z-buffer keeps the nearest point per target
 pixel, and the no-depth pixels it reaches get its label with confidence ``SPLAT_FACTOR * w_time * w_edge``.
 
-Poses: ``T_world_camera`` of every frame from the recording (mocap interpolated at the frame stamps plus the
-clock offset: the recording's, or ``time_offset``). Memory: only the key frames in use are cached; targets
-are streamed. Outputs per trial (``labels/``, ``confidence/``, ``propagation.json``) are built in a
-temporary folder inside the trial and swapped in at the end; on any error nothing changes.
+Poses: ``T_world_camera`` of every frame from the recording's mocap at the frame stamps plus the clock
+offset (the recording's, or ``time_offset``), denoised by a local quadratic fit over +-``pose_smoothing``
+seconds (:mod:`ctem.labels.poses`: mocap jitter of 0.1 degree is more than a pixel at 540x960). Memory:
+only the key frames in use are cached; targets are streamed. Outputs per trial (``labels/``,
+``confidence/``, ``propagation.json``) are built in a temporary folder inside the trial and swapped in at
+the end; on any error nothing changes.
 """
 
 from __future__ import annotations
@@ -63,6 +65,7 @@ from ctem.io.labels import read_label, write_confidence, write_label
 from ctem.io.layout import Collection, Trial, frame_name
 from ctem.io.recording import Recording
 from ctem.io.schema import read_json, write_json
+from ctem.labels.poses import smoothed_camera_poses
 
 SCHEMA = "propagation"
 REPORT_NAME = "propagation.json"
@@ -617,9 +620,16 @@ def _check_annotations(trial: Trial, rec: Recording, classes: ClassMap) -> list[
     return keys
 
 
-def _trial_poses(trial: Trial, rec: Recording, time_offset: float) -> np.ndarray:
+def check_pose_smoothing(pose_smoothing: float) -> None:
+    if not (np.isfinite(pose_smoothing) and 0.0 <= pose_smoothing <= 1.0):
+        raise CtemError(f"--pose-smoothing must lie in [0, 1] s, got {pose_smoothing}")
+
+
+def trial_poses(trial: Trial, rec: Recording, time_offset: float, pose_smoothing: float) -> np.ndarray:
+    """(N, 4, 4) camera poses of every frame (mocap denoised over +-pose_smoothing s); errors name the trial."""
+    check_pose_smoothing(pose_smoothing)
     try:
-        return rec.camera_poses(clock_offset=time_offset)
+        return smoothed_camera_poses(rec, clock_offset=time_offset, half_window=pose_smoothing)
     except CtemError as e:
         raise CtemError(f"trial {trial.id}: {e}") from None
 
@@ -704,17 +714,20 @@ def propagate_collection(
     workers: int = 1,
     overwrite: bool = False,
     time_offset: float | str | None = None,
+    pose_smoothing: float = 0.1,
 ) -> dict[str, Any]:
     """Propagate the key-frame annotations of every (named) trial to all its frames.
 
     Writes ``trials/<t>/labels/``, ``confidence/`` and ``propagation.json`` per trial. Everything is
     checked before any work starts (annotations readable, of the frame size and in the class map; poses for
     every frame; outputs absent unless ``overwrite``). ``time_offset``: clock offset in seconds overriding
-    the recordings' (None: each recording's own). ``workers``: processes (frames of all trials are split
+    the recordings' (None: each recording's own). ``pose_smoothing``: half-window (s) of the mocap denoising
+    (:mod:`ctem.labels.poses`; 0 = plain interpolation). ``workers``: processes (frames of all trials are split
     into contiguous chunks). Returns ``{"trials": [{"trial", "summary", "seconds", "report"}], "seconds"}``.
     """
     params = PropagationParams(int(window), int(max_keys), float(depth_tol), str(fill))
     params.check()
+    check_pose_smoothing(pose_smoothing)
     if workers < 1:
         raise CtemError(f"--workers must be at least 1, got {workers}")
     coll = Collection.open(root)
@@ -726,13 +739,14 @@ def propagate_collection(
         with Recording(trial.recording_path) as rec:
             keys = _check_annotations(trial, rec, classes)
             offset, source = resolve_time_offset(rec, time_offset)
-            poses = _trial_poses(trial, rec, offset)
+            poses = trial_poses(trial, rec, offset, pose_smoothing)
             n = rec.num_frames
         header = {
             "version": 1,
             "trial": trial.id,
             "ctem_version": __version__,
-            "parameters": {**asdict(params), "time_offset": offset, "time_offset_source": source},
+            "parameters": {**asdict(params), "time_offset": offset, "time_offset_source": source,
+                           "pose_smoothing": pose_smoothing},
             "key_frames": keys,
             "num_frames": n,
         }
