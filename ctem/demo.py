@@ -17,9 +17,10 @@ from ctem.io.atomic import atomic_dir
 from ctem.io.layout import Collection, frame_name
 from ctem.io.recording import Recording
 
-DEMO_TRIALS = 4  # build-splits needs at least one trial per split, plus one partially labelled trial
-DEMO_FRAMES = 30
+DEMO_TRIALS = 4  # build-splits needs a trial per split, plus one partially labelled trial
+DEMO_FRAMES = 60  # the route scoring needs the rover to drive onto ground it saw a few seconds before
 DEMO_SIZE = (270, 480)
+DEMO_PARTIAL_TRIAL = "trial_003"
 
 
 @dataclass
@@ -77,6 +78,13 @@ def _stage(report: DemoReport, name: str, where: str, fn: Callable[[], object]) 
 
 def run_demo(out: Path | str = "ctem-demo", overwrite: bool = False, seed: int = 0) -> DemoReport:
     """Run every stage on a small synthetic yard into ``out``; returns where everything went."""
+    from ctem.labels.partial import make_partial_collection
+    from ctem.labels.partial_figure import partial_figure_from_collection, pick_figure_frames
+    from ctem.labels.propagate import propagate_collection
+    from ctem.labels.propagate_overlay import save_propagation_overlay
+    from ctem.properties.demo import demo_properties
+    from ctem.seg.benchmark import run_demo_benchmark
+    from ctem.splits import build_splits
     from ctem.synth.generate import synth_collection
 
     out = Path(out)
@@ -88,6 +96,28 @@ def run_demo(out: Path | str = "ctem-demo", overwrite: bool = False, seed: int =
                lambda: synth_collection(col, DEMO_TRIALS, DEMO_FRAMES, h, w, seed=seed))
         _stage(report, "overview picture (colour, depth, labels)", "overview.png",
                lambda: overview_picture(col, tmp / "overview.png"))
+        _stage(report, "propagate-labels from the key frames (every 10th)", "collection/trials/*/labels",
+               lambda: propagate_collection(col, workers=2))
+        _stage(report, "propagation overlay picture", "propagation.png",
+               lambda: save_propagation_overlay(col, "trial_000", out_png=tmp / "propagation.png"))
+        _stage(report, "make-partial from the propagated labels", "collection/trials/*/partial",
+               lambda: make_partial_collection(col, source="labels", per_class=True, seed=seed))
+
+        def partial_picture():
+            frames = pick_figure_frames(col, DEMO_PARTIAL_TRIAL, 3)
+            with Recording(Collection.open(col).trial(DEMO_PARTIAL_TRIAL).recording_path) as rec:
+                images = {i: rec.color(i) for i in frames}
+            partial_figure_from_collection(col, DEMO_PARTIAL_TRIAL, images, tmp / "partial.png")
+
+        _stage(report, "partial-label picture (like the paper's Fig. 7)", "partial.png", partial_picture)
+        _stage(report, f"build-splits by trial ({DEMO_PARTIAL_TRIAL} partially labelled, train only)", "dataset",
+               lambda: build_splits(col, tmp / "dataset", partial_trials=[DEMO_PARTIAL_TRIAL], seed=seed))
+        _stage(report, "benchmark-models (toy budget: tiny images, 2 epochs)", "benchmark",
+               lambda: run_demo_benchmark(tmp / "dataset", tmp / "benchmark", models=("dabnet-lite", "dabnet"),
+                                          seed=seed))
+        _stage(report, "terrain properties: fit per class, dense maps, routes", "properties",
+               lambda: demo_properties(col, tmp / "benchmark" / "runs" / "dabnet-lite" / "checkpoint.pt",
+                                       tmp / "properties"))
     _summary(report)
     return report
 
