@@ -16,7 +16,9 @@ peak with ``tau`` re-estimated from the residuals there (1.4826 x median absolut
 
 Only changes of velocity make the offset observable (a uniform motion moves every frame by the same
 amount), so pairs of frames up to ``max_dt`` apart are used in both directions. The mocap is smoothed
-first (Savitzky-Golay, cubic, ``smooth`` seconds): its sample noise otherwise ripples C at the mocap period.
+first (a smoothing spline per channel, penalty by cross-validation): its sample noise otherwise ripples C at
+the mocap period and biases the peak by several milliseconds. Only points that land on valid depth at every
+coarse offset are scored, so that an offset is not preferred merely for keeping more points in view.
 
 Confidence: a delete-a-group jackknife over up to 20 contiguous blocks of frames gives the standard error
 of the offset; the report also gives C at the estimate, at the stored offset and at zero, and says when
@@ -33,7 +35,7 @@ from typing import Any
 
 import h5py
 import numpy as np
-from scipy.signal import savgol_filter
+from scipy.interpolate import make_smoothing_spline
 
 from ctem.errors import CtemError
 from ctem.geometry.rotation import continuous
@@ -49,6 +51,7 @@ REPORT_NAME = "clock_offset.json"
 PLOT_NAME = "clock_offset.png"
 MIN_TAU, MAX_TAU, START_TAU = 0.002, 0.05, 0.01
 JACKKNIFE_GROUPS = 20
+MIN_SUPPORT = 500
 
 
 @dataclass
@@ -105,26 +108,50 @@ class ClockOffsetEstimate:
 
 # --- mocap smoothing -------------------------------------------------------------------------------
 
-def smooth_mocap(stamps: np.ndarray, poses: np.ndarray, window_s: float, max_gap: float) -> np.ndarray:
-    """(M,) stamps, (M, 7) poses -> (M, 7) poses smoothed by a cubic Savitzky-Golay filter of ``window_s``.
+def _lam_for_residual(t: np.ndarray, y: np.ndarray, rms: float) -> float:
+    """The smoothing-spline penalty whose fit of y(t) leaves a residual of ``rms`` (bisection in log lam;
+    the residual grows with the penalty)."""
+    lo, hi = -18.0, 6.0
+    for _ in range(36):
+        mid = 0.5 * (lo + hi)
+        r = y - make_smoothing_spline(t, y, lam=10.0**mid)(t)
+        if np.sqrt(np.mean(r**2)) > rms:
+            hi = mid
+        else:
+            lo = mid
+    return 10.0 ** (0.5 * (lo + hi))
 
-    Segments separated by gaps longer than ``max_gap`` are filtered separately; segments (or windows) too
-    short for a cubic fit are left as they are. Quaternions are made sign-continuous and renormalised.
+
+def smooth_mocap(stamps: np.ndarray, poses: np.ndarray, max_gap: float = 0.1, chunk: int = 400) -> np.ndarray:
+    """(M,) stamps, (M, 7) poses -> (M, 7) poses with the sample noise smoothed away.
+
+    Each channel (tx ty tz qx qy qz qw, quaternions sign-continuous) is fitted by a cubic smoothing spline
+    with the penalty chosen by generalised cross-validation (scipy's ``make_smoothing_spline``). GCV is
+    run on up to ``chunk`` samples in the middle of each segment; a longer segment is then fitted whole with
+    the penalty that leaves the same residual on that chunk (GCV on many samples is slow). Segments between
+    gaps longer than ``max_gap`` are fitted separately; segments shorter than 8 samples are left as they
+    are. Quaternions are renormalised.
     """
+    stamps = np.asarray(stamps, np.float64)
     out = np.asarray(poses, np.float64).copy()
     out[:, 3:7] = continuous(out[:, 3:7])
-    if window_s <= 0 or len(stamps) < 5:
-        return out
     breaks = np.flatnonzero(np.diff(stamps) > max_gap) + 1
     for seg in np.split(np.arange(len(stamps)), breaks):
-        if len(seg) < 5:
+        if len(seg) < 8:
             continue
-        dt = float(np.median(np.diff(stamps[seg])))
-        win = int(round(window_s / dt)) | 1  # odd
-        win = min(win, len(seg) if len(seg) % 2 else len(seg) - 1)
-        if win < 5:
-            continue
-        out[seg] = savgol_filter(out[seg], win, 3, axis=0)
+        t = stamps[seg]
+        a = max(0, len(seg) // 2 - chunk // 2)
+        b = min(len(seg), a + chunk)
+        for c in range(7):
+            y = out[seg, c]
+            if np.ptp(y) == 0:
+                continue
+            fit = make_smoothing_spline(t[a:b], y[a:b])(t[a:b])
+            if b - a == len(seg):
+                out[seg, c] = fit
+                continue
+            rms = float(np.sqrt(np.mean((y[a:b] - fit) ** 2)))
+            out[seg, c] = make_smoothing_spline(t, y, lam=_lam_for_residual(t[a:b], y[a:b], rms))(t)
     out[:, 3:7] /= np.linalg.norm(out[:, 3:7], axis=1, keepdims=True)
     return out
 
@@ -175,17 +202,29 @@ class _Problem:
         if not pairs:
             raise CtemError(f"{rec.path}: no pair of frames within {max_dt} s of each other with valid depth; "
                             "cannot estimate the clock offset (raise --max-dt?)")
-        self.pairs = np.asarray(pairs, int)  # (P, 2) positions in `frames`
+        self._flat = self.depth.ravel()
         counts = np.array([len(pts[i]) for i, _ in pairs])
-        self.pair_of_point = np.repeat(np.arange(len(pairs)), counts)
-        ends = np.cumsum(counts)
-        self.slices = list(zip((ends - counts).tolist(), ends.tolist(), strict=True))
-        self.points = np.concatenate([pts[i] for i, _ in pairs]).astype(np.float32)  # (K, 3) in frame i
-        self._moved = np.empty_like(self.points)
+        self._set(np.asarray(pairs, int), np.concatenate([pts[i] for i, _ in pairs]).astype(np.float32),
+                  np.repeat(np.arange(len(pairs)), counts))
+
+    def _set(self, pairs: np.ndarray, points: np.ndarray, pair_of_point: np.ndarray) -> None:
+        """Install (P, 2) pairs, (K, 3) points of their first frame and (K,) sorted pair index per point."""
+        counts = np.bincount(pair_of_point, minlength=len(pairs))
+        used = counts > 0
+        remap = np.cumsum(used) - 1
+        self.pairs = pairs[used]  # (P, 2) positions in `frames`
+        self.counts = counts[used]
+        self.pair_of_point = remap[pair_of_point]
+        ends = np.cumsum(self.counts)
+        self.slices = list(zip((ends - self.counts).tolist(), ends.tolist(), strict=True))
+        self.points = points  # (K, 3) in the pair's first frame
+        self._moved = np.empty_like(points)
         H, W = self.depth.shape[1:]
         self._base = self.pairs[self.pair_of_point, 1].astype(np.int64) * (H * W)  # start of frame j's depth
-        self._flat = self.depth.ravel()
-        self.counts = counts
+
+    def restrict(self, keep: np.ndarray) -> None:
+        """Keep only the points where ``keep`` (K,) is true (pairs left without points are dropped)."""
+        self._set(self.pairs, self.points[keep], self.pair_of_point[keep])
 
     @property
     def n_points(self) -> int:
@@ -223,12 +262,19 @@ class _Problem:
         r = np.where(ok, (z - zj) / zj, np.float32(0))
         return r, ok
 
-    def pair_scores(self, offset: float, tau: float) -> np.ndarray:
-        """(P,) mean Geman-McClure consistency of every pair's points at ``offset``."""
-        r, ok = self.residuals(offset)
+    @staticmethod
+    def kernel(r: np.ndarray, ok: np.ndarray, tau: float) -> np.ndarray:
+        """(K,) Geman-McClure consistency 1 - r^2 / (r^2 + tau^2) = tau^2 / (r^2 + tau^2); 0 where not ok."""
         t2 = np.float32(tau * tau)
-        s = np.where(ok, t2 / (r * r + t2), np.float32(0))
-        return np.bincount(self.pair_of_point, weights=s, minlength=len(self.pairs)) / self.counts
+        return np.where(ok, t2 / (r * r + t2), np.float32(0))
+
+    def per_pair(self, values: np.ndarray) -> np.ndarray:
+        """(K,) per-point values -> (P,) mean per pair."""
+        return np.bincount(self.pair_of_point, weights=values, minlength=len(self.pairs)) / self.counts
+
+    def pair_scores(self, offset: float, tau: float) -> np.ndarray:
+        """(P,) mean consistency of every pair's points at ``offset``."""
+        return self.per_pair(self.kernel(*self.residuals(offset), tau))
 
     def score(self, pair_scores: np.ndarray, weights: np.ndarray | None = None) -> float:
         w = self.counts if weights is None else self.counts * weights
@@ -262,22 +308,22 @@ def estimate_clock_offset(
     points: int = 3000,
     max_pairs: int = 120,
     max_frames: int = 60,
-    smooth: float = 0.2,
+    smooth: bool = True,
     seed: int = 0,
 ) -> ClockOffsetEstimate:
     """Estimate the clock offset of ``rec`` (s; mocap = camera + offset) within ``stored +- search``.
 
     ``max_dt``: largest time between the two frames of a pair (s); ``points``: depth pixels sampled per
     frame; ``max_pairs`` / ``max_frames``: caps (evenly spread) on pairs and frames used; ``smooth``:
-    Savitzky-Golay window for the mocap (s, 0 = off); ``seed``: pixel sampling (same seed, same result).
+    smooth the mocap first (:func:`smooth_mocap`); ``seed``: pixel sampling (same seed, same result).
     """
     for name, value, lo in (("search", search, 1e-4), ("max-dt", max_dt, 1e-6), ("points", points, 10),
-                            ("max-pairs", max_pairs, 1), ("max-frames", max_frames, 2), ("smooth", smooth, 0.0)):
+                            ("max-pairs", max_pairs, 1), ("max-frames", max_frames, 3)):
         if not np.isfinite(value) or value < lo:
             raise CtemError(f"--{name} must be at least {lo}, got {value}")
     stored = float(rec.info.clock_offset)
     lo, hi = stored - search, stored + search
-    poses = smooth_mocap(rec.mocap_stamps, rec.mocap_poses, smooth, 0.1)
+    poses = smooth_mocap(rec.mocap_stamps, rec.mocap_poses, 0.1) if smooth else rec.mocap_poses
     traj = PoseTrajectory(rec.mocap_stamps, poses, max_gap=0.1, name=f"{rec.path}: /mocap")
     usable = np.flatnonzero(_covered(traj, rec.stamps, min(lo, 0.0), max(hi, 0.0)))
     if len(usable) < 3:
@@ -289,7 +335,20 @@ def estimate_clock_offset(
 
     step = search / 20.0
     grid = np.linspace(lo, hi, 41)
-    coarse = np.array([prob.score(prob.pair_scores(d, START_TAU)) for d in grid])
+    # coarse pass; only points that land on valid depth at every grid offset are scored (a fixed support:
+    # otherwise offsets that keep more points in view would be preferred for that alone)
+    support = np.ones(prob.n_points, bool)
+    kernels = []
+    for d in grid:
+        r, ok = prob.residuals(d)
+        support &= ok
+        kernels.append(prob.kernel(r, ok, START_TAU))
+    if support.sum() < MIN_SUPPORT:
+        raise CtemError(f"{rec.path}: only {int(support.sum())} sampled points stay in view with valid depth over "
+                        f"the whole search window; cannot estimate the clock offset (smaller --search or --max-dt?)")
+    coarse = np.array([float(np.mean(k[support])) for k in kernels])
+    del kernels
+    prob.restrict(support)
     best = float(grid[int(np.argmax(coarse))])
     tau = prob.scale(best)
     fine = best + np.linspace(-2 * step, 2 * step, 41)
@@ -345,9 +404,13 @@ def store_clock_offset(path: Path | str, offset: float) -> None:
                 dst.write(chunk)
             dst.flush()
             os.fsync(dst.fileno())
-        with h5py.File(tmp, "r+") as f:
-            f["camera"].attrs["clock_offset"] = float(offset)
+        _set_clock_offset(tmp, offset)
         Recording(tmp).close()
+
+
+def _set_clock_offset(path: Path, offset: float) -> None:
+    with h5py.File(path, "r+") as f:
+        f["camera"].attrs["clock_offset"] = float(offset)
 
 
 def plot_estimate(est: ClockOffsetEstimate, path: Path | str, title: str = "") -> None:
