@@ -440,7 +440,8 @@ class Yard:
         label = np.full(n_px, self.background_id, np.uint8)
 
         # terrain
-        m = gid == self.gid_terrain
+        m = m_terrain = gid == self.gid_terrain
+        shading_normal = None
         if np.any(m):
             xy = p[m, :2]
             u = (xy[:, 0] / TEXEL - 0.5).astype(np.float32)
@@ -453,10 +454,10 @@ class Yard:
             a[floor_like] = self.hall_colors[0]
             albedo[m] = a
             label[m] = cls
-            nm = normal[m]
+            nm = normal[m].copy()
             nm[:, 0] -= s[:, 0] * inside
             nm[:, 1] -= s[:, 1] * inside
-            normal[m] = nm / np.linalg.norm(nm, axis=1, keepdims=True)
+            shading_normal = nm / np.linalg.norm(nm, axis=1, keepdims=True)
 
         # rocks
         m = gid == self.gid_rocks
@@ -473,6 +474,12 @@ class Yard:
             vn = self.rock_vertex_normals
             nr = (vn[tri[:, 0]] * (1 - uv[:, :1] - uv[:, 1:]) + vn[tri[:, 1]] * uv[:, :1] + vn[tri[:, 2]] * uv[:, 1:])
             normal[m] = nr / np.linalg.norm(nr, axis=1, keepdims=True)
+
+        # the depth sensor sees the geometric surface; shading sees the fine relief of the terrain too
+        geometric = normal
+        normal = normal.copy()
+        if shading_normal is not None:
+            normal[m_terrain] = shading_normal
 
         # hall
         m = gid == self.gid_hall
@@ -495,6 +502,7 @@ class Yard:
         # shading: Lambertian, ambient, cast shadows (computed at half resolution)
         facing = np.einsum("ij,ij->i", normal, d_world) < 0
         normal[~facing] *= -1.0  # shade the side the camera sees
+        geometric[~facing] *= -1.0
         ndotl = np.clip(normal @ self.light_dir.astype(np.float32), 0.0, 1.0)
         lit = np.ones(n_px, np.float32)
         if shadows:
@@ -512,7 +520,8 @@ class Yard:
         shade = self.ambient + (1.0 - self.ambient) * ndotl * lit
         color = albedo * (self.brightness * shade)[:, None] * self.light_color[None, :]
         with np.errstate(invalid="ignore"):
-            cosang = np.abs(np.einsum("ij,ij->i", normal, d_world)) / np.linalg.norm(d_world, axis=1)
+            # the depth sensor sees the geometric surface: incidence from the mesh normals, not the fine relief
+            cosang = np.abs(np.einsum("ij,ij->i", geometric, d_world)) / np.linalg.norm(d_world, axis=1)
         incidence = np.arccos(np.clip(cosang, 0.0, 1.0)).astype(np.float32)
         depth = np.where(missed, np.inf, t_hit).astype(np.float32)
         return Render(
