@@ -412,3 +412,18 @@ def test_bad_options(tmp_path):
         with pytest.raises(CtemError, match=word):
             propagate_collection(tmp_path, **kw)
     _untouched(tmp_path)
+
+
+def test_only_the_named_trials_and_frames_without_a_key_in_the_window_stay_unknown(tmp_path):
+    path = F.Path2D((0.0, 0.0, 0.0), (0.4, 0.0, 0.0), 0.4)
+    for trial in ("a", "b"):
+        F.write_trial(tmp_path, trial, F.rock_field(), path, [0.0, 0.2, 0.4], [0])
+    assert main(["-q", "propagate-labels", str(tmp_path), "--trial", "b", "--window", "1"]) == 0
+    assert not (tmp_path / "trials/a/labels").exists()
+    report = read_json(tmp_path / "trials/b/propagation.json", "propagation")
+    assert report["summary"]["targets_without_keys"] == 1
+    assert report["frames"][2]["keys"] == [] and report["frames"][2]["coverage"] == 0.0
+    lab, conf = _out(tmp_path, "b", 2)
+    assert np.all(lab == 255) and np.all(conf == 0.0)
+    assert report["frames"][1]["keys"] == [0] and report["frames"][1]["coverage"] > 0.8
+    assert main(["-q", "propagate-labels", str(tmp_path), "--trial", "nope"]) == 1
