@@ -77,7 +77,8 @@ TIME_DECAY = 0.005
 PRIORITY_SCALE = 5.0
 """Where keys disagree, a key d frames away counts 1 / (1 + d / PRIORITY_SCALE): the nearer key prevails."""
 DEPTH_DECAY = 0.3
-"""Vote weight lost at a depth residual equal to the tolerance (quadratic in between)."""
+"""Vote weight lost where the depth residual is in the last third of the tolerance (half of it in the middle
+third, none in the first)."""
 EDGE_FACTOR = 0.6
 """Vote weight factor for a key pixel on an edge of its annotation."""
 HOLE_FACTOR = 0.7
