@@ -196,10 +196,10 @@ def test_pose_smoothing_removes_mocap_jitter_and_keeps_smooth_motion(tmp_path):
         smooth = np.array([_pose_error(T, Tt) for T, Tt in zip(smoothed_camera_poses(rec), truth["pose"],
                                                                    strict=True)])
         assert np.array_equal(smoothed_camera_poses(rec, half_window=0.0), rec.camera_poses())
-    # +-0.1 s at 100 Hz: 21 samples, the fit's value at the centre has 1/3 of one sample's noise
+    # +-0.2 s at 100 Hz: 41 samples, the fit's value at the centre has about 1/4 of one sample's noise
     assert smooth.mean(0)[0] < 0.6 * plain.mean(0)[0] and smooth.mean(0)[1] < 0.6 * plain.mean(0)[1]
     report = propagate_collection(tmp_path / "noisy")["trials"][0]["report"]
-    assert report["parameters"]["pose_smoothing"] == 0.1
+    assert report["parameters"]["pose_smoothing"] == 0.2
 
 
 # --- multi-key fusion --------------------------------------------------------------------------------

@@ -45,14 +45,19 @@ def _confusion(pred: np.ndarray, gt: np.ndarray, k: int) -> np.ndarray:
 
 
 def _in_some_key_view(rec: Recording, poses: np.ndarray, i: int, keys: list[int]) -> np.ndarray:
-    """(H, W) bool: pixels of frame i with depth that project inside at least one of ``keys`` (geometry only)."""
+    """(H, W) bool: pixels of frame i with depth that project inside at least one of ``keys`` (geometry only,
+    float64, with 0.01 px to spare for the float32 arithmetic of propagation)."""
     cam = rec.camera
     z = rec.depth(i)
     pts = apply(poses[i], cam.backproject_depth(z))
     seen = np.zeros(z.shape, bool)
+    m = 0.5 + 0.01
     for k in keys:
         uv, zz = cam.project(apply(invert(poses[k]), pts))
-        seen |= cam.in_image(uv) & (zz > 0)
+        with np.errstate(invalid="ignore"):
+            inside = (uv[..., 0] >= -m) & (uv[..., 0] < cam.width - 1 + m) & (uv[..., 1] >= -m)
+            inside &= uv[..., 1] < cam.height - 1 + m
+        seen |= inside & (zz > 0)
     return seen & (z > 0)
 
 

@@ -32,7 +32,7 @@ def propagate_labels(
     fill: str = typer.Option("none", help="none, or splat: fill pixels without depth by splatting key points."),
     workers: int = typer.Option(1, "--workers", "-j", help="Processes (frames are split into chunks)."),
     time_offset: str = typer.Option(None, "--time-offset", help=_TIME_OFFSET_HELP),
-    pose_smoothing: float = typer.Option(0.1, "--pose-smoothing", help=_POSE_SMOOTHING_HELP),
+    pose_smoothing: float = typer.Option(0.2, "--pose-smoothing", help=_POSE_SMOOTHING_HELP),
     overwrite: bool = typer.Option(False, "--overwrite",
                                    help="Replace existing labels/, confidence/ and propagation.json."),
 ) -> None:
@@ -66,7 +66,7 @@ def plan_keyframes(
     stride: int = typer.Option(None, help="Sample grid stride in pixels; default: about 8000 samples per frame."),
     compare_every: int = typer.Option(10, "--compare-every", help="Compare with a key every N frames."),
     time_offset: str = typer.Option(None, "--time-offset", help=_TIME_OFFSET_HELP),
-    pose_smoothing: float = typer.Option(0.1, "--pose-smoothing", help=_POSE_SMOOTHING_HELP),
+    pose_smoothing: float = typer.Option(0.2, "--pose-smoothing", help=_POSE_SMOOTHING_HELP),
     no_write: bool = typer.Option(False, "--no-write", help="Print only; do not write keyframe_plan.json."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing keyframe_plan.json."),
 ) -> None:

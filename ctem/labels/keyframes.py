@@ -209,7 +209,7 @@ def plan_keyframes(
     stride: int | None = None,
     compare_every: int = 10,
     time_offset: float | str | None = None,
-    pose_smoothing: float = 0.1,
+    pose_smoothing: float = 0.2,
     write: bool = True,
     overwrite: bool = False,
 ) -> list[dict[str, Any]]:

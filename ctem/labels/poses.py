@@ -5,7 +5,9 @@ interpolating between the two samples around a frame stamp passes that jitter on
 than a pixel at 540x960. Here the pose at a camera stamp ``t`` is instead the value at ``t`` of a local
 quadratic least-squares fit over the mocap samples within ``half_window`` seconds: translation directly,
 rotation as rotation vectors relative to the interpolated pose (small angles). A quadratic follows a rover's
-smooth accelerations; over 25 samples (0.1 s at 120 Hz either side) it divides white jitter by about 3.
+smooth accelerations; over 49 samples (0.2 s at 120 Hz either side) it divides white jitter by about 4
+(on the synthetic yard at 540x960: boundary errors 0.42 % with plain interpolation, 0.20 % at 0.1 s, 0.15 % at
+0.2 s, 0.12 % with the true poses).
 ``half_window = 0`` (or fewer than 5 samples in the window) gives the plain interpolated pose.
 """
 
@@ -20,7 +22,7 @@ MIN_SAMPLES = 5
 
 
 def smoothed_camera_poses(
-    recording: Recording, clock_offset: float | None = None, half_window: float = 0.1, frames: np.ndarray | None = None
+    recording: Recording, clock_offset: float | None = None, half_window: float = 0.2, frames: np.ndarray | None = None
 ) -> np.ndarray:
     """(n, 4, 4) ``T_world_camera`` of ``frames`` (all by default) with denoised mocap (see the module doc).
 

@@ -715,7 +715,7 @@ def propagate_collection(
     workers: int = 1,
     overwrite: bool = False,
     time_offset: float | str | None = None,
-    pose_smoothing: float = 0.1,
+    pose_smoothing: float = 0.2,
 ) -> dict[str, Any]:
     """Propagate the key-frame annotations of every (named) trial to all its frames.
 
