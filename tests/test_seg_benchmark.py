@@ -129,3 +129,14 @@ def test_bad_input_gives_clear_messages(dataset, tmp_path, capsys):
     with pytest.raises(CtemError, match="fails validation.*stats.json"):
         benchmark_models(broken, tmp_path / "o2", BenchmarkConfig(models=("dabnet-lite",), **FAST))
     assert not (tmp_path / "o").exists() and not (tmp_path / "o2").exists()
+
+
+def test_every_registered_model_takes_an_odd_size():
+    # benchmark-models trains every listed model at the --size given: none may need a special size
+    from ctem.seg.models import names
+
+    x = torch.randn(1, 3, 33, 47)
+    for name in names():
+        with torch.no_grad():
+            out = build(name, 6).eval()(x)
+        assert out.shape == (1, 6, 33, 47), name

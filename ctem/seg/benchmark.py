@@ -146,6 +146,11 @@ class _Runner:
         self.devices = ("cpu", "cuda") if torch.cuda.is_available() else ("cpu",)
         self.pictures: list[str] = []
 
+    def overlay_indices(self) -> list[int]:
+        """Test samples shown in the predictions pictures: spread evenly over the split."""
+        n = len(self.test_set)
+        return sorted({int(round(v)) for v in np.linspace(0, n - 1, min(self.config.overlays, n))})
+
     def profile(self, model: str, options: dict[str, Any]) -> dict[str, Any]:
         key = f"{model}:{sorted(options.items())}"
         if key not in self.profiles:
@@ -200,7 +205,7 @@ class _Runner:
             collate_fn=collate_eval,
         )
         cm, kept = evaluate(result.model, loader, self.ds.classes.num_classes, resolve_device(cfg.device),
-                            self.ds.classes.ignore_index, keep=cfg.overlays if pictures else 0)
+                            self.ds.classes.ignore_index, keep=self.overlay_indices() if pictures else ())
         sc = scores(cm)
         prof = self.profile(model, options)
         row: dict[str, Any] = {

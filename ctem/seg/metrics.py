@@ -86,20 +86,21 @@ def evaluate(
     num_classes: int,
     device: torch.device | str = "cpu",
     ignore_index: int = 255,
-    keep: int = 0,
+    keep: Iterable[int] = (),
     on_batch: Callable[[], None] | None = None,
 ) -> tuple[np.ndarray, list[dict[str, np.ndarray]]]:
     """Run ``model`` over ``loader`` (batches of ``{"image": (B, 3, h, w), "label": list of (H, W) int64,
     "index": (B,)}``) and accumulate the confusion matrix at each label's own resolution.
 
-    Returns the (K, K) confusion matrix and the predictions of the first ``keep`` samples
-    (``{"index": int, "pred": (H, W) uint8}``) for pictures.
+    Returns the (K, K) confusion matrix and the predictions of the samples whose index is in ``keep``
+    (``{"index": int, "pred": (H, W) uint8}``, in loader order) for pictures.
     """
     device = torch.device(device)
     was_training = model.training
     model.eval()
     cm = torch.zeros(num_classes * num_classes, dtype=torch.int64, device=device)
     kept: list[dict[str, Any]] = []
+    keep = set(int(i) for i in keep)
     try:
         with torch.no_grad():
             for batch in loader:
@@ -115,7 +116,7 @@ def evaluate(
                     pred = lg[0].argmax(0)
                     m = label != ignore_index
                     cm += torch.bincount(label[m] * num_classes + pred[m], minlength=num_classes * num_classes)
-                    if len(kept) < keep:
+                    if int(batch["index"][i]) in keep:
                         kept.append({"index": int(batch["index"][i]), "pred": pred.to(torch.uint8).cpu().numpy()})
                 if on_batch is not None:
                     on_batch()
