@@ -19,6 +19,7 @@ from ctem.synth.noise import smooth_noise
 TRACK = 0.50  # m between the driving wheels' contact points
 WHEELBASE = 0.60  # m from the driving axle to the follower wheel (behind)
 SPEED_RANGE = (0.05, 0.20)  # m/s
+MAX_YAW_RATE = 0.15  # rad/s of steering away from the yard's edge
 
 
 @dataclass
@@ -54,7 +55,7 @@ class RoverPath:
         times = np.arange(n) * dt - pad
         lo, hi = SPEED_RANGE
         speed = (lo + hi) / 2 + (hi - lo) / 2 * np.tanh(smooth_noise(rng, (1, n), max(2, duration / 8))[0])
-        turn = 0.25 * smooth_noise(rng, (1, n), max(2, duration / 6))[0]  # rad/s
+        turn = 0.06 * smooth_noise(rng, (1, n), max(2, duration / 6))[0]  # rad/s: a gently wandering drive
         centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
         # start 2.4-3.2 m from a random edge of the yard, facing it obliquely, so that the hall is in view before the
         # rover turns away along the edge
@@ -68,13 +69,13 @@ class RoverPath:
         yaws = np.zeros(n)
         for k in range(n):
             xy[k], yaws[k] = pos, yaw
-            # steer back towards the centre when close to the edge
+            # steer back towards the centre when close to the edge, at most MAX_YAW_RATE
             near = min(pos[0] - x0, x1 - pos[0], pos[1] - y0, y1 - pos[1])
             steer = 0.0
-            if near < margin + 0.8:
+            if near < margin + 1.2:
                 want = np.arctan2(*(centre - pos)[::-1])
                 err = (want - yaw + np.pi) % (2 * np.pi) - np.pi
-                steer = 0.8 * err * (margin + 0.8 - near) / (margin + 0.8)
+                steer = np.clip(1.0 * err, -MAX_YAW_RATE, MAX_YAW_RATE) * min(1.0, (margin + 1.2 - near) / 1.0)
             yaw += (turn[k] + steer) * dt
             pos = pos + speed[k] * dt * np.array([np.cos(yaw), np.sin(yaw)])
         return cls(times, xy, np.unwrap(yaws))
