@@ -93,7 +93,7 @@ def estimate_clock_offset(
     search: float = typer.Option(0.2, "--search", help="Search +- this many seconds around the stored offset."),
     max_dt: float = typer.Option(1.0, "--max-dt", help="Largest time between the frames of a pair, s."),
     points: int = typer.Option(3000, "--points", help="Depth pixels sampled per frame."),
-    smooth: float = typer.Option(0.2, "--smooth", help="Mocap smoothing window, s (0 = off)."),
+    smooth: bool = typer.Option(True, "--smooth/--no-smooth", help="Smooth the mocap's sample noise first."),
     store: bool = typer.Option(False, "--store", help="Write the estimate into the recording (and a report)."),
 ) -> None:
     """Estimate the camera-mocap clock offset from depth consistency between nearby frames."""

@@ -8,21 +8,24 @@ neighbours are valid). The consistency of a candidate is::
 
     C(d) = mean over all sampled points of  1 - r^2 / (r^2 + tau^2),   r = (z_moved - z_j) / z_j
 
-(a Geman-McClure score in [0, 1]; points that leave the image or land on invalid depth score 0). The
+(a Geman-McClure score in [0, 1]). Only points that land on valid depth at every coarse offset are
+scored (a fixed support), so that an offset is not preferred merely for keeping more points in view. The
 estimate maximises C over ``[centre - search, centre + search]``, where the centre is the recording's
 stored offset: a coarse grid (``search / 20`` steps), then a fine grid (a tenth of that) around the coarse
 peak with ``tau`` re-estimated from the residuals there (1.4826 x median absolute residual, within
 [0.002, 0.05]), then a parabola through the best fine point and its neighbours.
 
 Only changes of velocity make the offset observable (a uniform motion moves every frame by the same
-amount), so pairs of frames up to ``max_dt`` apart are used in both directions. The mocap is smoothed
-first (a smoothing spline per channel, penalty by cross-validation): its sample noise otherwise ripples C at
-the mocap period and biases the peak by several milliseconds. Only points that land on valid depth at every
-coarse offset are scored, so that an offset is not preferred merely for keeping more points in view.
+amount), so pairs of frames up to ``max_dt`` apart are used in both directions, and a trial needs some
+changes of motion (turns, bumps) over its length: on the synthetic yard 48 frames (9.6 s) pin a 40 ms
+offset to about 1 ms, 12 frames only to about 5 ms. The mocap is smoothed first (cubic smoothing
+splines on overlapping chunks, penalties by cross-validation, :func:`smooth_mocap`): its sample noise
+otherwise ripples C at the mocap period and biases the peak by several milliseconds.
 
 Confidence: a delete-a-group jackknife over up to 20 contiguous blocks of frames gives the standard error
-of the offset; the report also gives C at the estimate, at the stored offset and at zero, and says when
-the peak lies on the edge of the search window (the true offset may then lie outside it).
+of the offset (it cannot see errors common to all frames, such as the mocap noise left after smoothing);
+the report also gives C at the estimate, at the stored offset and at zero, and says when the peak lies on
+the edge of the search window (the true offset may then lie outside it).
 """
 
 from __future__ import annotations
@@ -35,7 +38,7 @@ from typing import Any
 
 import h5py
 import numpy as np
-from scipy.interpolate import make_smoothing_spline
+from scipy.linalg import solveh_banded
 
 from ctem.errors import CtemError
 from ctem.geometry.rotation import continuous
@@ -108,50 +111,93 @@ class ClockOffsetEstimate:
 
 # --- mocap smoothing -------------------------------------------------------------------------------
 
-def _lam_for_residual(t: np.ndarray, y: np.ndarray, rms: float) -> float:
-    """The smoothing-spline penalty whose fit of y(t) leaves a residual of ``rms`` (bisection in log lam;
-    the residual grows with the penalty)."""
-    lo, hi = -18.0, 6.0
-    for _ in range(36):
-        mid = 0.5 * (lo + hi)
-        r = y - make_smoothing_spline(t, y, lam=10.0**mid)(t)
-        if np.sqrt(np.mean(r**2)) > rms:
-            hi = mid
-        else:
-            lo = mid
-    return 10.0 ** (0.5 * (lo + hi))
+def spline_fit(t: np.ndarray, Y: np.ndarray, lam: float) -> np.ndarray:
+    """Cubic smoothing spline through (t (n,), Y (n, c)) at its knots: argmin sum (y - g)^2 + lam int g''^2.
+
+    Reinsch's form: (R + lam Q^T Q) gamma = Q^T y, g = y - lam Q gamma, a banded solve (the same values as
+    ``scipy.interpolate.make_smoothing_spline`` with that ``lam``).
+    """
+    t = np.asarray(t, np.float64)
+    Y = np.asarray(Y, np.float64)
+    h = np.diff(t)
+    a, c = 1.0 / h[:-1], 1.0 / h[1:]
+    b = -a - c
+    ab = np.zeros((3, len(t) - 2))  # upper banded storage of the symmetric pentadiagonal matrix
+    ab[2] = (h[:-1] + h[1:]) / 3.0 + lam * (a * a + b * b + c * c)
+    ab[1, 1:] = h[1:-1] / 6.0 + lam * (b[:-1] * a[1:] + c[:-1] * b[1:])
+    ab[0, 2:] = lam * c[:-2] * a[2:]
+    gamma = solveh_banded(ab, a[:, None] * Y[:-2] + b[:, None] * Y[1:-1] + c[:, None] * Y[2:])
+    QG = np.zeros_like(Y)
+    QG[:-2] += a[:, None] * gamma
+    QG[1:-1] += b[:, None] * gamma
+    QG[2:] += c[:, None] * gamma
+    return Y - lam * QG
 
 
-def smooth_mocap(stamps: np.ndarray, poses: np.ndarray, max_gap: float = 0.1, chunk: int = 400) -> np.ndarray:
-    """(M,) stamps, (M, 7) poses -> (M, 7) poses with the sample noise smoothed away.
+LOG_LAMS = np.arange(-16.0, 4.01, 0.25)
 
-    Each channel (tx ty tz qx qy qz qw, quaternions sign-continuous) is fitted by a cubic smoothing spline
-    with the penalty chosen by generalised cross-validation (scipy's ``make_smoothing_spline``). GCV is
-    run on up to ``chunk`` samples in the middle of each segment; a longer segment is then fitted whole with
-    the penalty that leaves the same residual on that chunk (GCV on many samples is slow). Segments between
-    gaps longer than ``max_gap`` are fitted separately; segments shorter than 8 samples are left as they
-    are. Quaternions are renormalised.
+
+def gcv_smooth(t: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """Smoothing splines of every column of Y (n, c) with the penalty chosen per column by generalised
+    cross-validation, GCV = mean squared residual / (1 - tr(H) / n)^2, over ``LOG_LAMS`` (quarter decades);
+    tr(H) / n is estimated from the fit's response to unit impulses at three interior samples."""
+    n, k = Y.shape
+    if n < 8:
+        return Y.copy()
+    probes = np.linspace(n // 4, 3 * n // 4, 3).astype(int)
+    E = np.zeros((n, 3))
+    E[probes, np.arange(3)] = 1.0
+    rhs = np.concatenate([Y, E], 1)
+    best = np.full(k, np.inf)
+    out = Y.copy()
+    for ll in LOG_LAMS:
+        F = spline_fit(t, rhs, 10.0**ll)
+        h = float(np.mean(F[probes, k + np.arange(3)]))
+        if h >= 1.0:
+            continue
+        score = np.mean((Y - F[:, :k]) ** 2, axis=0) / (1.0 - h) ** 2
+        better = score < best
+        best[better] = score[better]
+        out[:, better] = F[:, :k][:, better]
+    return out
+
+
+def smooth_mocap(stamps: np.ndarray, poses: np.ndarray, max_gap: float = 0.1, chunk: float = 1.6,
+                 step: float = 0.4, needed: list[tuple[float, float]] | None = None) -> np.ndarray:
+    """(M,) stamps, (M, 7) poses -> (M, 7) poses with the sample noise smoothed away, sharp motion kept.
+
+    Each channel (tx ty tz qx qy qz qw, quaternions sign-continuous) is fitted by cubic smoothing splines
+    (:func:`gcv_smooth`) on overlapping chunks of ``chunk`` seconds every ``step`` seconds, blended with
+    weights peaking at the chunk centres: the penalty follows the local motion, so a wheel rolling over a
+    stone is not smeared (one penalty for a whole trial would, and bias the offset there) while calm
+    stretches lose their noise. Segments between gaps longer than ``max_gap`` are fitted separately.
+    ``needed``: smooth only around these time intervals (others keep their samples). Quaternions are
+    renormalised.
     """
     stamps = np.asarray(stamps, np.float64)
-    out = np.asarray(poses, np.float64).copy()
-    out[:, 3:7] = continuous(out[:, 3:7])
+    raw = np.asarray(poses, np.float64).copy()
+    raw[:, 3:7] = continuous(raw[:, 3:7])
+    acc = np.zeros_like(raw)
+    wsum = np.zeros(len(stamps))
     breaks = np.flatnonzero(np.diff(stamps) > max_gap) + 1
     for seg in np.split(np.arange(len(stamps)), breaks):
+        t = stamps[seg]
         if len(seg) < 8:
             continue
-        t = stamps[seg]
-        a = max(0, len(seg) // 2 - chunk // 2)
-        b = min(len(seg), a + chunk)
-        for c in range(7):
-            y = out[seg, c]
-            if np.ptp(y) == 0:
+        centres = t[0] + np.arange(int(np.ceil((t[-1] - t[0]) / step)) + 1) * step
+        for cc in centres:
+            if needed is not None and not any(a - chunk <= cc <= b + chunk for a, b in needed):
                 continue
-            fit = make_smoothing_spline(t[a:b], y[a:b])(t[a:b])
-            if b - a == len(seg):
-                out[seg, c] = fit
+            sel = np.flatnonzero((t >= cc - chunk / 2) & (t <= cc + chunk / 2))
+            if len(sel) < 8:
                 continue
-            rms = float(np.sqrt(np.mean((y[a:b] - fit) ** 2)))
-            out[seg, c] = make_smoothing_spline(t, y, lam=_lam_for_residual(t[a:b], y[a:b], rms))(t)
+            fit = gcv_smooth(t[sel], raw[seg[sel]])
+            w = 1e-3 + np.cos(np.pi * (t[sel] - cc) / chunk) ** 2
+            acc[seg[sel]] += w[:, None] * fit
+            wsum[seg[sel]] += w
+    out = raw.copy()
+    done = wsum > 0
+    out[done] = acc[done] / wsum[done, None]
     out[:, 3:7] /= np.linalg.norm(out[:, 3:7], axis=1, keepdims=True)
     return out
 
@@ -323,7 +369,8 @@ def estimate_clock_offset(
             raise CtemError(f"--{name} must be at least {lo}, got {value}")
     stored = float(rec.info.clock_offset)
     lo, hi = stored - search, stored + search
-    poses = smooth_mocap(rec.mocap_stamps, rec.mocap_poses, 0.1) if smooth else rec.mocap_poses
+    reach = [(float(t) + min(lo, 0.0) - 0.5, float(t) + max(hi, 0.0) + 0.5) for t in rec.stamps]
+    poses = smooth_mocap(rec.mocap_stamps, rec.mocap_poses, 0.1, needed=reach) if smooth else rec.mocap_poses
     traj = PoseTrajectory(rec.mocap_stamps, poses, max_gap=0.1, name=f"{rec.path}: /mocap")
     usable = np.flatnonzero(_covered(traj, rec.stamps, min(lo, 0.0), max(hi, 0.0)))
     if len(usable) < 3:
