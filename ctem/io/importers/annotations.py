@@ -388,4 +388,8 @@ def import_annotations(
                                     f"{shape[1]}x{shape[0]}")
                 classes.check_labels(label, str(path))
                 write_label(out / f"{frame_name(k)}.png", label)
+            if t.image_only and len(seen) != frames.count:
+                missing = sorted(set(range(frames.count)) - set(seen))
+                raise CtemError(f"{src}: trial {trial} is an image-only trial, where every frame is labelled; the "
+                                f"import lacks {len(missing)} of its {frames.count} frames (first: {missing[0]})")
     return sorted(seen)
