@@ -312,8 +312,8 @@ def _stem(p: Path) -> str:
     return p.name[: -len(p.suffix)]
 
 
-def decode_source(src: Path, fmt: str, classes: ClassMap, mapping: ClassMapping | None,
-                  shape_of) -> Iterator[tuple[Path, str, Any]]:
+def decode_source(src: Path, fmt: str, classes: ClassMap,
+                  mapping: ClassMapping | None) -> Iterator[tuple[Path, str, Any]]:
     """Yield (file, stem, decoder) for every annotation of ``src``; ``decoder(shape)`` gives the label map."""
     if fmt == "png":
         for p in _files(src, ".png"):
@@ -373,7 +373,7 @@ def import_annotations(
             root = src
         else:
             raise CtemError(f"{src}: no such folder (or .zip)")
-        items = list(decode_source(root, fmt, classes, mapping, frames.shape))
+        items = list(decode_source(root, fmt, classes, mapping))
         seen: dict[int, Path] = {}
         with atomic_dir(t.folder("annotations"), overwrite) as out:
             for path, stem, decode in track(items, f"annotations {trial}"):
