@@ -17,8 +17,10 @@ peak with ``tau`` re-estimated from the residuals there (1.4826 x median absolut
 
 Only changes of velocity make the offset observable (a uniform motion moves every frame by the same
 amount), so pairs of frames up to ``max_dt`` apart are used in both directions, and a trial needs some
-changes of motion (turns, bumps) over its length: on the synthetic yard 48 frames (9.6 s) pin a 40 ms
-offset to about 1 ms, 12 frames only to about 5 ms. The mocap is smoothed first (cubic smoothing
+changes of motion (turns, bumps) over its length. On synthetic yards (tools/bench_clock_offset.py) 48
+frames (9.6 s) gave errors within 5 ms in 7 of 8 trials; the eighth drives a steady arc, which leaves the
+offset unobservable even with exact poses, and its standard error (22 ms) says so. 12 frames (2.4 s)
+gave errors within 5 ms in about half the trials. The mocap is smoothed first (cubic smoothing
 splines on overlapping chunks, penalties by cross-validation, :func:`smooth_mocap`): its sample noise
 otherwise ripples C at the mocap period and biases the peak by several milliseconds.
 
@@ -55,6 +57,7 @@ PLOT_NAME = "clock_offset.png"
 MIN_TAU, MAX_TAU, START_TAU = 0.002, 0.05, 0.01
 JACKKNIFE_GROUPS = 20
 MIN_SUPPORT = 500
+WEAK = 0.01  # s: a 95 % half-width beyond this gets a warning
 
 
 @dataclass
@@ -538,17 +541,19 @@ def estimate_clock_offsets(
     for t in chosen:
         results[t.id] = estimate_trial_clock_offset(coll.root, t.id, search, store=store, **options)
     table = Table(title="camera-mocap clock offset (mocap = camera + offset)")
-    for col in ("trial", "offset ms", "+- ms", "95 % interval ms", "consistency", "at stored", "frames", "pairs",
-                "stored"):
-        table.add_column(col, justify="left" if col == "trial" else "right")
+    for col in ("trial", "offset ms", "+- ms", "95 % ms", "consistency", "at stored", "frames", "stored"):
+        table.add_column(col, justify="left" if col == "trial" else "right", no_wrap=True)
     for tid, e in results.items():
         lo, hi = e.interval95
-        table.add_row(tid, f"{e.offset * 1e3:+.1f}", f"{e.stderr * 1e3:.1f}", f"{lo * 1e3:+.1f} .. {hi * 1e3:+.1f}",
-                      f"{e.consistency:.4f}", f"{e.consistency_at_stored:.4f}", str(len(e.frames)), str(e.n_pairs),
+        table.add_row(tid, f"{e.offset * 1e3:+.1f}", f"{e.stderr * 1e3:.1f}", f"{lo * 1e3:+.0f}..{hi * 1e3:+.0f}",
+                      f"{e.consistency:.4f}", f"{e.consistency_at_stored:.4f}", str(len(e.frames)),
                       "yes" if store else "no")
     if not is_quiet():
         console.print(table)
     for tid, e in results.items():
+        if 1.96 * e.stderr > WEAK:
+            warn(f"trial {tid}: the motion hardly constrains the offset (standard error {e.stderr * 1e3:.1f} ms); "
+                 "a longer trial with turns or bumps pins it better")
         if e.at_edge:
             warn(f"trial {tid}: the peak is at the edge of the search window; the true offset may lie outside "
                  "(raise --search)")
