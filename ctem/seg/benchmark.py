@@ -34,7 +34,7 @@ from ctem.console import console, info, is_quiet, warn
 from ctem.errors import CtemError
 from ctem.io.atomic import atomic_dir, check_overwrite, write_bytes
 from ctem.io.schema import write_json
-from ctem.seg.data import EvalSet, Sample, SegDataset, collate_eval, native_size, open_dataset, worker_init
+from ctem.seg.data import EvalSet, Sample, SegDataset, collate_eval, loader_options, native_size, open_dataset
 from ctem.seg.metrics import evaluate, jsonable, scores
 from ctem.seg.profile import profile_in_fresh_process, profile_model, resolve_device
 from ctem.seg.train import TrainConfig, train
@@ -200,8 +200,7 @@ class _Runner:
         loader = DataLoader(
             self.test_set,
             batch_size=4,
-            num_workers=cfg.workers,
-            worker_init_fn=worker_init if cfg.workers else None,
+            **loader_options(cfg.workers),
             collate_fn=collate_eval,
         )
         cm, kept = evaluate(result.model, loader, self.ds.classes.num_classes, resolve_device(cfg.device),

@@ -288,6 +288,17 @@ def collate_eval(batch: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
+def loader_options(workers: int) -> dict[str, Any]:
+    """DataLoader keyword arguments for ``workers`` loader processes.
+
+    Workers are spawned, not forked: a child forked after torch's OpenMP pool has run can hang in its first
+    OpenMP call (seen here in ``torch.set_num_threads`` of the worker set-up).
+    """
+    if workers <= 0:
+        return {"num_workers": 0}
+    return {"num_workers": workers, "worker_init_fn": worker_init, "multiprocessing_context": "spawn"}
+
+
 def worker_init(_worker_id: int) -> None:
     """Loader worker set-up: one thread each, so workers do not compete with the network's threads."""
     import cv2

@@ -37,10 +37,10 @@ from ctem.seg.data import (
     SegDataset,
     TrainSet,
     collate_eval,
+    loader_options,
     native_size,
     open_dataset,
     training_items,
-    worker_init,
 )
 from ctem.seg.losses import WeightedCrossEntropy, class_weights
 from ctem.seg.metrics import evaluate, scores
@@ -267,8 +267,7 @@ def _run(
             train_set,
             batch_size=per_rank_batch,
             sampler=sampler,
-            num_workers=config.workers,
-            worker_init_fn=worker_init if config.workers else None,
+            **loader_options(config.workers),
             pin_memory=pin,
             drop_last=False,
         )
@@ -321,8 +320,7 @@ def _run(
             loader_v = DataLoader(
                 val_set,
                 batch_size=config.eval_batch_size,
-                num_workers=config.workers,
-                worker_init_fn=worker_init if config.workers else None,
+                **loader_options(config.workers),
                 collate_fn=collate_eval,
             )
             cm, _ = evaluate(model, loader_v, k, device, classes.ignore_index)
