@@ -43,7 +43,6 @@ import contextlib
 import multiprocessing
 import os
 import shutil
-import sys
 import time
 import uuid
 from collections.abc import Iterator, Sequence
@@ -685,9 +684,9 @@ def _chunks(n: int, parts: int) -> list[range]:
 
 
 def _pool(workers: int) -> ProcessPoolExecutor:
-    # fork is fast (no re-import); recordings are opened inside the workers, never inherited
-    method = "fork" if sys.platform.startswith("linux") else "spawn"
-    return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context(method))
+    # spawned, not forked: a child forked after the parent's thread pools (OpenMP, OpenCV) have run can hang;
+    # recordings are opened inside the workers, never inherited
+    return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
 
 
 def _summary(frames: list[dict[str, Any]], keys: list[int]) -> dict[str, Any]:
