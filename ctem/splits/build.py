@@ -13,13 +13,22 @@ Steps:
 4. the dataset is written atomically (see :mod:`ctem.splits` for the layout), with ``splits.json``,
    ``stats.json``, ``class_proportions.png`` (bar chart) and optional HDF5 packs; a summary table is printed.
 
+Image-only trials (``ctem import-images``: ``images/`` + ``annotations/``, no recording) mix freely with
+recorded ones. Their candidates are all their images; having no poses, they are thinned by image similarity
+alone (``dropped_still`` is 0; the trial row says ``"thinning": "similarity"``). Their full labels come from
+the ``--label-source`` folder when they have one, else from ``annotations/`` (every frame of an image-only
+trial is labelled by a person, and they have no propagated ``labels/``): the trial row's ``label_source`` and
+the printed summary say so. Their images may differ in size, from trial to trial and frame to frame (only
+``--pack`` needs one size per split).
+
 Same inputs and seed, same bytes.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -31,7 +40,7 @@ from ctem.errors import CtemError
 from ctem.io.atomic import atomic_dir, check_overwrite
 from ctem.io.classes import ClassMap
 from ctem.io.labels import read_label, read_rgb, write_label, write_rgb
-from ctem.io.layout import Collection, Trial, frame_name
+from ctem.io.layout import IMAGE_FOLDER, Collection, Trial, frame_name
 from ctem.io.recording import Recording
 from ctem.io.schema import write_json
 from ctem.splits.assign import SPLITS, Assignment, Unit, assign_trials
@@ -52,13 +61,18 @@ class _TrialPlan:
     num_frames: int
     candidates: int
     selection: Selection
-    ann_folder: str
-    shape: tuple[int, int]
+    ann_folder: str  # the folder the annotation (label used for training) comes from
+    full_folder: str  # the folder of full labels (label source, or annotations for an image-only trial)
+    shapes: dict[int, tuple[int, int]]  # kept frame -> (H, W) of its image
     frame_pixels: dict[int, np.ndarray]  # kept frame -> (K,) class pixels of its annotation
     has_full: dict[int, bool] = field(default_factory=dict)
     has_partial: dict[int, bool] = field(default_factory=dict)
     split: str | None = None
     dropped_cross: set[int] = field(default_factory=set)
+
+    @property
+    def image_only(self) -> bool:
+        return self.trial.image_only
 
     @property
     def final(self) -> list[int]:
@@ -128,8 +142,90 @@ def _class_counts(label: np.ndarray, classes: ClassMap) -> np.ndarray:
     return np.bincount(lab.ravel(), minlength=classes.num_classes)[: classes.num_classes].astype(np.int64)
 
 
+class _ImageFrames:
+    """The frames of an image-only trial (``images/<frame>.png``), read like a recording's colour frames."""
+
+    def __init__(self, trial: Trial) -> None:
+        self.trial = trial
+        self.frames = trial.frames_in(IMAGE_FOLDER)
+        if not self.frames:
+            raise CtemError(f"{trial.folder(IMAGE_FOLDER)}: image-only trial {trial.id} has no images")
+
+    def color(self, f: int) -> np.ndarray:
+        """(H, W, 3) uint8 RGB of frame ``f``."""
+        return read_rgb(self.trial.frame_path(IMAGE_FOLDER, f))
+
+
+@contextmanager
+def _colors(trial: Trial) -> Iterator[Recording | _ImageFrames]:
+    """The trial's colour frames: its recording, or its ``images/`` for an image-only trial."""
+    if trial.image_only:
+        yield _ImageFrames(trial)
+    else:
+        with Recording(trial.recording_path) as rec:
+            yield rec
+
+
+def _image_only_label_source(trial: Trial, label_source: str) -> str:
+    """The folder an image-only trial's full labels come from: ``label_source`` when the trial has label PNGs
+    there, else ``annotations`` (which ``ctem import-images`` fills for every frame)."""
+    return label_source if trial.frames_in(label_source) else "annotations"
+
+
+def _plan_image_trial(trial: Trial, kind: str, label_source: str, classes: ClassMap,
+                      max_similarity: float) -> _TrialPlan:
+    src = _ImageFrames(trial)
+    full_folder = _image_only_label_source(trial, label_source)
+    ann_folder = "partial" if kind == "partial" else full_folder
+    images = set(src.frames)
+    if kind == "partial":
+        candidates = trial.frames_in("partial")
+        if not candidates:
+            raise CtemError(f"{trial.folder('partial')}: trial {trial.id} is listed in --partial-trials but has "
+                            "no partial masks (run ctem make-partial)")
+        missing = [f for f in candidates if f not in images]
+        if missing:
+            raise CtemError(f"{trial.frame_path('partial', missing[0])}: frame {missing[0]} of image-only trial "
+                            f"{trial.id} has no image {trial.frame_path(IMAGE_FOLDER, missing[0])}")
+    else:
+        if not trial.frames_in(full_folder):
+            raise CtemError(f"{trial.folder(full_folder)}: image-only trial {trial.id} has no label PNGs "
+                            f"(--label-source {label_source}; image-only trials fall back to annotations/)")
+        candidates = src.frames
+    shapes: dict[int, tuple[int, int]] = {}
+
+    def thumb(f: int) -> np.ndarray:
+        rgb = src.color(f)
+        shapes[f] = rgb.shape[:2]
+        return thumbnail(rgb)
+
+    sel = select_frames(candidates, None, thumb, 0.0, 0.0, max_similarity)
+    shapes = {f: shapes[f] for f in sel.kept}
+    return _count_kept(trial, kind, len(src.frames), candidates, sel, ann_folder, full_folder, shapes, label_source,
+                       classes)
+
+
+def _count_kept(trial: Trial, kind: str, n: int, candidates: list[int], sel: Selection, ann_folder: str,
+                full_folder: str, shapes: dict[int, tuple[int, int]], label_source: str,
+                classes: ClassMap) -> _TrialPlan:
+    frame_pixels = {}
+    has_full, has_partial = {}, {}
+    for f in sel.kept:
+        path = trial.frame_path(ann_folder, f)
+        if not path.is_file():
+            raise CtemError(f"{path}: label missing for selected frame {f} of trial {trial.id} "
+                            f"(--label-source {label_source})")
+        frame_pixels[f] = _class_counts(read_label(path, shapes[f], classes), classes)
+        has_full[f] = trial.frame_path(full_folder, f).is_file()
+        has_partial[f] = trial.frame_path("partial", f).is_file()
+    return _TrialPlan(trial, kind, n, len(candidates), sel, ann_folder, full_folder, shapes, frame_pixels, has_full,
+                      has_partial)
+
+
 def _plan_trial(trial: Trial, kind: str, label_source: str, classes: ClassMap, min_translation: float,
                 min_rotation: float, max_similarity: float) -> _TrialPlan:
+    if trial.image_only:
+        return _plan_image_trial(trial, kind, label_source, classes, max_similarity)
     with Recording(trial.recording_path) as rec:
         n = rec.num_frames
         ann_folder = "partial" if kind == "partial" else label_source
@@ -157,18 +253,8 @@ def _plan_trial(trial: Trial, kind: str, label_source: str, classes: ClassMap, m
         sel = select_frames(candidates, poses, lambda f: thumbnail(rec.color(f)), min_translation, min_rotation,
                             max_similarity)
         shape = rec.shape
-    frame_pixels = {}
-    full_folder = label_source
-    has_full, has_partial = {}, {}
-    for f in sel.kept:
-        path = trial.frame_path(ann_folder, f)
-        if not path.is_file():
-            raise CtemError(f"{path}: label missing for selected frame {f} of trial {trial.id} "
-                            f"(--label-source {label_source})")
-        frame_pixels[f] = _class_counts(read_label(path, shape, classes), classes)
-        has_full[f] = trial.frame_path(full_folder, f).is_file()
-        has_partial[f] = trial.frame_path("partial", f).is_file()
-    return _TrialPlan(trial, kind, n, len(candidates), sel, ann_folder, shape, frame_pixels, has_full, has_partial)
+    return _count_kept(trial, kind, n, candidates, sel, ann_folder, label_source, {f: shape for f in sel.kept},
+                       label_source, classes)
 
 
 def _drop_cross_trial(plans: list[_TrialPlan], max_similarity: float) -> None:
@@ -218,7 +304,7 @@ def plot_class_proportions(stats: dict[str, Any], path: Path) -> None:
     plt.close(fig)
 
 
-def _print_summary(report: SplitsReport, ratios: Sequence[float], classes: ClassMap) -> None:
+def _print_summary(report: SplitsReport, ratios: Sequence[float], classes: ClassMap, label_source: str) -> None:
     if is_quiet():
         return
     from rich.table import Table
@@ -239,6 +325,15 @@ def _print_summary(report: SplitsReport, ratios: Sequence[float], classes: Class
     console.print(props)
     dropped = {k: sum(r[k] for r in report.trial_rows) for k in ("dropped_still", "dropped_similar",
                                                                    "dropped_cross_trial")}
+    image_rows = [r for r in report.trial_rows if r["source"] == "images"]
+    if image_rows:
+        fallback = [r["trial"] for r in image_rows if r["label_source"] != label_source]
+        line = (f"{len(image_rows)} image-only trial(s) ({', '.join(r['trial'] for r in image_rows)}): no poses, "
+                "thinned by image similarity only")
+        if fallback:
+            line += (f"; full labels of {', '.join(fallback)} from annotations/ (they have no {label_source}/ "
+                     f"for --label-source {label_source})")
+        console.print(line)
     console.print(f"frames dropped: {dropped['dropped_still']} still, {dropped['dropped_similar']} similar, "
                   f"{dropped['dropped_cross_trial']} near-duplicates of other trials; assignment by "
                   f"{report.assignment.method}, ratio error {report.assignment.ratio_error:.3f} "
@@ -305,13 +400,25 @@ def build_splits(
     for p in plans:
         p.split = assignment.splits.get(p.trial.id)
 
+    for s in pack:  # a pack holds one image size (image-only trials may have many): say so before writing
+        sizes: dict[tuple[int, int], str] = {}
+        for p in plans:
+            for f in p.final if p.split == s else ():
+                sizes.setdefault(p.shapes[f], f"{p.trial.id}_{frame_name(f)}")
+        if len(sizes) > 1:
+            (a, sa), (b, sb) = list(sizes.items())[:2]
+            raise CtemError(f"{out}: --pack {s}: a pack needs one image size per split, split {s} has "
+                            f"{len(sizes)} sizes ({sa} is {a[1]}x{a[0]}, {sb} is {b[1]}x{b[0]}); leave --pack out "
+                            "(or import the image sets with --tile)")
     images = {s: sum(len(p.final) for p in plans if p.split == s) for s in SPLITS}
     total = sum(images.values())
     achieved = {s: images[s] / total for s in SPLITS}
     trial_rows = [
         {"trial": p.trial.id, "kind": p.kind, "split": p.split, "frames": p.num_frames, "candidates": p.candidates,
          "kept": len(p.final), "dropped_still": len(p.selection.dropped_still),
-         "dropped_similar": len(p.selection.dropped_similar), "dropped_cross_trial": len(p.dropped_cross)}
+         "dropped_similar": len(p.selection.dropped_similar), "dropped_cross_trial": len(p.dropped_cross),
+         "source": "images" if p.image_only else "recording", "label_source": p.full_folder,
+         "thinning": "similarity" if p.image_only else "poses+similarity"}
         for p in plans
     ]
     parameters = {
@@ -338,9 +445,9 @@ def build_splits(
         with make_progress() as progress:
             task = progress.add_task("write dataset", total=total)
             for p in plans:
-                with Recording(p.trial.recording_path) as rec:
+                with _colors(p.trial) as src:
                     for f in p.final:
-                        samples.append(_write_sample(tmp, p, f, rec, classes, label_source, counts))
+                        samples.append(_write_sample(tmp, p, f, src.color(f), classes, counts))
                         progress.advance(task)
         stats = {"version": 1, "classes": classes.names,
                  "splits": {s: _stats_split(images[s], counts[s], [p.trial.id for p in plans if p.split == s])
@@ -358,32 +465,35 @@ def build_splits(
             packs.append(out / "pack" / f"{s}.h5")
     report = SplitsReport(out, {s: [p.trial.id for p in plans if p.split == s] for s in SPLITS}, images, achieved,
                           stats, assignment, trial_rows, out / CHART, packs)
-    _print_summary(report, ratios, classes)
+    _print_summary(report, ratios, classes, label_source)
     return report
 
 
-def _write_sample(root: Path, p: _TrialPlan, f: int, rec: Recording, classes: ClassMap, label_source: str,
+def _write_sample(root: Path, p: _TrialPlan, f: int, color: np.ndarray, classes: ClassMap,
                   counts: dict[str, np.ndarray]) -> dict[str, Any]:
+    """Write frame ``f`` of plan ``p`` with its (H, W, 3) ``color``; return its splits.json sample."""
     tid, split = p.trial.id, p.split
     stem = f"{tid}_{frame_name(f)}"
     image_rel = f"img_dir/{split}/{stem}.png"
     ann_rel = f"ann_dir/{split}/{stem}.png"
-    write_rgb(root / image_rel, rec.color(f))
+    shape = p.shapes[f]
+    write_rgb(root / image_rel, color)
     src = p.trial.frame_path(p.ann_folder, f)
-    ann = read_label(src, p.shape, classes)
+    ann = read_label(src, shape, classes)
     write_label(root / ann_rel, ann)
     counts[split] += _class_counts(ann, classes)
     full_rel = partial_rel = None
     if split == "train" and p.has_full.get(f) and p.has_partial.get(f):
         full_rel = f"ann_full_dir/train/{stem}.png"
         partial_rel = f"ann_partial_dir/train/{stem}.png"
-        full = ann if p.kind == "full" else read_label(p.trial.frame_path(label_source, f), p.shape, classes)
-        part = ann if p.kind == "partial" else read_label(p.trial.frame_path("partial", f), p.shape, classes)
+        full = ann if p.kind == "full" else read_label(p.trial.frame_path(p.full_folder, f), shape, classes)
+        part = ann if p.kind == "partial" else read_label(p.trial.frame_path("partial", f), shape, classes)
         write_label(root / full_rel, full)
         write_label(root / partial_rel, part)
     return {
         "stem": stem, "trial": tid, "frame": int(f), "split": split, "kind": p.kind,
         "image": image_rel, "annotation": ann_rel, "full_annotation": full_rel, "partial_annotation": partial_rel,
-        "source_image": f"trials/{tid}/recording.h5#{f}",
+        "source_image": (f"trials/{tid}/{IMAGE_FOLDER}/{frame_name(f)}.png" if p.image_only
+                         else f"trials/{tid}/recording.h5#{f}"),
         "source_label": f"trials/{tid}/{p.ann_folder}/{frame_name(f)}.png",
     }

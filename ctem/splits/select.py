@@ -10,6 +10,8 @@ Walking through the candidate frames in order, the first is kept; a later frame 
 * otherwise kept.
 
 ``min_translation = min_rotation = 0`` switches the pose test off, ``max_similarity = 1`` the image test.
+Frames without poses (image-only trials of ``ctem import-images``) pass ``poses=None``: the image test alone
+thins them, and none is dropped as still.
 """
 
 from __future__ import annotations
@@ -40,20 +42,22 @@ def rotation_angle_deg(R_a: np.ndarray, R_b: np.ndarray) -> float:
 
 def select_frames(
     frames: Sequence[int],
-    poses: np.ndarray,
+    poses: np.ndarray | None,
     thumb_of: Callable[[int], np.ndarray],
     min_translation: float,
     min_rotation: float,
     max_similarity: float,
 ) -> Selection:
-    """Thin the candidate ``frames`` (sorted indices) with their ``poses`` (n, 4, 4) ``T_world_camera``.
+    """Thin the candidate ``frames`` (sorted indices) with their ``poses`` (n, 4, 4) ``T_world_camera``, or
+    by image similarity alone when ``poses`` is None (no pose test; ``dropped_still`` stays empty).
 
     ``thumb_of(frame)`` returns the frame's (48, 64) thumbnail; it is called only for frames that pass
     the pose test.
     """
-    poses = np.asarray(poses, np.float64)
-    if poses.shape != (len(frames), 4, 4):
-        raise ValueError(f"poses must be ({len(frames)}, 4, 4), got {poses.shape}")
+    if poses is not None:
+        poses = np.asarray(poses, np.float64)
+        if poses.shape != (len(frames), 4, 4):
+            raise ValueError(f"poses must be ({len(frames)}, 4, 4), got {poses.shape}")
     sel = Selection()
     last = None
     for k, f in enumerate(frames):
@@ -62,11 +66,12 @@ def select_frames(
             sel.thumbs.append(thumb_of(int(f)))
             last = k
             continue
-        moved = float(np.linalg.norm(poses[k, :3, 3] - poses[last, :3, 3]))
-        turned = rotation_angle_deg(poses[last, :3, :3], poses[k, :3, :3])
-        if moved < min_translation and turned < min_rotation:
-            sel.dropped_still.append(int(f))
-            continue
+        if poses is not None:
+            moved = float(np.linalg.norm(poses[k, :3, 3] - poses[last, :3, 3]))
+            turned = rotation_angle_deg(poses[last, :3, :3], poses[k, :3, :3])
+            if moved < min_translation and turned < min_rotation:
+                sel.dropped_still.append(int(f))
+                continue
         thumb = thumb_of(int(f))
         if similarity(thumb, sel.thumbs[-1]) > max_similarity:
             sel.dropped_similar.append(int(f))
