@@ -1,4 +1,8 @@
-"""Console output and progress bars, quiet under ``--quiet`` or in CI (``CI`` set in the environment)."""
+"""Console output and progress bars.
+
+Progress bars are off under ``--quiet`` and in CI (``CI`` set in the environment); informational messages and
+tables are off under ``--quiet`` (or ``CTEM_QUIET`` set); warnings and errors always show.
+"""
 
 from __future__ import annotations
 
@@ -19,13 +23,19 @@ from rich.progress import (
 T = TypeVar("T")
 
 console = Console(stderr=True, highlight=False)
-_quiet = bool(os.environ.get("CI")) or bool(os.environ.get("CTEM_QUIET"))
+_QUIET_DEFAULT = bool(os.environ.get("CTEM_QUIET"))
+_quiet = _QUIET_DEFAULT
 
 
 def set_quiet(quiet: bool) -> None:
     """Silence (or re-enable) progress bars and informational messages."""
     global _quiet
-    _quiet = quiet
+    _quiet = bool(quiet) or _QUIET_DEFAULT
+
+
+def progress_disabled() -> bool:
+    """Progress bars are off when quiet or in CI."""
+    return _quiet or bool(os.environ.get("CI"))
 
 
 def is_quiet() -> bool:
@@ -53,7 +63,7 @@ def make_progress(*extra_columns) -> Progress:
         TimeRemainingColumn(),
         *extra_columns,
         console=console,
-        disable=_quiet,
+        disable=progress_disabled(),
         transient=False,
     )
 

@@ -19,4 +19,4 @@ app = typer.Typer(
 def _root(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars or informational output."),
 ) -> None:
-    set_quiet(quiet) if quiet else None
+    set_quiet(quiet)
