@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import contextlib
 import json
 import multiprocessing as mp
 import os
-from collections.abc import Iterator
+import queue as queue_module
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -93,34 +92,8 @@ def render_frame(trial: SynthTrial, k: int, seed: int, index: int):
     return color, depth, r.label
 
 
-# --- worker processes: each builds (and caches) the trial itself from its seed, then renders frames ------
-_WORKER_TRIAL: dict[tuple, SynthTrial] = {}
-
-
-def _worker_render(args: tuple) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
-    key, k = args
-    seed, index, frames, height, width, clock_offset = key
-    trial = _WORKER_TRIAL.get(key)
-    if trial is None:
-        _WORKER_TRIAL.clear()
-        trial = make_trial(seed, index, frames, height, width, default_ctem(), clock_offset)
-        _WORKER_TRIAL[key] = trial
-    return (k, *render_frame(trial, k, seed, index))
-
-
-def _frames(trial: SynthTrial, key: tuple, pool) -> Iterator[tuple[int, np.ndarray, np.ndarray, np.ndarray]]:
-    n = len(trial.times)
-    if pool is None:
-        for k in range(n):
-            yield (k, *render_frame(trial, k, key[0], key[1]))
-    else:
-        yield from pool.imap(_worker_render, [(key, k) for k in range(n)], chunksize=1)
-
-
-def write_trial(trial: SynthTrial, trial_dir: Path, key: tuple, key_every: int, pool=None, progress=None,
-                task=None) -> None:
-    """Render and write one trial: recording.h5, ground_truth/ and annotations/ PNGs."""
-    seed, index = key[0], key[1]
+def write_trial(trial: SynthTrial, trial_dir: Path, seed: int, index: int, key_every: int, tick=None) -> None:
+    """Render and write one trial: recording.h5, ground_truth/ and annotations/ PNGs; ``tick()`` per frame."""
     info = CameraInfo(K=trial.camera.K, width=trial.camera.width, height=trial.camera.height,
                       depth_scale=sensors.DEPTH_SCALE, T_body_camera=trial.T_body_camera, clock_offset=0.0)
     t0 = float(trial.times[0]) - 0.5
@@ -133,14 +106,23 @@ def write_trial(trial: SynthTrial, trial_dir: Path, key: tuple, key_every: int, 
         # wheel force/torque/encoder logs at 100 Hz (mocap clock), from the terramechanics forward model
         w.set_wheels(simulate_wheels(trial.yard, trial.path, trial.classes, np.random.default_rng([seed, index, 3]),
                                      t0=t0, t1=t1))
-        for k, color, depth, label in _frames(trial, key, pool):
+        for k in range(len(trial.times)):
+            color, depth, label = render_frame(trial, k, seed, index)
             # the camera clock runs behind the mocap clock by clock_offset: mocap = camera + offset
             w.add_frame(color, depth, float(trial.times[k]) - trial.clock_offset)
             write_label(trial_dir / "ground_truth" / f"{frame_name(k)}.png", label)
             if k % key_every == 0:
                 write_label(trial_dir / "annotations" / f"{frame_name(k)}.png", label)
-            if progress is not None:
-                progress.advance(task)
+            if tick is not None:
+                tick()
+
+
+def _trial_job(args: tuple) -> str:
+    """Worker process: make and write one whole trial (everything follows from the seed and the index)."""
+    seed, index, frames, height, width, clock_offset, key_every, trials_dir, queue = args
+    trial = make_trial(seed, index, frames, height, width, default_ctem(), clock_offset)
+    write_trial(trial, Path(trials_dir) / trial.trial_id, seed, index, key_every, tick=lambda: queue.put(1))
+    return trial.trial_id
 
 
 def synth_collection(
@@ -159,8 +141,8 @@ def synth_collection(
 
     ``clock_offset`` (s) shifts the camera clock against mocap (mocap = camera + offset); the recording
     stores offset 0, as a real rig would before calibration, and the true value in its ``source`` attribute.
-    ``workers`` processes render frames in parallel (default: up to 2, the CPU count); the bytes written do
-    not depend on it.
+    ``workers`` processes render whole trials in parallel (default: up to 2, the CPU count); the bytes
+    written do not depend on it.
     """
     for name, value, lo in (("trials", trials, 1), ("frames", frames, 1), ("height", height, 16),
                             ("width", width, 16), ("key-every", key_every, 1)):
@@ -172,18 +154,32 @@ def synth_collection(
     classes = default_ctem()
     if workers is None:
         workers = min(2, os.cpu_count() or 1)
-    with contextlib.ExitStack() as stack:
-        tmp = stack.enter_context(atomic_dir(out, overwrite))
-        pool = None
-        if workers > 1 and trials * frames > 4:
-            pool = stack.enter_context(mp.get_context("spawn").Pool(workers))
+    with atomic_dir(out, overwrite) as tmp, make_progress() as progress:
         classes.save(tmp / "classes.json")
         (tmp / "trials").mkdir()
-        progress = stack.enter_context(make_progress())
         task = progress.add_task("synth", total=trials * frames)
-        for i in range(trials):
-            trial = make_trial(seed, i, frames, height, width, classes, clock_offset)
-            progress.update(task, description=f"synth {trial.trial_id}")
-            key = (seed, i, frames, height, width, clock_offset)
-            write_trial(trial, tmp / "trials" / trial.trial_id, key, key_every, pool, progress, task)
+        workers = max(1, min(workers, trials))
+        if workers == 1:
+            for i in range(trials):
+                trial = make_trial(seed, i, frames, height, width, classes, clock_offset)
+                progress.update(task, description=f"synth {trial.trial_id}")
+                write_trial(trial, tmp / "trials" / trial.trial_id, seed, i, key_every,
+                            tick=lambda: progress.advance(task))
+        else:
+            # whole trials in parallel processes: each builds its own yard once; frames are reported back
+            ctx = mp.get_context("spawn")
+            with ctx.Manager() as manager, ctx.Pool(workers) as pool:
+                queue = manager.Queue()
+                jobs = [(seed, i, frames, height, width, clock_offset, key_every, str(tmp / "trials"), queue)
+                        for i in range(trials)]
+                result = pool.map_async(_trial_job, jobs, chunksize=1)
+                done = 0
+                while done < trials * frames:
+                    try:
+                        done += queue.get(timeout=0.5)
+                        progress.advance(task)
+                    except queue_module.Empty:
+                        if result.ready():
+                            break
+                result.get()  # re-raises a worker's error
     return out

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -44,13 +46,17 @@ def measure_depth(
     return np.clip(mm, 0, 65535).astype(np.uint16)
 
 
+@functools.lru_cache(maxsize=4)
+def _vignette(H: int, W: int) -> np.ndarray:
+    v, u = np.mgrid[0:H, 0:W].astype(np.float32)
+    r2 = ((u - W / 2) / (W / 2)) ** 2 + ((v - H / 2) / (H / 2)) ** 2
+    return (1.0 - 0.12 * r2)[..., None]
+
+
 def measure_color(color: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """Linear RGB (H, W, 3) in [0, 1] -> uint8 sRGB-like image with vignetting, read and shot noise."""
     H, W, _ = color.shape
-    v, u = np.mgrid[0:H, 0:W].astype(np.float32)
-    r2 = ((u - W / 2) / (W / 2)) ** 2 + ((v - H / 2) / (H / 2)) ** 2
-    vignette = (1.0 - 0.12 * r2)[..., None]
-    c = np.clip(color * vignette, 0, 1) ** (1 / 2.2)
+    c = np.clip(color * _vignette(H, W), 0, 1) ** np.float32(1 / 2.2)
     sigma = 0.006 + 0.012 * np.sqrt(c)
     c = c + sigma * rng.standard_normal(c.shape, dtype=np.float32)
     c = cv2.GaussianBlur(c, (0, 0), 0.5)  # optics

@@ -419,12 +419,22 @@ class Yard:
         out = scene.cast_rays(o3d.core.Tensor(rays))
         return {k: v.numpy() for k, v in out.items()}
 
+    def _rays(self, camera: PinholeCamera) -> tuple[np.ndarray, np.ndarray]:
+        """(H*W, 3) float32 camera-frame rays with z = 1 and their lengths, cached per camera."""
+        key = (camera.width, camera.height, camera.K.tobytes())
+        cache = self.__dict__.setdefault("_ray_cache", {})
+        if key not in cache:
+            d = camera.rays().reshape(-1, 3).astype(np.float32)
+            cache.clear()
+            cache[key] = (d, np.linalg.norm(d, axis=1))
+        return cache[key]
+
     def render(self, camera: PinholeCamera, T_world_camera: np.ndarray, shadows: bool = True) -> Render:
         """Render the view of ``camera`` at pose ``T_world_camera`` (camera-to-world)."""
         H, W = camera.height, camera.width
         R = T_world_camera[:3, :3].astype(np.float32)
         t = T_world_camera[:3, 3].astype(np.float32)
-        d_cam = camera.rays().reshape(-1, 3).astype(np.float32)  # z = 1: t_hit is the z-depth
+        d_cam, d_norm = self._rays(camera)  # z = 1: t_hit is the z-depth
         d_world = d_cam @ R.T
         hit = self.raycast(np.broadcast_to(t, d_world.shape), d_world)
         t_hit = hit["t_hit"]
@@ -521,7 +531,7 @@ class Yard:
         color = albedo * (self.brightness * shade)[:, None] * self.light_color[None, :]
         with np.errstate(invalid="ignore"):
             # the depth sensor sees the geometric surface: incidence from the mesh normals, not the fine relief
-            cosang = np.abs(np.einsum("ij,ij->i", geometric, d_world)) / np.linalg.norm(d_world, axis=1)
+            cosang = np.abs(np.einsum("ij,ij->i", geometric, d_world)) / d_norm
         incidence = np.arccos(np.clip(cosang, 0.0, 1.0)).astype(np.float32)
         depth = np.where(missed, np.inf, t_hit).astype(np.float32)
         return Render(
