@@ -141,7 +141,7 @@ def synth_collection(
 
     ``clock_offset`` (s) shifts the camera clock against mocap (mocap = camera + offset); the recording
     stores offset 0, as a real rig would before calibration, and the true value in its ``source`` attribute.
-    ``workers`` processes render whole trials in parallel (default: up to 2, the CPU count); the bytes
+    ``workers`` processes render whole trials in parallel (default: 2 on large frames, else 1); the bytes
     written do not depend on it.
     """
     for name, value, lo in (("trials", trials, 1), ("frames", frames, 1), ("height", height, 16),
@@ -153,7 +153,9 @@ def synth_collection(
     out = Path(out)
     classes = default_ctem()
     if workers is None:
-        workers = min(2, os.cpu_count() or 1)
+        # a second process pays for its start and its own yard only on large frames (measured: slower at
+        # 480x270, 1.1x at 960x540 on 2 cores, where one process already keeps 1.7 cores busy)
+        workers = min(2, os.cpu_count() or 1) if height * width >= 400_000 else 1
     with atomic_dir(out, overwrite) as tmp, make_progress() as progress:
         classes.save(tmp / "classes.json")
         (tmp / "trials").mkdir()
