@@ -3,21 +3,17 @@ each command parses options and calls one library function."""
 
 from __future__ import annotations
 
+import importlib
 import sys
 
-from ctem.cli import demo as _demo  # noqa: F401
-from ctem.cli import imports as _imports  # noqa: F401
-from ctem.cli import labels_partial as _labels_partial  # noqa: F401
-from ctem.cli import labels_propagate as _labels_propagate  # noqa: F401
-from ctem.cli import properties as _properties  # noqa: F401
-from ctem.cli import seg as _seg  # noqa: F401
-from ctem.cli import splits as _splits  # noqa: F401
-
-# command modules register themselves on import: one line per stage
-from ctem.cli import synth as _synth  # noqa: F401
 from ctem.cli.app import app
 from ctem.console import console
 from ctem.errors import CtemError
+
+# command modules register themselves on import, one per stage, in the pipeline's order (as --help lists them)
+STAGES = ("synth", "imports", "labels_propagate", "labels_partial", "splits", "seg", "properties", "demo")
+for _stage in STAGES:
+    importlib.import_module(f"ctem.cli.{_stage}")
 
 __all__ = ["app", "main"]
 
