@@ -112,9 +112,9 @@ def run_demo(out: Path | str = "ctem-demo", overwrite: bool = False, seed: int =
         _stage(report, "partial-label picture (like the paper's Fig. 7)", "partial.png", partial_picture)
         _stage(report, f"build-splits by trial ({DEMO_PARTIAL_TRIAL} partially labelled, train only)", "dataset",
                lambda: build_splits(col, tmp / "dataset", partial_trials=[DEMO_PARTIAL_TRIAL], seed=seed))
-        _stage(report, "benchmark-models (toy budget: DABNet-Lite, tiny images, 3 epochs)", "benchmark",
-               lambda: run_demo_benchmark(tmp / "dataset", tmp / "benchmark", models=("dabnet-lite",), epochs=3,
-                                          seed=seed))
+        _stage(report, "benchmark-models (toy budget: DABNet-Lite, 135x240, 6 epochs)", "benchmark",
+               lambda: run_demo_benchmark(tmp / "dataset", tmp / "benchmark", models=("dabnet-lite",), epochs=6,
+                                          size=(135, 240), seed=seed))
         _stage(report, "terrain properties: fit per class, dense maps, routes", "properties",
                lambda: demo_properties(col, tmp / "benchmark" / "runs" / "dabnet-lite" / "checkpoint.pt",
                                        tmp / "properties"))
