@@ -1,7 +1,7 @@
 """Benchmark of ``ctem synth``: frames per second end to end (yard, rendering, sensors, HDF5 and PNG writing).
 
-Prints a table at 540x960 and 270x480, with the parallel renderer (2 worker processes, the default on 2
-cores) against the single-process renderer measured in the same run. Target: >= 4 frames/s at 540x960.
+Prints a table at 540x960 and 270x480: 2 worker processes (the default for big jobs on 2 cores) against
+rendering in the calling process, measured in the same run. Target: >= 4 frames/s at 540x960.
 
     python tools/bench_synth.py [--trials 2] [--frames 20]
 """
@@ -34,13 +34,13 @@ def main() -> None:
     args = ap.parse_args()
     set_quiet(True)
     table = Table(title=f"ctem synth, {args.trials} trials x {args.frames} frames, end to end")
-    for col in ("size", "workers", "frames/s", "x baseline (1 process)", "target"):
+    for col in ("size", "worker processes", "frames/s", "x baseline (in process)", "target"):
         table.add_column(col, justify="right")
     for size in ((540, 960), (270, 480)):
-        base = run(size, args.trials, args.frames, 1)
+        base = run(size, args.trials, args.frames, 0)
         par = run(size, args.trials, args.frames, 2)
         target = ">= 4" if size == (540, 960) else ""
-        table.add_row(f"{size[1]}x{size[0]}", "1", f"{base:.2f}", "1.00", target)
+        table.add_row(f"{size[1]}x{size[0]}", "0 (in process)", f"{base:.2f}", "1.00", target)
         table.add_row(f"{size[1]}x{size[0]}", "2", f"{par:.2f}", f"{par / base:.2f}", target)
     Console().print(table)
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import multiprocessing as mp
 import os
@@ -117,6 +118,25 @@ def write_trial(trial: SynthTrial, trial_dir: Path, seed: int, index: int, key_e
                 tick()
 
 
+@contextlib.contextmanager
+def _single_openmp_thread():
+    """Processes started inside get ``OMP_NUM_THREADS=1``.
+
+    The renderer's OpenMP threads spin while waiting: with one thread a process renders a 540x960 frame in
+    0.22 s instead of 0.25 s, on 0.27 instead of 0.43 CPU-seconds, so two processes really run side by side.
+    The limit must be in the environment before the library starts, hence for new processes only.
+    """
+    old = os.environ.get("OMP_NUM_THREADS")
+    os.environ["OMP_NUM_THREADS"] = "1"
+    try:
+        yield
+    finally:
+        if old is None:
+            del os.environ["OMP_NUM_THREADS"]
+        else:
+            os.environ["OMP_NUM_THREADS"] = old
+
+
 def _trial_job(args: tuple) -> str:
     """Worker process: make and write one whole trial (everything follows from the seed and the index)."""
     seed, index, frames, height, width, clock_offset, key_every, trials_dir, queue = args
@@ -141,8 +161,8 @@ def synth_collection(
 
     ``clock_offset`` (s) shifts the camera clock against mocap (mocap = camera + offset); the recording
     stores offset 0, as a real rig would before calibration, and the true value in its ``source`` attribute.
-    ``workers`` processes render whole trials in parallel (default: 2 on large frames, else 1); the bytes
-    written do not depend on it.
+    ``workers`` processes render whole trials in parallel (0: in this process; default: 2 for big jobs,
+    else 0); the bytes written do not depend on it.
     """
     for name, value, lo in (("trials", trials, 1), ("frames", frames, 1), ("height", height, 16),
                             ("width", width, 16), ("key-every", key_every, 1)):
@@ -153,35 +173,38 @@ def synth_collection(
     out = Path(out)
     classes = default_ctem()
     if workers is None:
-        # a second process pays for its start and its own yard only on large frames (measured: slower at
-        # 480x270, 1.1x at 960x540 on 2 cores, where one process already keeps 1.7 cores busy)
-        workers = min(2, os.cpu_count() or 1) if height * width >= 400_000 else 1
+        # worker processes pay for their start (about 2 s) only on big jobs
+        big = trials * frames * height * width >= 20_000_000
+        workers = min(2, os.cpu_count() or 1) if big else 0
     with atomic_dir(out, overwrite) as tmp, make_progress() as progress:
         classes.save(tmp / "classes.json")
         (tmp / "trials").mkdir()
         task = progress.add_task("synth", total=trials * frames)
-        workers = max(1, min(workers, trials))
-        if workers == 1:
+        workers = min(workers, trials)
+        if workers <= 0:
             for i in range(trials):
                 trial = make_trial(seed, i, frames, height, width, classes, clock_offset)
                 progress.update(task, description=f"synth {trial.trial_id}")
                 write_trial(trial, tmp / "trials" / trial.trial_id, seed, i, key_every,
                             tick=lambda: progress.advance(task))
         else:
-            # whole trials in parallel processes: each builds its own yard once; frames are reported back
+            # whole trials in worker processes, each building its own yard once; frames are reported back
             ctx = mp.get_context("spawn")
-            with ctx.Manager() as manager, ctx.Pool(workers) as pool:
-                queue = manager.Queue()
-                jobs = [(seed, i, frames, height, width, clock_offset, key_every, str(tmp / "trials"), queue)
-                        for i in range(trials)]
-                result = pool.map_async(_trial_job, jobs, chunksize=1)
-                done = 0
-                while done < trials * frames:
-                    try:
-                        done += queue.get(timeout=0.5)
-                        progress.advance(task)
-                    except queue_module.Empty:
-                        if result.ready():
-                            break
-                result.get()  # re-raises a worker's error
+            with ctx.Manager() as manager:
+                with _single_openmp_thread():
+                    pool = ctx.Pool(workers)  # the workers start now, with the limit in their environment
+                with pool:
+                    queue = manager.Queue()
+                    jobs = [(seed, i, frames, height, width, clock_offset, key_every, str(tmp / "trials"), queue)
+                            for i in range(trials)]
+                    result = pool.map_async(_trial_job, jobs, chunksize=1)
+                    done = 0
+                    while done < trials * frames:
+                        try:
+                            done += queue.get(timeout=0.5)
+                            progress.advance(task)
+                        except queue_module.Empty:
+                            if result.ready():
+                                break
+                    result.get()  # re-raises a worker's error
     return out

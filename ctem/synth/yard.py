@@ -509,7 +509,7 @@ class Yard:
             col[joint] *= 0.6
             albedo[m] = col
 
-        # shading: Lambertian, ambient, cast shadows (computed at half resolution)
+        # shading: Lambertian, ambient, cast shadows (computed on every third pixel and row, then interpolated)
         facing = np.einsum("ij,ij->i", normal, d_world) < 0
         normal[~facing] *= -1.0  # shade the side the camera sees
         geometric[~facing] *= -1.0
@@ -517,7 +517,7 @@ class Yard:
         lit = np.ones(n_px, np.float32)
         if shadows:
             hs = np.zeros((H, W), bool)
-            hs[::2, ::2] = True
+            hs[::3, ::3] = True
             sel = hs.ravel() & ~missed & (ndotl > 0)
             if np.any(sel):
                 o = p[sel] + normal[sel] * 0.004
@@ -525,7 +525,7 @@ class Yard:
                 occluded = np.isfinite(sh["t_hit"]) & (sh["geometry_ids"] != self.gid_hall)
                 small = np.ones((H, W), np.float32)
                 small[hs & (sel.reshape(H, W))] = np.where(occluded, 0.0, 1.0)
-                small = small[::2, ::2]
+                small = small[::3, ::3]
                 lit = cv2.resize(small, (W, H), interpolation=cv2.INTER_LINEAR).ravel()
         shade = self.ambient + (1.0 - self.ambient) * ndotl * lit
         color = albedo * (self.brightness * shade)[:, None] * self.light_color[None, :]
