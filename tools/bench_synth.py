@@ -3,7 +3,10 @@
 Prints a table at 540x960 and 270x480: 2 worker processes (the default for big jobs on 2 cores) against
 rendering in the calling process, measured in the same run. Target: >= 4 frames/s at 540x960.
 
-    python tools/bench_synth.py [--trials 2] [--frames 20]
+    python tools/bench_synth.py [--trials 2] [--frames 40,100]
+
+Each trial pays a fixed start (its yard, about 2 s, and a worker process's start, about 2 s), so short trials
+run slower than long ones: the table gives both.
 """
 
 from __future__ import annotations
@@ -30,18 +33,19 @@ def run(size: tuple[int, int], trials: int, frames: int, workers: int) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trials", type=int, default=2)
-    ap.add_argument("--frames", type=int, default=20)
+    ap.add_argument("--frames", default="40,100", help="frames per trial, comma-separated")
     args = ap.parse_args()
     set_quiet(True)
-    table = Table(title=f"ctem synth, {args.trials} trials x {args.frames} frames, end to end")
-    for col in ("size", "worker processes", "frames/s", "x baseline (in process)", "target"):
+    table = Table(title=f"ctem synth, {args.trials} trials, end to end")
+    for col in ("size", "frames/trial", "worker processes", "frames/s", "x baseline (in process)", "target"):
         table.add_column(col, justify="right")
-    for size in ((540, 960), (270, 480)):
-        base = run(size, args.trials, args.frames, 0)
-        par = run(size, args.trials, args.frames, 2)
-        target = ">= 4" if size == (540, 960) else ""
-        table.add_row(f"{size[1]}x{size[0]}", "0 (in process)", f"{base:.2f}", "1.00", target)
-        table.add_row(f"{size[1]}x{size[0]}", "2", f"{par:.2f}", f"{par / base:.2f}", target)
+    for frames in (int(f) for f in args.frames.split(",")):
+        for size in ((540, 960), (270, 480)):
+            base = run(size, args.trials, frames, 0)
+            par = run(size, args.trials, frames, 2)
+            target = ">= 4" if size == (540, 960) else ""
+            table.add_row(f"{size[1]}x{size[0]}", str(frames), "0 (in process)", f"{base:.2f}", "1.00", target)
+            table.add_row(f"{size[1]}x{size[0]}", str(frames), "2", f"{par:.2f}", f"{par / base:.2f}", target)
     Console().print(table)
 
 
