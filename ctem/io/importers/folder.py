@@ -25,7 +25,7 @@ from ctem.errors import CtemError
 from ctem.io.importers.calibration import read_calibration
 from ctem.io.importers.mocap_csv import read_pose_csv
 from ctem.io.importers.rgbd import RgbdSource, check_increasing, load_pair
-from ctem.io.importers.stamps import associate, stamp_from_name
+from ctem.io.importers.stamps import pair_colour_depth, stamp_from_name
 
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".ppm", ".pgm"}
 
@@ -100,19 +100,12 @@ def read_folder(
         depths = _images(src / depth_dir)
         c_st = np.array([stamp_from_name(p.stem, stamp_unit, str(p)) for p in colors])
         d_st = np.array([stamp_from_name(p.stem, stamp_unit, str(p)) for p in depths])
-        match = associate(c_st, d_st, max_dt)
-        if np.any(match < 0):
-            i = int(np.argmax(match < 0))
-            if not skip_unmatched:
-                raise CtemError(f"{colors[i]}: colour image (stamp {c_st[i]:.6f}) has no depth image within "
-                                f"{max_dt} s in {src / depth_dir} ({int(np.sum(match < 0))} such images); "
-                                "pass --skip-unmatched to leave them out")
-            dropped = [{"name": f"{color_dir}/{colors[k].name}", "reason": f"no depth within {max_dt} s"}
-                       for k in np.flatnonzero(match < 0)]
-        keep = np.flatnonzero(match >= 0)
-        keep = keep[np.argsort(c_st[keep], kind="stable")]
+        keep, _, names, dropped = pair_colour_depth(
+            c_st, d_st, max_dt, skip_unmatched, lambda i: f"{color_dir}/{colors[i].name}",
+            lambda j: f"{depth_dir}/{depths[j].name}",
+            lambda i, n: (f"{colors[i]}: colour image (stamp {c_st[i]:.6f}) has no depth image within {max_dt} s "
+                          f"in {src / depth_dir} ({n} such images)"))
         stamps = c_st[keep]
-        names = [(f"{color_dir}/{colors[i].name}", f"{depth_dir}/{depths[match[i]].name}") for i in keep]
         check_increasing(stamps, [c for c, _ in names], str(src / color_dir))
 
     def read(indices: Sequence[int]) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:

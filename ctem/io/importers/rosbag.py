@@ -22,7 +22,7 @@ import numpy as np
 from ctem.errors import CtemError
 from ctem.io.importers.calibration import Calibration, read_calibration
 from ctem.io.importers.rgbd import RgbdSource, check_increasing, normalise_quaternions
-from ctem.io.importers.stamps import associate
+from ctem.io.importers.stamps import pair_colour_depth
 
 IMAGE = "sensor_msgs/msg/Image"
 POSE = "geometry_msgs/msg/PoseStamped"
@@ -177,20 +177,11 @@ def read_rosbag(
     d_st = np.asarray(stamps[dtopic])
     if len(c_st) == 0 or len(d_st) == 0:
         raise CtemError(f"{src}: no messages on {ctopic if len(c_st) == 0 else dtopic}")
-    match = associate(c_st, d_st, max_dt)
-    dropped = []
-    if np.any(match < 0):
-        i = int(np.argmax(match < 0))
-        if not skip_unmatched:
-            raise CtemError(f"{src}: topic {ctopic}, message {i} (header stamp {c_st[i]:.9f}) has no depth image "
-                            f"on {dtopic} within {max_dt} s ({int(np.sum(match < 0))} such messages); "
-                            "pass --skip-unmatched to leave them out")
-        dropped = [{"name": f"{ctopic}@{c_st[k]:.9f}", "reason": f"no depth within {max_dt} s"}
-                   for k in np.flatnonzero(match < 0)]
-    keep = np.flatnonzero(match >= 0)
-    keep = keep[np.argsort(c_st[keep], kind="stable")]
+    keep, match, names, dropped = pair_colour_depth(
+        c_st, d_st, max_dt, skip_unmatched, lambda i: f"{ctopic}@{c_st[i]:.9f}", lambda j: f"{dtopic}@{d_st[j]:.9f}",
+        lambda i, n: (f"{src}: topic {ctopic}, message {i} (header stamp {c_st[i]:.9f}) has no depth image "
+                      f"on {dtopic} within {max_dt} s ({n} such messages)"))
     frame_stamps = c_st[keep]
-    names = [(f"{ctopic}@{c_st[i]:.9f}", f"{dtopic}@{d_st[match[i]]:.9f}") for i in keep]
     check_increasing(frame_stamps, [n for n, _ in names], f"{src}: {ctopic} header stamps")
     if not pose_rows:
         raise CtemError(f"{src}: no messages on {ptopic}")

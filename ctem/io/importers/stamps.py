@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+from collections.abc import Callable
 
 import numpy as np
 
@@ -55,3 +56,32 @@ def associate(a: np.ndarray, b: np.ndarray, max_dt: float) -> np.ndarray:
             out[i] = j
             used_b[j] = True
     return out
+
+
+def pair_colour_depth(
+    c_st: np.ndarray,
+    d_st: np.ndarray,
+    max_dt: float,
+    skip_unmatched: bool,
+    colour_name: Callable[[int], str],
+    depth_name: Callable[[int], str],
+    unmatched: Callable[[int, int], str],
+) -> tuple[np.ndarray, np.ndarray, list[tuple[str, str]], list[dict[str, str]]]:
+    """Pair colour frames with depth frames by nearest stamp (:func:`associate`), in colour-stamp order.
+
+    A colour frame without a depth partner is a CtemError, ``unmatched(i, count)`` naming the first one
+    (``i``) and the count, unless ``skip_unmatched``: then it is left out and listed in ``dropped``.
+    Returns (kept colour indices (k,), the association (n,) into the depth frames, (colour, depth) names of
+    the kept pairs, dropped frames as ``{"name", "reason"}``).
+    """
+    match = associate(c_st, d_st, max_dt)
+    missing = np.flatnonzero(match < 0)
+    dropped: list[dict[str, str]] = []
+    if len(missing):
+        if not skip_unmatched:
+            raise CtemError(f"{unmatched(int(missing[0]), len(missing))}; pass --skip-unmatched to leave them out")
+        dropped = [{"name": colour_name(int(k)), "reason": f"no depth within {max_dt} s"} for k in missing]
+    keep = np.flatnonzero(match >= 0)
+    keep = keep[np.argsort(np.asarray(c_st)[keep], kind="stable")]
+    names = [(colour_name(int(i)), depth_name(int(match[i]))) for i in keep]
+    return keep, match, names, dropped

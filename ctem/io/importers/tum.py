@@ -25,7 +25,7 @@ from ctem.console import warn
 from ctem.errors import CtemError
 from ctem.io.importers.calibration import Calibration, read_calibration
 from ctem.io.importers.rgbd import RgbdSource, check_increasing, load_pair, normalise_quaternions
-from ctem.io.importers.stamps import associate
+from ctem.io.importers.stamps import pair_colour_depth
 
 DEPTH_SCALE = 5000.0
 # published intrinsics of the benchmark's cameras (fx, fy, cx, cy)
@@ -102,19 +102,11 @@ def read_tum(src: Path | str, calibration: Path | str | None = None, max_dt: flo
     c_stamps, c_names, c_lines = read_list(src / "rgb.txt")
     d_stamps, d_names, _ = read_list(src / "depth.txt")
     gt_stamps, gt_poses = read_groundtruth(src / "groundtruth.txt")
-    match = associate(c_stamps, d_stamps, max_dt)
-    dropped = []
-    if np.any(match < 0):
-        i = int(np.argmax(match < 0))
-        if not skip_unmatched:
-            raise CtemError(f"{src / 'rgb.txt'}, line {c_lines[i]}: colour frame {c_names[i]} (stamp "
-                            f"{c_stamps[i]:.6f}) has no depth image within {max_dt} s in depth.txt "
-                            f"({int(np.sum(match < 0))} such frames); pass --skip-unmatched to leave them out")
-        dropped = [{"name": c_names[k], "reason": f"no depth within {max_dt} s"} for k in np.flatnonzero(match < 0)]
-    keep = np.flatnonzero(match >= 0)
-    order = keep[np.argsort(c_stamps[keep], kind="stable")]
+    order, _, names, dropped = pair_colour_depth(
+        c_stamps, d_stamps, max_dt, skip_unmatched, lambda i: c_names[i], lambda j: d_names[j],
+        lambda i, n: (f"{src / 'rgb.txt'}, line {c_lines[i]}: colour frame {c_names[i]} (stamp {c_stamps[i]:.6f}) "
+                      f"has no depth image within {max_dt} s in depth.txt ({n} such frames)"))
     stamps = c_stamps[order]
-    names = [(c_names[i], d_names[match[i]]) for i in order]
     check_increasing(stamps, [n for n, _ in names], str(src / "rgb.txt"))
     calib = read_calibration(calibration) if calibration is not None else default_calibration(src)
     if calibration is not None and calib.depth_scale != DEPTH_SCALE:
