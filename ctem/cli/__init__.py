@@ -6,9 +6,13 @@ from __future__ import annotations
 import importlib
 import sys
 
+from rich.markup import escape
+
 from ctem.cli.app import app
+from ctem.cli.options import flag
 from ctem.console import console
 from ctem.errors import CtemError
+from ctem.stage import ParamError
 
 # command modules register themselves on import, one per stage, in the pipeline's order (as --help lists them)
 STAGES = ("synth", "imports", "labels_propagate", "labels_partial", "splits", "seg", "properties", "demo")
@@ -22,8 +26,11 @@ def main(argv: list[str] | None = None) -> int:
     """Console-script entry point: run the app, turn a CtemError into one red line and exit code 1."""
     try:
         app(args=argv, standalone_mode=False)
+    except ParamError as e:  # the parameter as the option that set it
+        console.print(f"[red]error:[/red] {escape(e.render(flag(e.param)))}", soft_wrap=True)
+        return 1
     except CtemError as e:
-        console.print(f"[red]error:[/red] {e}", soft_wrap=True)
+        console.print(f"[red]error:[/red] {escape(str(e))}", soft_wrap=True)
         return 1
     except KeyboardInterrupt:
         console.print("[red]interrupted[/red]")

@@ -10,14 +10,20 @@ import contextlib
 import os
 import shutil
 import uuid
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 from ctem.errors import CtemError
 
 
-def _temp_sibling(final: Path) -> Path:
-    return final.parent / f".{final.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+def temp_sibling(final: Path, tag: str | None = None) -> Path:
+    """A hidden temporary name beside ``final`` (``.NAME.tmp-PID-RANDOM``; ``tag`` replaces NAME), for outputs
+    that are built there and renamed into place; the suffix stays last so that libraries that look at it
+    (HDF5, PNG) still can."""
+    name = tag if tag is not None else final.stem if final.suffix else final.name
+    return final.parent / f".{name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}{'' if tag else final.suffix}"
+
+
 
 
 def check_overwrite(final: Path, overwrite: bool) -> None:
@@ -42,7 +48,7 @@ def atomic_dir(final: Path | str, overwrite: bool = False) -> Iterator[Path]:
     final = Path(final)
     check_overwrite(final, overwrite)
     final.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _temp_sibling(final)
+    tmp = temp_sibling(final)
     tmp.mkdir()
     try:
         yield tmp
@@ -51,7 +57,7 @@ def atomic_dir(final: Path | str, overwrite: bool = False) -> Iterator[Path]:
         raise
     old = None
     if final.exists():
-        old = _temp_sibling(final)
+        old = temp_sibling(final)
         os.replace(final, old)
     os.replace(tmp, final)
     if old is not None:
@@ -64,13 +70,50 @@ def atomic_file(final: Path | str, overwrite: bool = True) -> Iterator[Path]:
     final = Path(final)
     check_overwrite(final, overwrite)
     final.parent.mkdir(parents=True, exist_ok=True)
-    tmp = final.parent / f".{final.stem}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}{final.suffix}"
+    tmp = temp_sibling(final)
     try:
         yield tmp
     except BaseException:
         _remove(tmp)
         raise
     os.replace(tmp, final)
+
+
+@contextlib.contextmanager
+def swap_entries(folder: Path, names: Sequence[str], overwrite: bool, tag: str = "build") -> Iterator[Path]:
+    """Yield a build folder inside ``folder``; on success its entries ``names`` replace those of ``folder``.
+
+    For a stage whose outputs are several entries of one folder (a trial's ``labels/``, ``confidence/`` and
+    report, say). Refuses (before anything is written) when an output exists and ``overwrite`` is false. On
+    error the build folder is removed and ``folder`` is left as it was; if a rename fails half way, the old
+    outputs are put back.
+    """
+    for name in names:
+        check_overwrite(folder / name, overwrite)
+    build = temp_sibling(folder / tag, tag)
+    build.mkdir()
+    try:
+        yield build
+        olds: list[tuple[Path, Path]] = []
+        done: list[Path] = []
+        try:
+            for name in names:
+                final = folder / name
+                if final.exists():
+                    old = build / f".old-{name}"
+                    os.replace(final, old)
+                    olds.append((old, final))
+            for name in names:
+                os.replace(build / name, folder / name)
+                done.append(folder / name)
+        except BaseException:
+            for path in done:
+                _remove(path)
+            for old, final in olds:
+                os.replace(old, final)
+            raise
+    finally:
+        shutil.rmtree(build, ignore_errors=True)
 
 
 def write_bytes(final: Path | str, data: bytes) -> None:

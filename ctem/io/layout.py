@@ -38,6 +38,9 @@ from ctem.errors import CtemError
 from ctem.io.classes import ClassMap
 
 LABEL_FOLDERS = ("annotations", "ground_truth", "labels", "confidence", "partial")
+LABEL_SOURCES = ("labels", "annotations", "ground_truth")
+"""The folders of full label maps a stage may read (``--label-source``), in the order a stage that picks one
+itself prefers them: propagated labels, then a person's annotations, then (synthetic data) the ground truth."""
 IMAGE_FOLDER = "images"  # image-only trials: RGB frames
 
 
