@@ -57,16 +57,18 @@ def param(
     choices: Sequence[Any] | None = None,
     finite: bool = True,
     optional: bool = False,
+    record: bool = True,
     default_factory: Any = dataclasses.MISSING,
 ) -> Any:
     """A parameter field: its default, its one-line documentation and its checks.
 
     ``ge``/``gt``/``le``/``lt`` bound a number (or every number of a tuple); numbers must be finite unless
     ``finite=False``; ``choices`` lists the admissible values; ``optional=True`` admits ``None`` (meaning: the
-    default behaviour that ``doc`` describes).
+    default behaviour that ``doc`` describes); ``record=False`` keeps a field that changes how the work runs but
+    not its result (``workers``) out of :meth:`Params.to_json`, so that reports stay byte-identical.
     """
     meta = {"doc": doc, "ge": ge, "gt": gt, "le": le, "lt": lt, "choices": tuple(choices) if choices else None,
-            "finite": finite, "optional": optional}
+            "finite": finite, "optional": optional, "json": record}
     if default_factory is not dataclasses.MISSING:
         return dataclasses.field(default_factory=default_factory, metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
@@ -131,8 +133,9 @@ class Params:
         return f.default
 
     def to_json(self) -> dict[str, Any]:
-        """The parameters as JSON data (tuples as lists, paths as text)."""
-        return to_json(self)
+        """The parameters as JSON data (tuples as lists, paths as text), without ``record=False`` fields."""
+        return {f.name: to_json(getattr(self, f.name)) for f in dataclasses.fields(self)
+                if f.metadata.get("json", True)}
 
 
 def field_of(cls: type, name: str) -> dataclasses.Field:
