@@ -17,15 +17,17 @@ from ctem.io.layout import Collection
 from ctem.io.recording import Recording, RecordingWriter
 from ctem.io.schema import read_json
 from ctem.labels import clock
-from ctem.labels.clock import estimate_clock_offset, smooth_mocap, store_clock_offset
-from ctem.synth.generate import synth_collection
+from ctem.labels.clock import ClockOffsetParams, estimate_clock_offset, smooth_mocap, store_clock_offset
+from ctem.labels.clock import run as clock_run
+from ctem.stage import ParamError
+from ctem.synth.generate import SynthParams, synth_collection
 
 FRAMES, H, W = 48, 135, 240  # 9.6 s of driving at 5 Hz: enough changes of motion to pin the offset
 TOL = 0.005  # s: the acceptance bar
 
 
 def _synth(root: Path, offset: float) -> Path:
-    synth_collection(root, trials=1, frames=FRAMES, height=H, width=W, seed=0, key_every=12, clock_offset=offset)
+    synth_collection(root, params=SynthParams(1, FRAMES, H, W, key_every=12, clock_offset=offset))
     return root
 
 
@@ -70,7 +72,7 @@ def test_recovers_a_40_ms_offset_within_5_ms(yard40):
     assert _true_offset(path) == pytest.approx(0.04)
     with Recording(path) as rec:
         assert rec.info.clock_offset == 0.0  # the recording does not know it
-        est = estimate_clock_offset(rec, 0.2)
+        est = estimate_clock_offset(rec, params=ClockOffsetParams(search=0.2))
     assert abs(est.offset - 0.04) < TOL, clock.describe(est)
     # the frames agree better at the estimate than at the stored (wrong) offset
     assert est.consistency > est.consistency_at_stored
@@ -84,7 +86,7 @@ def test_recovers_a_40_ms_offset_within_5_ms(yard40):
 
 def test_no_offset_is_found_as_zero_within_5_ms(shifted0):
     with Recording(_rec_path(shifted0)) as rec:
-        est = estimate_clock_offset(rec, 0.2)
+        est = estimate_clock_offset(rec, params=ClockOffsetParams(search=0.2))
     assert abs(est.offset) < TOL, clock.describe(est)
     assert est.consistency >= est.consistency_at_stored - 1e-9
 
@@ -92,7 +94,7 @@ def test_no_offset_is_found_as_zero_within_5_ms(shifted0):
 @pytest.mark.slow
 def test_no_offset_is_found_as_zero_within_5_ms_on_a_separate_yard(yard0):
     with Recording(_rec_path(yard0)) as rec:
-        est = estimate_clock_offset(rec, 0.2)
+        est = estimate_clock_offset(rec, params=ClockOffsetParams(search=0.2))
     assert abs(est.offset) < TOL, clock.describe(est)
 
 
@@ -101,12 +103,12 @@ def test_same_seed_same_estimate_and_search_is_centred_on_the_stored_offset(yard
     shutil.copytree(yard40, root)
     path = _rec_path(root)
     with Recording(path) as rec:
-        a = estimate_clock_offset(rec, 0.05, points=800)
-        b = estimate_clock_offset(rec, 0.05, points=800)
+        a = estimate_clock_offset(rec, params=ClockOffsetParams(search=0.05, points=800))
+        b = estimate_clock_offset(rec, params=ClockOffsetParams(search=0.05, points=800))
     assert a.offset == b.offset and np.array_equal(a.grid_scores, b.grid_scores)
     store_clock_offset(path, 0.1)
     with Recording(path) as rec:
-        c = estimate_clock_offset(rec, 0.05, points=800)
+        c = estimate_clock_offset(rec, params=ClockOffsetParams(search=0.05, points=800))
     assert c.search == pytest.approx((0.05, 0.15))
     assert c.at_edge  # the truth (0.04) lies below the window: the estimator says so
     assert c.offset == pytest.approx(0.05, abs=0.0026)
@@ -145,8 +147,8 @@ def test_store_failure_leaves_the_recording_untouched(yard40, tmp_path, monkeypa
             f.truncate(1000)
         raise OSError("disk full")
 
-    monkeypatch.setattr(clock, "_set_clock_offset", half_write)
-    with pytest.raises(OSError, match="disk full"):
+    monkeypatch.setattr(clock_run, "set_clock_offset", half_write)
+    with pytest.raises((OSError, CtemError), match="disk full"):  # ctem.io.atomic names the file: a CtemError
         store_clock_offset(path, 0.04)
     assert path.read_bytes() == original
     assert sorted(p.name for p in path.parent.iterdir()) == sorted(p.name for p in _rec_path(yard40).parent.iterdir())
@@ -166,13 +168,20 @@ def test_propagate_labels_time_offset_auto_runs_the_estimator(yard40, tmp_path):
         assert rec.info.clock_offset == 0.0  # auto does not store
 
 
-def test_bad_input_is_a_clear_error(yard40, tmp_path):
+def test_bad_input_is_a_clear_error(yard40, tmp_path, capsys):
     with Recording(_rec_path(yard40)) as rec:
-        with pytest.raises(CtemError, match="--search"):
-            estimate_clock_offset(rec, 0.0)
+        with pytest.raises(ParamError, match="^search ") as e:
+            estimate_clock_offset(rec, params=ClockOffsetParams(search=0.0))
+        assert e.value.param == "search" and "--" not in str(e.value)
         with pytest.raises(CtemError, match="mocap coverage"):
-            estimate_clock_offset(rec, 5.0)  # no frame has poses over a +-5 s window
+            # no frame has poses over a +-5 s window
+            estimate_clock_offset(rec, params=ClockOffsetParams(search=5.0))
+        for kw in ({"max_dt": float("nan")}, {"points": 5}, {"seed": -1}, {"max_frames": 2}):
+            with pytest.raises(ParamError, match=f"^{next(iter(kw))} "):
+                ClockOffsetParams(**kw)
     assert main(["-q", "estimate-clock-offset", str(tmp_path / "missing")]) == 1
+    assert main(["-q", "estimate-clock-offset", str(tmp_path / "missing"), "--search", "0"]) == 1
+    assert "error: --search must be >= 0.0001, got 0" in " ".join(capsys.readouterr().err.split())
 
 
 def test_smoothing_keeps_lines_removes_noise_and_follows_a_sharp_bend():

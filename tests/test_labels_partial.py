@@ -21,13 +21,16 @@ from ctem.io.schema import read_json
 from ctem.labels.partial import (
     PartialParams,
     definitive_areas,
+    draw_partial_figure,
     frame_rng,
     largest_margin,
     make_partial_collection,
     make_partial_mask,
+    partial_figure_from_collection,
+    pick_figure_frames,
 )
-from ctem.labels.partial_figure import draw_partial_figure, partial_figure_from_collection, pick_figure_frames
 from ctem.labels.shapes import KINDS, SHAPE_TYPES, random_shape, shape_stats
+from ctem.stage import ParamError
 
 CLASSES = default_ctem()
 IGN = CLASSES.ignore_index
@@ -284,17 +287,17 @@ def _three_trials(tmp_path: Path, name: str = "c") -> Path:
 def test_collection_outputs_schema_and_determinism(tmp_path):
     a = _three_trials(tmp_path, "a")
     b = _three_trials(tmp_path, "b")
-    rep = make_partial_collection(a, source="ground_truth", margin=3, seed=5)
-    assert [t["trial"] for t in rep["trials"]] == ["t1", "t2", "t3"]
+    rep = make_partial_collection(a, params=PartialParams(source="ground_truth", margin=3, seed=5))
+    assert [t.trial for t in rep.trials] == ["t1", "t2", "t3"]
     # other order of work and a subset of trials: the same bytes
-    make_partial_collection(b, trials=["t3", "t1"], source="ground_truth", margin=3, seed=5)
-    make_partial_collection(b, trials=["t2"], source="ground_truth", margin=3, seed=5)
+    make_partial_collection(b, params=PartialParams(source="ground_truth", margin=3, seed=5), trials=["t3", "t1"])
+    make_partial_collection(b, params=PartialParams(source="ground_truth", margin=3, seed=5), trials=["t2"])
     for t in ("t1", "t2", "t3"):
         ta, tb = a / "trials" / t, b / "trials" / t
         assert tree_bytes(ta / "partial") == tree_bytes(tb / "partial")
         assert (ta / "partial.json").read_bytes() == (tb / "partial.json").read_bytes()
     # another seed: other shapes
-    make_partial_collection(b, source="ground_truth", margin=3, seed=6, overwrite=True)
+    make_partial_collection(b, params=PartialParams(source="ground_truth", margin=3, seed=6), overwrite=True)
     assert tree_bytes(a / "trials/t1/partial") != tree_bytes(b / "trials/t1/partial")
 
     t1 = Trial(Collection(a), "t1")
@@ -322,7 +325,7 @@ def test_propagated_labels_use_confidence(tmp_path):
         c[:, : int(rng.integers(40, 120))] = 100  # the left part is uncertain
         confs.append(c)
     root = build_collection(tmp_path / "c", {"t1": labels}, folder="labels", confidences={"t1": confs})
-    make_partial_collection(root, source="labels", margin=4, confidence_threshold=0.9)
+    make_partial_collection(root, params=PartialParams(source="labels", margin=4, confidence_threshold=0.9))
     t = Trial(Collection(root), "t1")
     report = read_json(t.dir / "partial.json", "partial")
     assert report["params"]["confidence_threshold"] == 0.9
@@ -339,7 +342,7 @@ def test_empty_frame_warns_and_others_are_written(tmp_path, capsys):
     good = two_region_label()
     bad = (np.indices(good.shape).sum(axis=0) % 2).astype(np.uint8)
     root = build_collection(tmp_path / "c", {"t1": [good, bad, good]})
-    make_partial_collection(root, source="ground_truth", margin=4)
+    make_partial_collection(root, params=PartialParams(source="ground_truth", margin=4))
     err = " ".join(capsys.readouterr().err.split())
     assert "trial t1 frame 000004" in err and "no definitive area" in err
     t = Trial(Collection(root), "t1")
@@ -365,7 +368,7 @@ def test_bad_label_values_name_the_trial_and_file(tmp_path):
     lab[5, 5] = 9  # not a class id
     root = build_collection(tmp_path / "c", {"t1": [two_region_label()], "t2": [lab]})
     with pytest.raises(CtemError) as e:
-        make_partial_collection(root, source="ground_truth", margin=4)
+        make_partial_collection(root, params=PartialParams(source="ground_truth", margin=4))
     msg = str(e.value)
     assert "trial t2" in msg and "000001.png" in msg and "[9]" in msg and "1 written" in msg
     assert (root / "trials/t1/partial.json").is_file()  # the good trial is written
@@ -409,9 +412,25 @@ def test_cli_options_and_overwrite(tmp_path, capsys):
     assert tree_bytes(t2) == before  # same seed, same bytes
     for bad, text in [(["--coverage", "0.3:0.1"], "--coverage"), (["--coverage", "lots"], "--coverage"),
                       (["--shapes", "polygon,heart"], "heart"), (["--margin", "-1"], "--margin"),
-                      (["--confidence-threshold", "1.5"], "--confidence-threshold"), (["--seed", "-2"], "--seed")]:
+                      (["--confidence-threshold", "1.5"], "--confidence-threshold"), (["--seed", "-2"], "--seed"),
+                      (["--confidence-threshold", "nan"], "--confidence-threshold"), (["--coverage", "nan:0.2"],
+                                                                                      "--coverage"),
+                      (["--source", "partial"], "--source")]:
         assert main([*args[:2], "--source", "ground_truth", "--overwrite", *bad]) == 1
         assert text in " ".join(capsys.readouterr().err.split())
+
+
+def test_bad_parameters_name_the_parameter():
+    for kw, name in [({"coverage": (0.3, 0.1)}, "coverage"), ({"coverage": (0.1, float("nan"))}, "coverage"),
+                     ({"margin": -1}, "margin"), ({"margin": 2.5}, "margin"), ({"shapes": ()}, "shapes"),
+                     ({"shapes": ("heart",)}, "shapes"), ({"seed": -2}, "seed"), ({"source": "partial"}, "source"),
+                     ({"confidence_threshold": float("nan")}, "confidence_threshold")]:
+        with pytest.raises(ParamError) as e:
+            PartialParams(**kw)
+        assert e.value.param == name and str(e.value).startswith(f"{name} ") and "--" not in str(e.value)
+    with pytest.raises(ParamError, match="^seed "):
+        frame_rng(-1, "t1", 0)
+    assert PartialParams(margin=3.0).margin == 3 and PartialParams().source == "labels"
 
 
 # --- the figure -------------------------------------------------------------------------------------------------
@@ -419,7 +438,7 @@ def test_partial_figure(tmp_path):
     rng = np.random.default_rng(3)
     labels = [terrain(rng) for _ in range(2)]
     root = build_collection(tmp_path / "c", {"t1": labels})
-    make_partial_collection(root, source="ground_truth", margin=3)
+    make_partial_collection(root, params=PartialParams(source="ground_truth", margin=3))
     frames = pick_figure_frames(root, "t1", n=2)
     assert len(frames) == 2 and set(frames) <= {1, 4}
     images = {i: rng.integers(0, 256, (96, 160, 3), dtype=np.uint8) for i in frames}

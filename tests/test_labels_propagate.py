@@ -18,7 +18,7 @@ from ctem.io.labels import read_confidence, read_label, write_label
 from ctem.io.recording import Recording
 from ctem.io.schema import read_json
 from ctem.labels.poses import smoothed_camera_poses
-from ctem.labels.propagate import (
+from ctem.labels.propagation import (
     CONTEST_MARGIN,
     KeyFrame,
     PropagationParams,
@@ -27,6 +27,7 @@ from ctem.labels.propagate import (
     propagate_frame,
     select_keys,
 )
+from ctem.stage import ParamError
 
 STATIC = F.Path2D((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 1.0)
 
@@ -198,8 +199,8 @@ def test_pose_smoothing_removes_mocap_jitter_and_keeps_smooth_motion(tmp_path):
         assert np.array_equal(smoothed_camera_poses(rec, half_window=0.0), rec.camera_poses())
     # +-0.2 s at 100 Hz: 41 samples, the fit's value at the centre has about 1/4 of one sample's noise
     assert smooth.mean(0)[0] < 0.6 * plain.mean(0)[0] and smooth.mean(0)[1] < 0.6 * plain.mean(0)[1]
-    report = propagate_collection(tmp_path / "noisy")["trials"][0]["report"]
-    assert report["parameters"]["pose_smoothing"] == 0.2
+    report = propagate_collection(tmp_path / "noisy").trials[0]
+    assert report.parameters["pose_smoothing"] == 0.2
 
 
 # --- multi-key fusion --------------------------------------------------------------------------------
@@ -249,7 +250,7 @@ def test_splat_fills_pixels_without_depth_from_the_nearest_key_point(tmp_path):
     propagate_collection(tmp_path)
     lab, _ = _out(tmp_path, "t0", 1)
     assert np.all(lab[hole] == 255)
-    propagate_collection(tmp_path, fill="splat", overwrite=True)
+    propagate_collection(tmp_path, params=PropagationParams(fill="splat"), overwrite=True)
     lab, conf = _out(tmp_path, "t0", 1)
     gt = truth["label"][1]
     filled = hole & (lab != 255)
@@ -285,7 +286,7 @@ def test_poses_use_the_recordings_clock_offset_and_time_offset_overrides_it(tmp_
     good = accuracy(tmp_path)
     report = read_json(tmp_path / "trials/t0/propagation.json", "propagation")
     assert report["parameters"]["time_offset"] == 0.15 and report["parameters"]["time_offset_source"] == "recording"
-    propagate_collection(tmp_path, time_offset=0.0, overwrite=True)
+    propagate_collection(tmp_path, params=PropagationParams(time_offset=0.0), overwrite=True)
     bad = accuracy(tmp_path)
     report = read_json(tmp_path / "trials/t0/propagation.json", "propagation")
     assert report["parameters"]["time_offset"] == 0.0 and report["parameters"]["time_offset_source"] == "option"
@@ -365,7 +366,7 @@ def test_corrupt_depth_frame_in_a_worker_process(tmp_path):
     _simple(tmp_path)
     _corrupt_depth_chunk(tmp_path / "trials/t0/recording.h5", 1)
     with pytest.raises(CtemError, match=r"trial t0, frame 1: .*/camera/depth\[1\]"):
-        propagate_collection(tmp_path, workers=2)
+        propagate_collection(tmp_path, params=PropagationParams(workers=2))
     _untouched(tmp_path)
 
 
@@ -381,7 +382,7 @@ def test_existing_labels_are_kept_without_overwrite(tmp_path):
     before = {p: p.read_bytes() for p in sorted(t.rglob("*.png")) + [t / "propagation.json"]}
     assert main(["-q", "propagate-labels", str(tmp_path), "--window", "1"]) == 1
     with pytest.raises(CtemError, match="already exists"):
-        propagate_collection(tmp_path, window=1)
+        propagate_collection(tmp_path, params=PropagationParams(window=1))
     assert {p: p.read_bytes() for p in before} == before
     # with --overwrite they are replaced, all of them at once
     assert main(["-q", "propagate-labels", str(tmp_path), "--window", "1", "--overwrite"]) == 0
@@ -403,14 +404,21 @@ def test_a_failure_with_overwrite_leaves_the_previous_outputs(tmp_path):
     assert [p.name for p in t.iterdir() if p.name.startswith(".")] == []
 
 
-def test_bad_options(tmp_path):
+def test_bad_options(tmp_path, capsys):
     _simple(tmp_path)
-    for kw, word in (({"window": 0}, "--window"), ({"max_keys": 0}, "--max-keys"), ({"depth_tol": 1.5}, "--depth-tol"),
+    for kw, flag in (({"window": 0}, "--window"), ({"max_keys": 0}, "--max-keys"), ({"depth_tol": 1.5}, "--depth-tol"),
                      ({"fill": "blur"}, "--fill"), ({"workers": 0}, "--workers"), ({"time_offset": "soon"},
                                                                                     "--time-offset"),
-                     ({"pose_smoothing": -1.0}, "--pose-smoothing")):
-        with pytest.raises(CtemError, match=word):
-            propagate_collection(tmp_path, **kw)
+                     ({"pose_smoothing": -1.0}, "--pose-smoothing"), ({"depth_tol": float("nan")}, "--depth-tol"),
+                     ({"time_offset": float("inf")}, "--time-offset")):
+        (name, value), = kw.items()
+        with pytest.raises(ParamError, match=f"^{name} ") as e:  # the library names the parameter
+            propagate_collection(tmp_path, params=PropagationParams(**kw))
+        assert e.value.param == name and "--" not in str(e.value)
+        # the command line names its option, with the same message
+        assert main(["-q", "propagate-labels", str(tmp_path), flag, str(value)]) == 1
+        out = capsys.readouterr()
+        assert f"error: {flag} {e.value.message}" in " ".join((out.out + out.err).split())
     _untouched(tmp_path)
 
 

@@ -15,11 +15,11 @@ from ctem.io.labels import read_confidence, read_label, write_label
 from ctem.io.layout import Collection
 from ctem.io.recording import Recording
 from ctem.io.schema import read_json
-from ctem.labels import propagate as P
-from ctem.labels.keyframes import plan_keyframes
+from ctem.labels import propagation as P
+from ctem.labels.keyframes import KeyframePlanParams, plan_keyframes
 from ctem.labels.poses import smoothed_camera_poses
-from ctem.labels.propagate_overlay import save_propagation_overlay
-from ctem.synth.generate import synth_collection
+from ctem.labels.propagation import run, save_propagation_overlay
+from ctem.synth.generate import SynthParams, synth_collection
 
 FRAMES, H, W = 21, 90, 160
 
@@ -28,7 +28,7 @@ FRAMES, H, W = 21, 90, 160
 def yard(tmp_path_factory) -> Path:
     """One synthetic trial of 21 frames at 90x160 with annotations on frames 0, 10, 20 (never written to)."""
     root = tmp_path_factory.mktemp("yard") / "coll"
-    synth_collection(root, trials=1, frames=FRAMES, height=H, width=W, seed=3, key_every=10)
+    synth_collection(root, params=SynthParams(trials=1, frames=FRAMES, height=H, width=W, seed=3, key_every=10))
     return root
 
 
@@ -66,7 +66,7 @@ def test_propagation_matches_ground_truth_on_a_synthetic_trial(coll):
     trial = Collection.open(coll).trial("trial_000")
     classes = ClassMap.load(coll / "classes.json")
     report = read_json(trial.dir / "propagation.json", "propagation")
-    assert report["key_frames"] == [0, 10, 20] and result["trials"][0]["summary"]["targets"] == 18
+    assert report["key_frames"] == [0, 10, 20] and result.trials[0].summary["targets"] == 18
     cm = np.zeros((classes.num_classes, classes.num_classes), np.int64)
     hi = lo = np.zeros(2)
     with Recording(trial.recording_path) as rec:
@@ -104,7 +104,7 @@ def test_propagation_matches_ground_truth_on_a_synthetic_trial(coll):
 def test_workers_give_the_same_bytes(coll, tmp_path):
     other = tmp_path / "other"
     shutil.copytree(coll, other)
-    P.propagate_collection(coll, workers=1)
+    P.propagate_collection(coll, params=P.PropagationParams(workers=1))
     assert main(["-q", "propagate-labels", str(other), "--workers", "2"]) == 0
     t1, t2 = coll / "trials/trial_000", other / "trials/trial_000"
     files = sorted(p.relative_to(t1) for p in t1.rglob("*") if p.is_file() and p.parts[-2] in ("labels", "confidence"))
@@ -115,20 +115,20 @@ def test_workers_give_the_same_bytes(coll, tmp_path):
 
 def test_only_the_key_frames_in_use_are_loaded_once_each(coll, monkeypatch):
     loads, alive = [], []
-    real = P.load_key
+    real = run.load_key
 
     def counting(plan, rec, classes, k):
         loads.append(k)
         return real(plan, rec, classes, k)
 
-    real_frame = P.propagate_frame
+    real_frame = run.propagate_frame
 
     def watching(depth, pose, target, keys, camera, params):
         alive.append(len(keys))
         return real_frame(depth, pose, target, keys, camera, params)
 
-    monkeypatch.setattr(P, "load_key", counting)
-    monkeypatch.setattr(P, "propagate_frame", watching)
+    monkeypatch.setattr(run, "load_key", counting)  # as the worker looks them up
+    monkeypatch.setattr(run, "propagate_frame", watching)
     P.propagate_collection(coll)
     assert sorted(loads) == [0, 10, 20]  # streamed in order: each key read once, no target cached
     assert max(alive) <= 2
@@ -136,14 +136,14 @@ def test_only_the_key_frames_in_use_are_loaded_once_each(coll, monkeypatch):
 
 def test_plan_keyframes_reaches_the_goal_and_its_prediction_holds(coll):
     goal = 0.9
-    (plan,) = plan_keyframes(coll, coverage=goal)
+    (plan,) = plan_keyframes(coll, params=KeyframePlanParams(coverage=goal)).plans
     trial = Collection.open(coll).trial("trial_000")
-    assert read_json(trial.dir / "keyframe_plan.json", "keyframe_plan") == plan
-    predicted = np.array([f["coverage"] for f in plan["frames"]])
+    assert read_json(trial.dir / "keyframe_plan.json", "keyframe_plan") == plan.to_json()
+    predicted = np.array([f["coverage"] for f in plan.frames])
     assert predicted.min() >= goal
-    assert [f["frame"] for f in plan["frames"] if f["is_key"]] == plan["key_frames"]
+    assert [f["frame"] for f in plan.frames if f["is_key"]] == plan.key_frames
     # the baseline (a key every 10th frame) is what the synth annotated: its prediction matches propagation
-    base = plan["baseline"]
+    base = plan.baseline
     assert base["key_frames"] == [0, 10, 20] == trial.frames_in("annotations")
     P.propagate_collection(coll)
     got = read_json(trial.dir / "propagation.json", "propagation")
@@ -153,16 +153,16 @@ def test_plan_keyframes_reaches_the_goal_and_its_prediction_holds(coll):
     assert base["frames_below_goal"] == np.count_nonzero(got_cov < goal) or abs(got_cov - goal).min() < 0.03
     # annotate the planned frames (from the ground truth) and propagate: the plan's prediction holds
     shutil.rmtree(trial.folder("annotations"))
-    for k in plan["key_frames"]:
+    for k in plan.key_frames:
         write_label(trial.frame_path("annotations", k), read_label(trial.frame_path("ground_truth", k)))
     P.propagate_collection(coll, overwrite=True)
     actual = np.array([f["coverage"] for f in read_json(trial.dir / "propagation.json", "propagation")["frames"]])
     assert np.max(np.abs(actual - predicted)) < 0.03
     assert actual.min() >= goal - 0.02
     # a goal the every-10th keys already meet needs no more keys than they are
-    (easy,) = plan_keyframes(coll, coverage=base["min_coverage"], write=False)
-    assert len(easy["key_frames"]) <= len(base["key_frames"])
-    assert easy["predicted"]["min_coverage"] >= base["min_coverage"]
+    (easy,) = plan_keyframes(coll, params=KeyframePlanParams(coverage=base["min_coverage"]), write=False).plans
+    assert len(easy.key_frames) <= len(base["key_frames"])
+    assert easy.predicted["min_coverage"] >= base["min_coverage"]
 
 
 def test_plan_keyframes_cli_prints_the_frames_and_refuses_to_overwrite(coll, capsys):

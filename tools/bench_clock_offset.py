@@ -20,8 +20,8 @@ from rich.table import Table
 
 from ctem.console import set_quiet
 from ctem.io.recording import Recording
-from ctem.labels.clock import estimate_clock_offset
-from ctem.synth.generate import synth_collection
+from ctem.labels.clock import ClockOffsetParams, estimate_clock_offset
+from ctem.synth.generate import SynthParams, synth_collection
 
 
 def main() -> None:
@@ -42,12 +42,12 @@ def main() -> None:
             for offset in args.offsets:
                 for seed in args.seeds:
                     root = Path(tmp) / f"y{seed}_{frames}_{offset}"
-                    synth_collection(root, 1, frames, h, w, seed, key_every=frames, clock_offset=offset)
+                    synth_collection(root, params=SynthParams(1, frames, h, w, seed, frames, offset))
                     with Recording(root / "trials" / "trial_000" / "recording.h5") as rec:
                         t0 = time.perf_counter()
                         e = estimate_clock_offset(rec)
                         t1 = time.perf_counter()
-                        b = estimate_clock_offset(rec, smooth=False)
+                        b = estimate_clock_offset(rec, params=ClockOffsetParams(smooth=False))
                         t2 = time.perf_counter()
                     err, berr = e.offset - offset, b.offset - offset
                     errs.setdefault(frames, []).append((err, berr))

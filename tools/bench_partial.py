@@ -35,20 +35,18 @@ from rich.console import Console  # noqa: E402
 from rich.table import Table  # noqa: E402
 from scipy import ndimage  # noqa: E402
 
+from ctem.compute import available_cpus  # noqa: E402
 from ctem.console import set_quiet  # noqa: E402
 from ctem.io.classes import ClassMap, default_ctem  # noqa: E402
 from ctem.io.labels import write_label  # noqa: E402
 from ctem.io.layout import Collection, Trial  # noqa: E402
-from ctem.labels.partial import (  # noqa: E402
+from ctem.labels.partial import PartialParams, definitive_areas, make_partial_collection, make_partial_mask  # noqa: E402
+from ctem.labels.partial.mask import (  # noqa: E402
     FILL_CAP,
     MAX_ATTEMPTS,
     MAX_SHAPE_FRACTION,
     MAX_SHAPES,
     MIN_SHAPE_FRACTION,
-    PartialParams,
-    definitive_areas,
-    make_partial_collection,
-    make_partial_mask,
 )
 from ctem.labels.shapes import random_shape  # noqa: E402
 
@@ -152,7 +150,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--frames", type=int, default=30, help="frames per row (default 30)")
     args = ap.parse_args()
-    cv2.setNumThreads(2)
+    threads = available_cpus()
+    cv2.setNumThreads(threads)
     set_quiet(True)
     classes = default_ctem()
     params = PartialParams()
@@ -194,12 +193,12 @@ def main() -> None:
             write_label(t.frame_path("labels", i), lab)
             write_label(t.frame_path("confidence", i), conf)
         t0, c0 = time.perf_counter(), time.process_time()
-        make_partial_collection(root, source="labels")
+        make_partial_collection(root, params=PartialParams(source="labels"))
         wall, cpu = (time.perf_counter() - t0) / len(yard), (time.process_time() - c0) / len(yard)
     rows.append(("collection end to end (PNG io + partial.json, yard; mean)", wall, float("nan"), cpu))
 
     ours_wall = rows[0][1]
-    table = Table(title=f"make-partial at {H}x{W}, {args.frames} frames, cv2 threads 2 (shared machine: noisy)")
+    table = Table(title=f"make-partial at {H}x{W}, {args.frames} frames, cv2 threads {threads} (shared machine: noisy)")
     for col in ("what", "ms/mask (median wall)", "best wall", "masks/s (median wall)", "ms/mask (CPU)",
                 "masks/s (CPU)", "time vs ours"):
         table.add_column(col, justify="left" if col == "what" else "right")

@@ -44,7 +44,7 @@ TARGETS = {"accuracy": 0.99, "coverage": 0.95, "fps": 25.0}
 
 # --- data ----------------------------------------------------------------------------------------------
 def make_yard(work: Path, trials: int, frames: int, h: int, w: int, seed: int) -> Path:
-    from ctem.synth.generate import synth_collection
+    from ctem.synth.generate import SynthParams, synth_collection
 
     root = work / "yard"
     marker = work / "yard.json"
@@ -52,7 +52,7 @@ def make_yard(work: Path, trials: int, frames: int, h: int, w: int, seed: int) -
     if root.is_dir() and marker.is_file() and json.loads(marker.read_text()) == want:
         return root
     t0 = time.perf_counter()
-    synth_collection(root, trials=trials, frames=frames, height=h, width=w, seed=seed, key_every=10, overwrite=True)
+    synth_collection(root, params=SynthParams(trials, frames, h, w, seed), overwrite=True)
     marker.write_text(json.dumps(want))
     print(f"synthetic yard: {trials} trial(s) x {frames} frames at {w}x{h} in {time.perf_counter() - t0:.0f} s")
     return root
@@ -177,16 +177,16 @@ def accuracy_by_distance(yard: Path, work: Path, frames: int) -> tuple[dict, dic
     from ctem.io.classes import ClassMap
     from ctem.io.labels import read_label
     from ctem.io.recording import Recording
-    from ctem.labels.propagate import propagate_collection
+    from ctem.labels.propagation import PropagationParams, propagate_collection
 
     trials = sorted(p.name for p in (yard / "trials").iterdir() if p.is_dir())
     far = min(40, frames - 1)
     sparse = linked_collection(yard, work / "one_key", {t: [0, far] for t in trials})
     t0 = time.perf_counter()
-    propagate_collection(sparse, max_keys=1, window=20)
+    propagate_collection(sparse, params=PropagationParams(max_keys=1, window=20))
     prop_s = time.perf_counter() - t0
     pair = linked_collection(yard, work / "two_keys", {t: list(range(0, frames, 20)) for t in trials})
-    propagate_collection(pair, max_keys=2, window=20)
+    propagate_collection(pair, params=PropagationParams(max_keys=2, window=20))
     k = ClassMap.load(yard / "classes.json").num_classes
     ours: dict[int, dict] = {}
     flow: dict[int, dict] = {}
@@ -250,20 +250,20 @@ def _vm_hwm_mb() -> float:
 def _child(args: dict) -> None:
     """Run one propagation in this (fresh) process and print its figures as JSON."""
     set_quiet(True)
-    from ctem.labels.propagate import propagate_collection
+    from ctem.labels.propagation import PropagationParams, propagate_collection
 
     rss0 = _vm_hwm_mb()
     load0 = os.getloadavg()[0]
     c0, w0 = time.process_time(), time.perf_counter()
-    r = propagate_collection(args["root"], workers=args["workers"], overwrite=True)
+    r = propagate_collection(args["root"], params=PropagationParams(workers=args["workers"]), overwrite=True)
     wall = time.perf_counter() - w0
     cpu = time.process_time() - c0
     ch = resource.getrusage(resource.RUSAGE_CHILDREN)
     out = {
         "wall": wall,
         "cpu": cpu + ch.ru_utime + ch.ru_stime,
-        "targets": sum(t["summary"]["targets"] for t in r["trials"]),
-        "frames": sum(t["summary"]["frames"] for t in r["trials"]),
+        "targets": sum(t.summary["targets"] for t in r.trials),
+        "frames": sum(t.summary["frames"] for t in r.trials),
         "rss_start_mb": rss0,
         "rss_peak_mb": _vm_hwm_mb(),
         "child_rss_peak_mb": ch.ru_maxrss / 1024,
@@ -360,19 +360,20 @@ def main(argv: list[str] | None = None) -> int:
 
         print("\n3. key-frame plan against a key every 10th frame (predicted coverage of every frame's valid pixels; "
               "actual = propagate-labels with the planned keys, annotated from the ground truth)")
-        from ctem.labels.keyframes import plan_keyframes
-        from ctem.labels.propagate import propagate_collection
+        from ctem.labels.keyframes import KeyframePlanParams, plan_keyframes
+        from ctem.labels.propagation import propagate_collection
 
         print(f"{'trial':<10} {'goal':>6} {'plan keys':>9} {'pred min':>8} {'pred mean':>9} {'actual min':>10} "
               f"{'actual mean':>11} | {'every 10 keys':>13} {'pred min':>8} {'pred mean':>9}")
-        plans = plan_keyframes(yard, coverage=0.95, write=False)
+        plans = [p.to_json() for p in plan_keyframes(yard, params=KeyframePlanParams(coverage=0.95), write=False).plans]
         rows = [(p, 0.95) for p in plans]
         for p in plans:  # the goal that annotating every 10th frame reaches, planned
             goal = p["baseline"]["min_coverage"]
-            rows.append((plan_keyframes(yard, trials=[p["trial"]], coverage=goal, write=False)[0], goal))
+            plan = plan_keyframes(yard, params=KeyframePlanParams(coverage=goal), trials=[p["trial"]], write=False)
+            rows.append((plan.plans[0].to_json(), goal))
         for i, (p, goal) in enumerate(rows):
             planned = linked_collection(yard, work / f"planned{i}", {p["trial"]: p["key_frames"]})
-            cov = [f["coverage"] for f in propagate_collection(planned)["trials"][0]["report"]["frames"]]
+            cov = [f["coverage"] for f in propagate_collection(planned).trials[0].frames]
             b = p["baseline"]
             print(f"{p['trial']:<10} {goal:>6.1%} {len(p['key_frames']):>9} {p['predicted']['min_coverage']:>8.2%} "
                   f"{p['predicted']['mean_coverage']:>9.2%} {min(cov):>10.2%} {np.mean(cov):>11.2%} | "

@@ -8,56 +8,57 @@ import typer
 from rich.table import Table
 
 from ctem.cli.app import app
+from ctem.cli.options import build, option
 from ctem.console import console, is_quiet
-from ctem.errors import CtemError
-from ctem.labels.partial import make_partial_collection
-from ctem.labels.shapes import SHAPE_TYPES
+from ctem.labels.partial import PartialParams, make_partial_collection
+from ctem.stage import ParamError
 
 
 def _coverage(text: str) -> tuple[float, float]:
     try:
         lo, hi = (float(v) for v in text.split(":"))
     except ValueError:
-        raise CtemError(f"--coverage {text!r}: expected LOW:HIGH fractions of the frame, e.g. 0.05:0.30") from None
+        raise ParamError("coverage", f"expected LOW:HIGH fractions of the frame (0.05:0.30), got {text!r}") from None
     return lo, hi
+
+
+def _shapes(text: str) -> tuple[str, ...]:
+    return tuple(s.strip() for s in text.split(",") if s.strip())
 
 
 @app.command("make-partial")
 def make_partial(
     collection: Path = typer.Argument(..., help="Collection folder (classes.json, trials/)."),
     trial: list[str] = typer.Option(None, "--trial", "-t", help="Trial id (repeatable); default: all trials."),
-    source: str = typer.Option("labels", help="Label folder to cut from: labels (propagated, with confidence), "
-                               "ground_truth or annotations."),
-    coverage: str = typer.Option("0.05:0.30", help="LOW:HIGH fraction of each frame to label."),
-    margin: int = typer.Option(8, help="Pixels kept clear of other classes, unknown pixels and the frame border."),
-    shapes: str = typer.Option(",".join(SHAPE_TYPES), help="Comma-separated shape types to draw."),
-    per_class: bool = typer.Option(False, "--per-class", help="Every class in a frame's definitive areas gets "
-                                   "at least one shape."),
-    confidence_threshold: float = typer.Option(0.9, help="Minimum confidence of a definitive pixel (--source labels)."),
-    seed: int = typer.Option(0, help="Random seed (same seed, same output)."),
+    source: str = option(PartialParams, "source"),
+    coverage: str = option(PartialParams, "coverage", default=":".join(f"{c:.2f}" for c in
+                                                                      PartialParams.default("coverage")),
+                           help="LOW:HIGH fraction of each frame to label."),
+    margin: int = option(PartialParams, "margin"),
+    shapes: str = option(PartialParams, "shapes", default=",".join(PartialParams.default("shapes")),
+                         help="Comma-separated shape types to draw."),
+    per_class: bool = option(PartialParams, "per_class"),
+    confidence_threshold: float = option(PartialParams, "confidence_threshold"),
+    seed: int = option(PartialParams, "seed"),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace existing partial/ folders and partial.json."),
 ) -> None:
     """Write trials/<t>/partial/<frame>.png (255 = unlabelled) and trials/<t>/partial.json."""
-    result = make_partial_collection(
-        collection,
-        trials=trial or None,
-        source=source,
-        coverage=_coverage(coverage),
-        margin=margin,
-        shapes=[s.strip() for s in shapes.split(",") if s.strip()],
-        per_class=per_class,
-        seed=seed,
-        overwrite=overwrite,
-        confidence_threshold=confidence_threshold,
-    )
+    params = build(PartialParams, source=source, coverage=_coverage(coverage), margin=margin, shapes=_shapes(shapes),
+                   per_class=per_class, confidence_threshold=confidence_threshold, seed=seed)
+    show_partial(make_partial_collection(collection, params=params, trials=trial or None, overwrite=overwrite))
+
+
+def show_partial(result) -> None:
+    """The table of a make-partial run (a :class:`ctem.labels.partial.PartialReport`)."""
     if is_quiet():
         return
-    table = Table(title=f"partial labels from {result['source']}/")
+    table = Table(title=f"partial labels from {result.source}/")
     for col in ("trial", "frames", "empty", "below coverage", "coverage mean", "min", "max", "shapes"):
         table.add_column(col, justify="left" if col == "trial" else "right")
-    for t in result["trials"]:
-        c = t["coverage"]
-        table.add_row(t["trial"], str(t["frames"]), str(t["frames_without_definitive_area"]),
-                      str(t["frames_below_coverage"]), f"{100 * c['mean']:.1f} %", f"{100 * c['min']:.1f} %",
-                      f"{100 * c['max']:.1f} %", str(t["shapes"]))
+    for t in result.trials:
+        s = t.summary
+        c = s["coverage"]
+        table.add_row(t.trial, str(s["frames"]), str(s["frames_without_definitive_area"]),
+                      str(s["frames_below_coverage"]), f"{100 * c['mean']:.1f} %", f"{100 * c['min']:.1f} %",
+                      f"{100 * c['max']:.1f} %", str(s["shapes"]))
     console.print(table)

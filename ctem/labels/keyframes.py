@@ -2,7 +2,7 @@
 would label at least a given share of every frame's valid-depth pixels.
 
 Geometry only, no labels: for every pair of frames (t, k) within the propagation window, the pixels of t
-(on a regular sample grid) that are *visible* in k are predicted exactly as :mod:`ctem.labels.propagate`
+(on a regular sample grid) that are *visible* in k are predicted exactly as :mod:`ctem.labels.propagation`
 decides it (same projection, same relative depth test against k's depth with its small holes filled). A
 set of key frames S then gives frame t the coverage ``|union of its visible samples over the keys that
 propagation would pick for t (select_keys)| / |valid samples of t|``, 1 for a key frame itself (a key is
@@ -27,23 +27,62 @@ from ctem.geometry.camera import PinholeCamera
 from ctem.io.atomic import check_overwrite
 from ctem.io.layout import Collection, Trial
 from ctem.io.recording import Recording
-from ctem.io.schema import read_json, write_json
-from ctem.labels.propagate import (
-    HOLE_RADIUS,
-    PropagationParams,
-    check_pose_smoothing,
-    fill_holes,
-    project_to_key,
-    residual_step,
-    resolve_time_offset,
-    select_keys,
-    trial_poses,
-)
+from ctem.io.schema import write_json
+from ctem.labels.propagation.keys import fill_holes, hole_radius, select_keys
+from ctem.labels.propagation.params import PropagationParams, time_offset_value
+from ctem.labels.propagation.run import resolve_time_offset, trial_poses
+from ctem.labels.propagation.warp import project_to_key, visibility
+from ctem.stage import Params, Report, param, same_as
 
 SCHEMA = "keyframe_plan"
 PLAN_NAME = "keyframe_plan.json"
 SAMPLES = 8000
 """Default number of sample pixels per frame (the grid stride follows from the image size)."""
+
+
+@dataclass(frozen=True)
+class KeyframePlanParams(Params):
+    """How ``ctem plan-keyframes`` plans; the propagation parameters are those of ``propagate-labels``."""
+
+    coverage: float = param(0.95, "Goal: least predicted labelled share of every frame's valid pixels.", gt=0, le=1)
+    window: int = same_as(PropagationParams, "window")
+    max_keys: int = same_as(PropagationParams, "max_keys")
+    depth_tol: float = same_as(PropagationParams, "depth_tol")
+    stride: int | None = param(None, f"Sample grid stride in pixels; default: about {SAMPLES} samples per frame.",
+                               ge=1, optional=True)
+    compare_every: int = param(10, "Compare with a key every N frames.", ge=1)
+    time_offset: float | str | None = same_as(PropagationParams, "time_offset")
+    pose_smoothing: float = same_as(PropagationParams, "pose_smoothing")
+
+    def cross_check(self) -> None:
+        object.__setattr__(self, "time_offset", time_offset_value("time_offset", self.time_offset))
+
+    def propagation(self) -> PropagationParams:
+        """The propagation whose coverage the plan predicts."""
+        return PropagationParams(window=self.window, max_keys=self.max_keys, depth_tol=self.depth_tol,
+                                 time_offset=self.time_offset, pose_smoothing=self.pose_smoothing)
+
+
+@dataclass
+class KeyframePlan(Report):
+    """What ``trials/<t>/keyframe_plan.json`` holds (schema ``keyframe_plan``)."""
+
+    version: int
+    trial: str
+    ctem_version: str
+    parameters: dict[str, Any]
+    num_frames: int
+    key_frames: list[int]
+    predicted: dict[str, float]
+    frames: list[dict[str, Any]]
+    baseline: dict[str, Any]
+
+
+@dataclass
+class KeyframePlanReport(Report):
+    """The plans of the trials, in order."""
+
+    plans: list[KeyframePlan]
 
 
 def sample_stride(height: int, width: int, samples: int = SAMPLES) -> int:
@@ -102,7 +141,7 @@ def build_model(
     """Predict pairwise visibility for a recording with camera poses (N, 4, 4)."""
     n = rec.num_frames
     cam, o = sample_camera(rec.camera, stride)
-    radius = max(1, int(round(HOLE_RADIUS * rec.camera.width)))
+    radius = hole_radius(rec.camera.width)
     depth, key_depth = [], []
     for i in track(range(n), f"{description}: depth"):
         d = rec.depth(i)
@@ -122,8 +161,7 @@ def build_model(
             if k == t:
                 continue
             zk, idx, inside = project_to_key(z, u, v, cam, inv[k] @ poses[t])
-            vis = inside & (residual_step(zk, key_depth[k][idx], params.depth_tol) < 3)
-            bits[(t, k)] = np.packbits(vis)
+            bits[(t, k)] = np.packbits(visibility(zk, idx, inside, key_depth[k], params.depth_tol))
     return VisibilityModel(n, params.window, params.max_keys, valid, bits)
 
 
@@ -163,67 +201,53 @@ def every_nth(num_frames: int, every: int) -> list[int]:
     return list(range(0, num_frames, every))
 
 
-def _plan_trial(trial: Trial, goal: float, params: PropagationParams, stride: int | None, compare_every: int,
-                time_offset: float | str | None, pose_smoothing: float) -> dict[str, Any]:
+def _plan_trial(trial: Trial, params: KeyframePlanParams) -> KeyframePlan:
     with Recording(trial.recording_path) as rec:
-        offset, source = resolve_time_offset(rec, time_offset)
-        poses = trial_poses(trial, rec, offset, pose_smoothing)
+        offset, source = resolve_time_offset(rec, params.time_offset)
+        poses = trial_poses(trial, rec, offset, params.pose_smoothing)
         H, W = rec.shape
-        s = sample_stride(H, W) if stride is None else int(stride)
+        s = sample_stride(H, W) if params.stride is None else int(params.stride)
         try:
-            model = build_model(rec, poses, params, s, f"plan {trial.id}")
+            model = build_model(rec, poses, params.propagation(), s, f"plan {trial.id}")
         except CtemError as e:
             raise CtemError(f"trial {trial.id}: {e}") from None
+    goal = float(params.coverage)
     keys = greedy_plan(model, goal)
     cov = model.coverages(keys)
-    base_keys = every_nth(model.num_frames, compare_every)
+    base_keys = every_nth(model.num_frames, params.compare_every)
     base = model.coverages(base_keys)
-    return {
-        "version": 1,
-        "trial": trial.id,
-        "ctem_version": __version__,
-        "parameters": {"coverage": goal, "window": params.window, "max_keys": params.max_keys,
-                       "depth_tol": params.depth_tol, "stride": s, "time_offset": offset,
-                       "time_offset_source": source, "pose_smoothing": pose_smoothing},
-        "num_frames": model.num_frames,
-        "key_frames": keys,
-        "predicted": {"min_coverage": round(float(cov.min()), 6), "mean_coverage": round(float(cov.mean()), 6)},
-        "frames": [{"frame": t, "is_key": t in keys, "coverage": round(float(c), 6)} for t, c in enumerate(cov)],
-        "baseline": {
-            "every": compare_every,
+    return KeyframePlan(
+        version=1,
+        trial=trial.id,
+        ctem_version=__version__,
+        parameters={"coverage": goal, "window": params.window, "max_keys": params.max_keys,
+                    "depth_tol": params.depth_tol, "stride": s, "time_offset": offset,
+                    "time_offset_source": source, "pose_smoothing": float(params.pose_smoothing)},
+        num_frames=model.num_frames,
+        key_frames=keys,
+        predicted={"min_coverage": round(float(cov.min()), 6), "mean_coverage": round(float(cov.mean()), 6)},
+        frames=[{"frame": t, "is_key": t in keys, "coverage": round(float(c), 6)} for t, c in enumerate(cov)],
+        baseline={
+            "every": params.compare_every,
             "key_frames": base_keys,
             "min_coverage": round(float(base.min()), 6),
             "mean_coverage": round(float(base.mean()), 6),
             "frames_below_goal": int(np.count_nonzero(base < goal)),
         },
-    }
+    )
 
 
 def plan_keyframes(
     root: Path | str,
+    *,
+    params: KeyframePlanParams | None = None,
     trials: Sequence[str] | None = None,
-    coverage: float = 0.95,
-    window: int = 20,
-    max_keys: int = 2,
-    depth_tol: float = 0.03,
-    stride: int | None = None,
-    compare_every: int = 10,
-    time_offset: float | str | None = None,
-    pose_smoothing: float = 0.2,
     write: bool = True,
     overwrite: bool = False,
-) -> list[dict[str, Any]]:
-    """Plan key frames for every (named) trial; write ``trials/<t>/keyframe_plan.json`` unless ``write`` is
-    false. Returns the plans (see the ``keyframe_plan`` schema)."""
-    if not 0.0 < coverage <= 1.0:
-        raise CtemError(f"--coverage must lie in (0, 1], got {coverage}")
-    if compare_every < 1:
-        raise CtemError(f"--compare-every must be at least 1, got {compare_every}")
-    if stride is not None and stride < 1:
-        raise CtemError(f"--stride must be at least 1, got {stride}")
-    params = PropagationParams(int(window), int(max_keys), float(depth_tol))
-    params.check()
-    check_pose_smoothing(pose_smoothing)
+) -> KeyframePlanReport:
+    """Plan key frames for every (named) trial (``params``: default :class:`KeyframePlanParams`); write
+    ``trials/<t>/keyframe_plan.json`` unless ``write`` is false."""
+    params = params or KeyframePlanParams()
     coll = Collection.open(root)
     chosen = coll.trials(list(trials) if trials else None)
     if write:
@@ -231,14 +255,12 @@ def plan_keyframes(
             check_overwrite(trial.dir / PLAN_NAME, overwrite)
     plans = []
     for trial in chosen:
-        plan = _plan_trial(trial, float(coverage), params, stride, int(compare_every), time_offset,
-                           float(pose_smoothing))
+        plan = _plan_trial(trial, params)
         if write:
-            write_json(trial.dir / PLAN_NAME, plan, SCHEMA)
+            write_json(trial.dir / PLAN_NAME, plan.to_json(), SCHEMA)
         plans.append(plan)
-    return plans
+    return KeyframePlanReport(plans)
 
 
-def read_plan(trial: Trial) -> dict[str, Any]:
-    """A trial's ``keyframe_plan.json``, validated."""
-    return read_json(trial.dir / PLAN_NAME, SCHEMA)
+__all__ = ["KeyframePlan", "KeyframePlanParams", "KeyframePlanReport", "VisibilityModel", "build_model",
+           "every_nth", "greedy_plan", "plan_keyframes", "sample_camera", "sample_stride"]

@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 
 SHAPE_TYPES = ("polygon", "ellipse", "blob", "stroke", "rectangle")
-"""The shape types of ``--shapes``."""
+"""The shape types partial labels draw (``PartialParams.shapes``)."""
 
 KINDS = {
     "polygon": ("polygon-convex", "polygon-concave"),

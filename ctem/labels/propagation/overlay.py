@@ -13,7 +13,7 @@ from ctem.io.atomic import atomic_file
 from ctem.io.labels import read_confidence, read_label
 from ctem.io.layout import Collection
 from ctem.io.recording import Recording
-from ctem.labels.propagate import read_report
+from ctem.labels.propagation.run import read_report
 
 
 def _pick_frames(report: dict, count: int) -> list[int]:

@@ -14,7 +14,7 @@ from ctem.io.atomic import write_bytes
 from ctem.io.classes import ClassMap
 from ctem.io.labels import read_label
 from ctem.io.layout import Collection, frame_name
-from ctem.io.schema import read_json
+from ctem.labels.partial.run import read_report
 
 UNLABELLED_GREY = 200
 
@@ -101,7 +101,7 @@ def partial_figure_from_collection(
     coll = Collection.open(root)
     classes = coll.classes
     trial = coll.trial(trial_id)
-    report = read_json(trial.dir / "partial.json", "partial")
+    report = read_report(trial)
     source = report["source"]
     frames = sorted(int(i) for i in images)
     if not frames:
@@ -127,7 +127,7 @@ def pick_figure_frames(root: Path | str, trial_id: str, n: int = 3) -> list[int]
     """``n`` frames worth showing: from ``partial.json``, the frames with the most shape kinds drawn (ties:
     more classes touched, then earlier frame)."""
     trial = Collection.open(root).trial(trial_id)
-    report = read_json(trial.dir / "partial.json", "partial")
+    report = read_report(trial)
     scored = [
         (-len({s["kind"] for s in fr["shapes"]}), -len(fr["classes"]), fr["frame"]) for fr in report["frames"]
     ]

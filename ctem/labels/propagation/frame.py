@@ -1,0 +1,109 @@
+"""One target frame labelled from its key frames: votes of every key, block by block of rows, fused, and
+(``fill="splat"``) pixels without depth filled; with the frame's statistics."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ctem.geometry.camera import PinholeCamera
+from ctem.labels.propagation.fuse import confidence_bytes, fuse_votes, key_priority
+from ctem.labels.propagation.keys import KeyFrame
+from ctem.labels.propagation.params import PropagationParams
+from ctem.labels.propagation.splat import splat_keys
+from ctem.labels.propagation.warp import warp_votes
+
+BLOCK_ROWS = 48
+"""Rows of a target processed at once: keeps the working arrays in cache."""
+
+
+@dataclass
+class FrameResult:
+    """A propagated frame: ``label`` (H, W) uint8 (255 = unknown), ``confidence`` (H, W) uint8 (0-255 =
+    [0, 1], as stored) and its statistics."""
+
+    label: np.ndarray
+    confidence: np.ndarray
+    keys: list[int]
+    coverage: float
+    contested: float
+    filled: float
+    mean_confidence: float
+
+    @classmethod
+    def measure(cls, label: np.ndarray, conf: np.ndarray, valid: np.ndarray, contested_n: int, filled_n: int,
+                keys: list[int]) -> FrameResult:
+        """The result with its statistics: coverage = labelled share of the valid-depth pixels, contested =
+        ``contested_n`` of them, filled = ``filled_n`` of all pixels, mean confidence of the labelled pixels."""
+        labelled = label != 255
+        n_valid = int(np.count_nonzero(valid))
+        n_lab = int(np.count_nonzero(labelled))
+        cov = np.count_nonzero(labelled & valid) / n_valid if n_valid else 0.0
+        mean_conf = float(conf.sum(dtype=np.int64)) / (255.0 * n_lab) if n_lab else 0.0  # unlabelled pixels are 0
+        return cls(label, conf, keys, cov, contested_n / n_valid if n_valid else 0.0, filled_n / label.size,
+                   mean_conf)
+
+    def stats(self, frame: int, is_key: bool) -> dict[str, Any]:
+        """The frame's entry of ``propagation.json``."""
+        return {
+            "frame": int(frame),
+            "is_key": bool(is_key),
+            "keys": [int(k) for k in self.keys],
+            "coverage": round(float(self.coverage), 6),
+            "contested": round(float(self.contested), 6),
+            "filled": round(float(self.filled), 6),
+            "mean_confidence": round(float(self.mean_confidence), 6),
+        }
+
+
+def propagate_frame(
+    depth: np.ndarray, T_world_target: np.ndarray, target: int, keys: Sequence[KeyFrame], camera: PinholeCamera,
+    params: PropagationParams,
+) -> FrameResult:
+    """Labels of one target frame from its key frames.
+
+    depth: (H, W) float32 target z-depth (0 = invalid); T_world_target (4, 4); keys: the selected key frames
+    (a key frame itself: ``[its KeyFrame]``, returned unchanged; none: everything unknown).
+    """
+    H, W = camera.height, camera.width
+    valid = depth > 0
+    if len(keys) == 1 and keys[0].index == target:
+        label = keys[0].label
+        conf = np.where(label != 255, np.uint8(255), np.uint8(0))
+        return FrameResult.measure(label, conf, valid, 0, 0, [target])
+    label = np.full((H, W), 255, np.uint8)
+    conf = np.zeros((H, W), np.uint8)
+    contested_n = 0
+    if keys:
+        T_key_target = [np.linalg.inv(k.T_world_camera) @ T_world_target for k in keys]
+        u = np.arange(W, dtype=np.float32)[None, :]
+        for r0 in range(0, H, BLOCK_ROWS):
+            r1 = min(H, r0 + BLOCK_ROWS)
+            v = np.arange(r0, r1, dtype=np.float32)[:, None]
+            z = depth[r0:r1]
+            labs, ws = [], []
+            for key, T in zip(keys, T_key_target, strict=True):
+                lab, w = warp_votes(z, u, v, camera, T, key, target - key.index, params.depth_tol)
+                labs.append(lab)
+                ws.append(w)
+            lab, c, contested = fuse_votes(labs, ws, [key_priority(target - k.index) for k in keys])
+            invalid = ~valid[r0:r1]
+            lab[invalid] = 255
+            c[invalid] = 0.0
+            label[r0:r1] = lab
+            conf[r0:r1] = confidence_bytes(c)
+            contested_n += int(np.count_nonzero(contested)) - int(np.count_nonzero(contested & invalid))
+    filled_n = 0
+    if params.fill == "splat" and keys:
+        s_lab, s_conf = splat_keys(keys, target, T_world_target, camera, ~valid.ravel())
+        hit = s_lab != 255
+        label.ravel()[hit] = s_lab[hit]
+        conf.ravel()[hit] = confidence_bytes(s_conf[hit])
+        filled_n = int(np.count_nonzero(hit))
+    return FrameResult.measure(label, conf, valid, contested_n, filled_n, [k.index for k in keys])
+
+
+__all__ = ["BLOCK_ROWS", "FrameResult", "propagate_frame"]

@@ -1,0 +1,298 @@
+"""Propagation of a collection: checks everything first, reads the poses, splits the frames of every trial into
+chunks for worker processes, writes ``labels/``, ``confidence/`` and ``propagation.json`` per trial (built in a
+folder inside the trial and swapped in at the end: on any error nothing changes) and returns the reports."""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import multiprocessing
+import time
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ctem import __version__
+from ctem.console import make_progress, warn
+from ctem.errors import CtemError
+from ctem.io.atomic import check_overwrite, swap_entries
+from ctem.io.classes import ClassMap
+from ctem.io.labels import read_label, write_confidence, write_label
+from ctem.io.layout import Collection, Trial, frame_name
+from ctem.io.recording import Recording
+from ctem.io.schema import read_json, write_json
+from ctem.labels.poses import smoothed_camera_poses
+from ctem.labels.propagation.frame import propagate_frame
+from ctem.labels.propagation.keys import KeyFrame, select_keys
+from ctem.labels.propagation.params import AUTO, PropagationParams, time_offset_value
+from ctem.stage import Report, not_in_json
+
+SCHEMA = "propagation"
+REPORT_NAME = "propagation.json"
+OUTPUTS = ("labels", "confidence", REPORT_NAME)
+BUILD_TAG = "propagation"
+"""The build folder inside the trial: ``.propagation.tmp-PID-RANDOM``."""
+CONFIDENCE_PNG_LEVEL = 1
+"""zlib level of confidence PNGs: level 6 takes twice the time for files a quarter smaller."""
+
+
+# --- poses -----------------------------------------------------------------------------------------------
+def resolve_time_offset(recording: Recording, value: float | str | None) -> tuple[float, str]:
+    """The clock offset (s, mocap = camera + offset) to use for ``recording``, and where it came from.
+
+    ``None`` means the recording's own ``clock_offset``; a number (or its text) overrides it; ``"auto"``
+    estimates it (:func:`ctem.labels.clock.estimate_clock_offset`, not stored).
+    """
+    value = time_offset_value("time_offset", value)
+    if value is None:
+        return float(recording.info.clock_offset), "recording"
+    if value == AUTO:
+        from ctem.labels.clock import estimate_clock_offset
+
+        return estimate_clock_offset(recording).offset, "estimated"
+    return float(value), "option"
+
+
+def trial_poses(trial: Trial, rec: Recording, time_offset: float, pose_smoothing: float) -> np.ndarray:
+    """(N, 4, 4) camera poses of every frame (mocap denoised over +-pose_smoothing s); errors name the trial."""
+    try:
+        return smoothed_camera_poses(rec, clock_offset=time_offset, half_window=pose_smoothing)
+    except CtemError as e:
+        raise CtemError(f"trial {trial.id}: {e}") from None
+
+
+# --- the frames of a trial (in a worker) --------------------------------------------------------------------
+@dataclass(frozen=True)
+class TrialPlan:
+    """Everything a worker needs to propagate a range of frames of one trial (picklable)."""
+
+    trial_id: str
+    trial_dir: str
+    recording: str
+    build_dir: str
+    keys: tuple[int, ...]
+    poses: np.ndarray  # (N, 4, 4) T_world_camera
+    params: PropagationParams
+    classes_path: str
+
+
+def _where(plan: TrialPlan, frame: int) -> str:
+    return f"trial {plan.trial_id}, frame {frame}"
+
+
+def load_key(plan: TrialPlan, rec: Recording, classes: ClassMap, k: int) -> KeyFrame:
+    """Read key frame ``k``: its annotation (checked against the frame size and class map) and depth."""
+    path = Path(plan.trial_dir) / "annotations" / f"{frame_name(k)}.png"
+    try:
+        label = read_label(path, rec.shape, classes)
+        depth = rec.depth(k)
+    except CtemError as e:
+        raise CtemError(f"{_where(plan, k)} (key frame): {e}") from None
+    if not np.any(depth > 0):
+        raise CtemError(f"{_where(plan, k)} (key frame): {rec.path}: /camera/depth[{k}] has no valid pixel "
+                        f"(missing depth frame?)")
+    return KeyFrame.build(k, label, depth, plan.poses[k])
+
+
+def _read_target_depth(plan: TrialPlan, rec: Recording, i: int) -> np.ndarray:
+    try:
+        depth = rec.depth(i)
+    except CtemError as e:
+        raise CtemError(f"{_where(plan, i)}: {e}") from None
+    if not np.any(depth > 0):
+        raise CtemError(f"{_where(plan, i)}: {rec.path}: /camera/depth[{i}] has no valid pixel (missing depth frame?)")
+    return depth
+
+
+def propagate_frames(plan: TrialPlan, frames: Sequence[int]) -> list[dict[str, Any]]:
+    """Propagate ``frames`` (ascending) of a trial; write their PNGs into the build folder; return their stats.
+
+    Only the key frames the current target needs are kept in memory.
+    """
+    classes = ClassMap.load(plan.classes_path)
+    build = Path(plan.build_dir)
+    key_set = set(plan.keys)
+    cache: dict[int, KeyFrame] = {}
+    out = []
+    with Recording(plan.recording) as rec:
+        for i in frames:
+            chosen = select_keys(i, plan.keys, plan.params.window, plan.params.max_keys)
+            for k in list(cache):
+                if k not in chosen:
+                    del cache[k]
+            for k in chosen:
+                if k not in cache:
+                    cache[k] = load_key(plan, rec, classes, k)
+            depth = _read_target_depth(plan, rec, i)
+            res = propagate_frame(depth, plan.poses[i], i, [cache[k] for k in chosen], rec.camera, plan.params)
+            write_label(build / "labels" / f"{frame_name(i)}.png", res.label)
+            write_confidence(build / "confidence" / f"{frame_name(i)}.png", res.confidence, CONFIDENCE_PNG_LEVEL)
+            out.append(res.stats(i, i in key_set))
+    return out
+
+
+# --- reports ---------------------------------------------------------------------------------------------
+@dataclass
+class TrialPropagationReport(Report):
+    """What ``trials/<t>/propagation.json`` holds (schema ``propagation``), and the seconds it took."""
+
+    version: int
+    trial: str
+    ctem_version: str
+    parameters: dict[str, Any]
+    key_frames: list[int]
+    num_frames: int
+    summary: dict[str, Any] = dataclasses.field(default_factory=dict)
+    frames: list[dict[str, Any]] = dataclasses.field(default_factory=list)
+    seconds: float = not_in_json(0.0)
+
+
+@dataclass
+class PropagationReport(Report):
+    """The trials propagated (in order) and the seconds of the whole run."""
+
+    trials: list[TrialPropagationReport]
+    seconds: float
+
+
+def summarise(frames: list[dict[str, Any]], keys: list[int]) -> dict[str, Any]:
+    """The ``summary`` of a trial's report from its frames' entries (means over the targets)."""
+    targets = [f for f in frames if not f["is_key"]]
+    cov = [f["coverage"] for f in targets]
+    return {
+        "frames": len(frames),
+        "key_frames": len(keys),
+        "targets": len(targets),
+        "targets_without_keys": sum(1 for f in targets if not f["keys"]),
+        "mean_coverage": round(float(np.mean(cov)), 6) if cov else 0.0,
+        "min_coverage": round(float(np.min(cov)), 6) if cov else 0.0,
+        "mean_contested": round(float(np.mean([f["contested"] for f in targets])), 6) if targets else 0.0,
+        "mean_confidence": round(float(np.mean([f["mean_confidence"] for f in targets])), 6) if targets else 0.0,
+    }
+
+
+def read_report(trial: Trial) -> dict[str, Any]:
+    """A trial's ``propagation.json``, validated."""
+    return read_json(trial.dir / REPORT_NAME, SCHEMA)
+
+
+# --- a collection ----------------------------------------------------------------------------------------
+def check_annotations(trial: Trial, rec: Recording, classes: ClassMap) -> list[int]:
+    """The trial's key frames (sorted), every annotation checked (a frame of the recording, its size, the
+    class map)."""
+    keys = trial.frames_in("annotations")
+    if not keys:
+        raise CtemError(f"trial {trial.id}: no annotations ({trial.folder('annotations')}/<frame>.png): annotate "
+                        f"a few key frames first (ctem plan-keyframes proposes which)")
+    for k in keys:
+        path = trial.frame_path("annotations", k)
+        if k >= rec.num_frames:
+            raise CtemError(f"trial {trial.id}, frame {k}: {path} names a frame the recording does not have "
+                            f"(it has {rec.num_frames} frames)")
+        try:
+            read_label(path, rec.shape, classes)
+        except CtemError as e:
+            raise CtemError(f"trial {trial.id}, frame {k} (key frame): {e}") from None
+    return keys
+
+
+def _chunks(n: int, parts: int) -> list[range]:
+    parts = max(1, min(parts, n))
+    bounds = np.linspace(0, n, parts + 1).round().astype(int)
+    return [range(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True) if b > a]
+
+
+def _pool(workers: int) -> ProcessPoolExecutor:
+    # spawned, not forked: a child forked after the parent's thread pools (OpenMP, OpenCV) have run can hang;
+    # recordings are opened inside the workers, never inherited
+    return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+
+
+def _prepare(trial: Trial, params: PropagationParams, classes: ClassMap,
+             classes_path: str) -> tuple[TrialPlan, TrialPropagationReport]:
+    """The worker plan of a trial and its report without frames (annotations checked, poses of every frame)."""
+    with Recording(trial.recording_path) as rec:
+        keys = check_annotations(trial, rec, classes)
+        offset, source = resolve_time_offset(rec, params.time_offset)
+        poses = trial_poses(trial, rec, offset, params.pose_smoothing)
+        n = rec.num_frames
+    parameters = {"window": params.window, "max_keys": params.max_keys, "depth_tol": params.depth_tol,
+                  "fill": params.fill, "time_offset": offset, "time_offset_source": source,
+                  "pose_smoothing": params.pose_smoothing}
+    report = TrialPropagationReport(1, trial.id, __version__, parameters, keys, n)
+    plan = TrialPlan(trial.id, str(trial.dir), str(trial.recording_path), "", tuple(keys), poses, params, classes_path)
+    return plan, report
+
+
+def propagate_collection(
+    root: Path | str,
+    *,
+    params: PropagationParams | None = None,
+    trials: Sequence[str] | None = None,
+    overwrite: bool = False,
+) -> PropagationReport:
+    """Propagate the key-frame annotations of every (named) trial to all its frames.
+
+    Writes ``trials/<t>/labels/``, ``confidence/`` and ``propagation.json`` per trial. Everything is
+    checked before any work starts (annotations readable, of the frame size and in the class map; poses for
+    every frame; outputs absent unless ``overwrite``). ``params`` (default :class:`PropagationParams`) says how;
+    its ``workers`` processes share the frames of all trials, split into contiguous chunks.
+    """
+    params = params or PropagationParams()
+    workers = params.workers
+    coll = Collection.open(root)
+    classes = coll.classes
+    prepared: list[tuple[Trial, TrialPlan, TrialPropagationReport]] = []
+    for trial in coll.trials(list(trials) if trials else None):
+        for name in OUTPUTS:
+            check_overwrite(trial.dir / name, overwrite)
+        prepared.append((trial, *_prepare(trial, params, classes, str(coll.classes_path))))
+    t_all = time.perf_counter()
+    with contextlib.ExitStack() as stack:
+        builds = []
+        for trial, plan, _report in prepared:
+            build = stack.enter_context(swap_entries(trial.dir, OUTPUTS, overwrite, BUILD_TAG))
+            (build / "labels").mkdir()
+            (build / "confidence").mkdir()
+            builds.append(dataclasses.replace(plan, build_dir=str(build)))
+        jobs = [(b, ch) for b, (_, _, r) in zip(builds, prepared, strict=True)
+                for ch in _chunks(r.num_frames, workers * 2 if workers > 1 else 1)]
+        total = sum(len(ch) for _, ch in jobs)
+        stats: dict[str, list[dict[str, Any]]] = {b.trial_id: [] for b in builds}
+        seconds: dict[str, float] = {b.trial_id: 0.0 for b in builds}
+        with contextlib.ExitStack() as pool_stack:
+            futures = []
+            if workers > 1:
+                # every job is submitted (and every worker forked) before the progress bar's thread starts
+                pool = pool_stack.enter_context(_pool(workers))
+                futures = [pool.submit(propagate_frames, b, list(ch)) for b, ch in jobs]
+                pool_stack.callback(lambda: [f.cancel() for f in futures])  # on error: drop the jobs not started
+            with make_progress() as progress:
+                task = progress.add_task("propagate labels", total=total)
+                for j, (b, ch) in enumerate(jobs):
+                    t0 = time.perf_counter()
+                    stats[b.trial_id] += futures[j].result() if futures else propagate_frames(b, list(ch))
+                    seconds[b.trial_id] += time.perf_counter() - t0
+                    progress.advance(task, len(ch))
+        reports = []
+        for b, (trial, _, report) in zip(builds, prepared, strict=True):
+            report.frames = sorted(stats[b.trial_id], key=lambda f: f["frame"])
+            report.summary = summarise(report.frames, report.key_frames)
+            write_json(Path(b.build_dir) / REPORT_NAME, report.to_json(), SCHEMA)
+            reports.append(report)
+            if report.summary["targets_without_keys"]:
+                warn(f"trial {trial.id}: {report.summary['targets_without_keys']} frame(s) have no key frame "
+                     f"within {params.window} frames and stay unlabelled (255)")
+    elapsed = time.perf_counter() - t_all
+    for r in reports:
+        r.seconds = seconds[r.trial]
+    return PropagationReport(reports, elapsed)
+
+
+__all__ = ["CONFIDENCE_PNG_LEVEL", "OUTPUTS", "REPORT_NAME", "SCHEMA", "PropagationReport", "TrialPlan",
+           "TrialPropagationReport", "check_annotations", "load_key", "propagate_collection", "propagate_frames",
+           "read_report", "resolve_time_offset", "summarise", "trial_poses"]
