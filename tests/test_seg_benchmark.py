@@ -13,16 +13,25 @@ from ctem.errors import CtemError
 from ctem.io.schema import read_json
 from ctem.seg.benchmark import (
     BenchmarkConfig,
-    _items,
     benchmark_models,
     partial_ratio_selection,
     run_demo_benchmark,
+    selection_items,
 )
 from ctem.seg.data import open_dataset
 from ctem.seg.models import build
 from ctem.seg.profile import complexity_gmac
+from ctem.stage import ParamError
 
-torch.set_num_threads(1)
+
+@pytest.fixture(autouse=True)
+def one_torch_thread():
+    """Torch on one thread in each test (the tests share two cores), restored afterwards."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
 
 FAST = dict(epochs=1, batch_size=4, workers=0, threads=1, profile_size=(32, 48), profile_threads=1,
             fps_warmup=1, fps_repeats=2, fresh_process=False)
@@ -43,7 +52,7 @@ def test_partial_ratio_selection_uses_the_stated_shares(dataset):
     assert all(st == stems[0] for st in stems) and len(stems[0]) == 10
     fulls = [{s.stem for s, kind in v if kind == "full"} for v in sel.values()]
     assert all(a <= b for a, b in zip(fulls, fulls[1:], strict=False))  # nested shares
-    items = _items(sel[40])
+    items = selection_items(sel[40])
     for (s, kind), (img, lab) in zip(sel[40], items, strict=True):
         assert img == s.image and lab == (s.full_annotation if kind == "full" else s.partial_annotation)
         assert "ann_full_dir" in str(lab) if kind == "full" else "ann_partial_dir" in str(lab)
@@ -88,20 +97,21 @@ def test_cli_benchmark_models_writes_json_table_and_pictures(dataset, tmp_path):
 
 
 def test_blocks_study_runs_the_table_iv_grid(dataset, tmp_path):
-    result = benchmark_models(dataset, tmp_path / "blocks", BenchmarkConfig(study="blocks", **FAST))
-    grid = [(r["modules"][0], r["modules"][1], r["batch_size"]) for r in result["runs"]]
+    result = benchmark_models(dataset, tmp_path / "blocks", config=BenchmarkConfig(study="blocks", **FAST))
+    grid = [(r["modules"][0], r["modules"][1], r["batch_size"]) for r in result.runs]
     assert grid == [(3, 6, 4), (2, 4, 4), (2, 2, 4), (2, 2, 8)]
-    assert [r["params"] for r in result["runs"]] == [753_276, 563_196, 394_748, 394_748]
+    assert [r["params"] for r in result.runs] == [753_276, 563_196, 394_748, 394_748]
     text = (tmp_path / "blocks" / "table.md").read_text()
     assert "| M | N | Batch-size | mIoU (%) |" in text
+    assert read_json(tmp_path / "blocks" / "benchmark.json", "benchmark") == result.to_json()  # the report is the file
 
 
 def test_partial_ratio_study_writes_the_curve(dataset, tmp_path):
     cfg = BenchmarkConfig(study="partial-ratio", ratios=(0, 50, 100), ratio_images=6, **FAST)
-    result = benchmark_models(dataset, tmp_path / "ratio", cfg)
-    assert [(r["full_ratio"], r["n_full"], r["n_partial"]) for r in result["runs"]] == [
+    result = benchmark_models(dataset, tmp_path / "ratio", config=cfg)
+    assert [(r["full_ratio"], r["n_full"], r["n_partial"]) for r in result.runs] == [
         (0.0, 0, 6), (50.0, 3, 3), (100.0, 6, 0)]
-    assert all(r["train_images"] == 6 for r in result["runs"])
+    assert all(r["train_images"] == 6 for r in result.runs)
     assert (tmp_path / "ratio" / "partial_ratio.png").is_file()
     assert "| Model | Full (%) | Full imgs | Partial imgs |" in (tmp_path / "ratio" / "table.md").read_text()
 
@@ -111,8 +121,8 @@ def test_demo_benchmark_marks_the_toy_budget(dataset, tmp_path):
                                 profile_size=(32, 48), fresh_process=False)
     text = (tmp_path / "demo" / "table.md").read_text()
     assert "Toy budget" in text and "not comparable" in text
-    assert result["budget"]["note"].startswith("Toy budget")
-    assert {"confusion_dabnet-lite.png", "predictions_dabnet-lite.png"} <= set(result["files"]["pictures"])
+    assert result.budget["note"].startswith("Toy budget")
+    assert {"confusion_dabnet-lite.png", "predictions_dabnet-lite.png"} <= set(result.files["pictures"])
 
 
 def test_bad_input_gives_clear_messages(dataset, tmp_path, capsys):
@@ -127,7 +137,7 @@ def test_bad_input_gives_clear_messages(dataset, tmp_path, capsys):
     broken = make_tiny_dataset(tmp_path / "broken", n_train=2, n_val=0, n_test=1)
     (broken / "stats.json").unlink()
     with pytest.raises(CtemError, match="fails validation.*stats.json"):
-        benchmark_models(broken, tmp_path / "o2", BenchmarkConfig(models=("dabnet-lite",), **FAST))
+        benchmark_models(broken, tmp_path / "o2", config=BenchmarkConfig(models=("dabnet-lite",), **FAST))
     assert not (tmp_path / "o").exists() and not (tmp_path / "o2").exists()
 
 
@@ -140,3 +150,27 @@ def test_every_registered_model_takes_an_odd_size():
         with torch.no_grad():
             out = build(name, 6).eval()(x)
         assert out.shape == (1, 6, 33, 47), name
+
+
+def test_numeric_options_are_checked_finite_and_in_range_by_name(dataset, tmp_path, capsys):
+    """A bad number is one clean error naming its parameter (the option on the command line), before any work."""
+    out = tmp_path / "bad"
+    for args, message in (
+        (["--seed", "-1"], "--seed must be >= 0, got -1"),
+        (["--ratios", "nan,50"], "--ratios must be a finite number, got nan"),
+        (["--ratios", "0,120"], "--ratios must be <= 100, got 120"),
+        (["--ratio-images", "0"], "--ratio-images must be >= 1, got 0"),
+        (["--epochs", "0"], "--epochs must be >= 1, got 0"),
+        (["--fps-repeats", "0"], "--fps-repeats must be >= 1, got 0"),
+        (["--profile-size", "36"], "--profile-size must be HxW (e.g. 540x960), got '36'"),
+        (["--study", "everything"], "--study must be one of none, blocks, partial-ratio"),
+    ):
+        capsys.readouterr()
+        assert main(["benchmark-models", str(dataset), str(out), *args]) == 1, args
+        err = " ".join(capsys.readouterr().err.split())
+        assert f"error: {message}" in err and err.count("error:") == 1, (args, err)
+    assert not out.exists()
+    with pytest.raises(ParamError, match=r"^profile_threads must be >= 1, got 0$"):
+        BenchmarkConfig(profile_threads=0)
+    with pytest.raises(ParamError, match=r"^ratio_images must be >= 1, got 0$"):
+        partial_ratio_selection(open_dataset(dataset).samples, 0, (50,))

@@ -6,6 +6,8 @@ reference implementations (../shared/reference/NOTES.md section 2).
 
 from __future__ import annotations
 
+import functools
+
 import pytest
 import torch
 import torch.nn as nn
@@ -17,7 +19,7 @@ from ctem.seg.models.padding import crop_to, pad_to_multiple
 from ctem.seg.profile import complexity_gmac, count_parameters
 
 NUM_CLASSES = 6
-# name: (reference params, reference GMac, height the GMac was measured at; width 960)
+# name: (reference parameters, reference GMac, height at which the GMac were measured; width 960)
 REFERENCE = {
     "enet": (356_886, 4.09, 544),
     "esnet": (1_658_226, 24.10, 540),
@@ -26,22 +28,25 @@ REFERENCE = {
 }
 MODELS = list(REFERENCE)
 
-_cache: dict[str, nn.Module] = {}
-
 
 @pytest.fixture(autouse=True)
-def _one_thread():
+def one_torch_thread():
+    """Torch on one thread in each test (the tests share two cores), restored afterwards."""
     before = torch.get_num_threads()
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(before)
 
 
+@functools.cache
 def _model(name: str) -> nn.Module:
-    if name not in _cache:
-        torch.manual_seed(0)
-        _cache[name] = build(name, NUM_CLASSES).eval()
-    return _cache[name]
+    torch.manual_seed(0)
+    return build(name, NUM_CLASSES).eval()
+
+
+@functools.cache
+def _gmac(name: str, height: int, width: int = 960) -> float:
+    return complexity_gmac(_model(name), height, width)
 
 
 def test_registered():
@@ -50,29 +55,28 @@ def test_registered():
 
 @pytest.mark.parametrize("name", MODELS)
 def test_parameter_count_matches_reference(name):
-    ref = REFERENCE[name][0]
-    got = count_parameters(_model(name))
-    assert abs(got - ref) / ref < 0.01, f"{name}: {got} parameters, reference {ref}"
+    expected = REFERENCE[name][0]
+    assert count_parameters(_model(name)) == pytest.approx(expected, rel=0.01)
 
 
-@pytest.mark.parametrize("name", MODELS)
-def test_parameter_count_grows_with_classes_by_the_classifier_only(name):
+@pytest.mark.parametrize(
+    ("name", "per_class"),
+    [("enet", 16 * 9), ("esnet", 16 * 4 + 1), ("lednet", 2 * (128 + 1) + 2 * 2), ("edanet", 450 + 1)],
+)
+def test_parameter_count_grows_with_classes_by_the_classifier_only(name, per_class):
     # Only the last layer depends on the class count; its weights per class are fixed by the architecture.
-    per_class = {"enet": 16 * 9, "esnet": 16 * 4 + 1, "lednet": 2 * (128 + 1) + 2 * 2, "edanet": 450 + 1}[name]
-    assert count_parameters(build(name, 7)) - count_parameters(build(name, 6)) == per_class
+    assert count_parameters(build(name, NUM_CLASSES + 1)) - count_parameters(build(name, NUM_CLASSES)) == per_class
 
 
 @pytest.mark.parametrize("name", MODELS)
 def test_complexity_matches_reference_at_540x960(name):
-    ref, ref_h = REFERENCE[name][1], REFERENCE[name][2]
-    got = complexity_gmac(_model(name), 540, 960)
     # ENet's reference was measured at 544 rows, the size our 540-row input is padded to.
-    assert abs(got - ref) / ref < 0.03, f"{name}: {got:.3f} GMac at 540x960, reference {ref} at {ref_h}x960"
+    expected = REFERENCE[name][1]
+    assert _gmac(name, 540) == pytest.approx(expected, rel=0.03)
 
 
 def test_enet_complexity_at_540_is_that_of_the_padded_544():
-    m = _model("enet")
-    assert complexity_gmac(m, 540, 960) == pytest.approx(complexity_gmac(m, 544, 960), rel=1e-12)
+    assert _gmac("enet", 540) == pytest.approx(_gmac("enet", 544), rel=1e-12)
 
 
 def test_complexity_convention_counts_modules_once_and_not_interpolate():
@@ -88,8 +92,8 @@ def test_complexity_convention_counts_modules_once_and_not_interpolate():
     assert complexity_gmac(Tiny(), 8, 8) * 1e9 == pytest.approx(8 * 8 * 4 * 4 + 8 * 8 * 4)
 
 
-@pytest.mark.parametrize("size", [(540, 960), (544, 960), (97, 131)], ids=["540x960", "544x960", "97x131"])
 @pytest.mark.parametrize("name", MODELS)
+@pytest.mark.parametrize("size", [(540, 960), (544, 960), (97, 131)])
 def test_output_has_input_size(name, size):
     x = torch.randn(1, 3, *size, generator=torch.Generator().manual_seed(1))
     x0 = x.clone()
@@ -115,17 +119,17 @@ def _fixed_batch(h: int = 60, w: int = 68) -> tuple[torch.Tensor, torch.Tensor]:
 def test_one_training_step_lowers_the_loss(name):
     torch.manual_seed(0)
     model = build(name, NUM_CLASSES).train()
-    opt = torch.optim.Adam(model.parameters(), lr=1e-3)
-    image, label = _fixed_batch()
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
+    images, labels = _fixed_batch()
 
     def loss() -> torch.Tensor:
         torch.manual_seed(5)  # the same dropout masks before and after the step
-        return F.cross_entropy(model(image), label, ignore_index=255)
+        return F.cross_entropy(model(images), labels, ignore_index=255)
 
     before = loss()
-    opt.zero_grad()
+    optimizer.zero_grad()
     before.backward()
-    opt.step()
+    optimizer.step()
     with torch.no_grad():
         after = loss()
     assert torch.isfinite(before)

@@ -10,16 +10,15 @@ import functools
 
 import pytest
 import torch
+import torch.nn as nn
 import torch.nn.functional as F
 
 from ctem.seg.models import build, names
 from ctem.seg.models.padding import pad_to_multiple
 from ctem.seg.profile import complexity_gmac, count_parameters
 
-torch.set_num_threads(1)
-
 NUM_CLASSES = 6
-# name: (reference parameters, reference GMac, height at which the GMac were measured)
+# name: (reference parameters, reference GMac, height at which the GMac were measured; width 960)
 REFERENCE = {
     "contextnet": (874_886, 1.754, 540),
     "fast-scnn": (1_136_374, 1.737, 540),
@@ -29,8 +28,17 @@ REFERENCE = {
 MODELS = list(REFERENCE)
 
 
+@pytest.fixture(autouse=True)
+def one_torch_thread():
+    """Torch on one thread in each test (the tests share two cores), restored afterwards."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 @functools.cache
-def _model(name: str) -> torch.nn.Module:
+def _model(name: str) -> nn.Module:
     torch.manual_seed(0)
     return build(name, NUM_CLASSES).eval()
 
@@ -67,7 +75,9 @@ def test_espnetv2_is_counted_at_its_padded_size():
 )
 def test_classifier_grows_with_the_class_count(name, per_class):
     # the only class-dependent layer is the last 1x1 convolution (with bias for ContextNet and Fast-SCNN)
-    assert count_parameters(build(name, 19)) - count_parameters(build(name, NUM_CLASSES)) == 13 * per_class
+    more = 13
+    assert count_parameters(build(name, NUM_CLASSES + more)) - count_parameters(build(name, NUM_CLASSES)) == (
+        more * per_class)
 
 
 @pytest.mark.parametrize("name", MODELS)
@@ -110,13 +120,15 @@ def test_one_training_step_lowers_the_loss(name):
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
     images, labels = _fixed_batch()
 
-    torch.manual_seed(7)  # same dropout masks in both forward passes
-    loss = F.cross_entropy(model(images), labels, ignore_index=255)
+    def loss() -> torch.Tensor:
+        torch.manual_seed(7)  # the same dropout masks before and after the step
+        return F.cross_entropy(model(images), labels, ignore_index=255)
+
+    before = loss()
     optimizer.zero_grad()
-    loss.backward()
+    before.backward()
     optimizer.step()
-    torch.manual_seed(7)
     with torch.no_grad():
-        after = F.cross_entropy(model(images), labels, ignore_index=255)
-    assert torch.isfinite(loss)
-    assert after.item() < loss.item()
+        after = loss()
+    assert torch.isfinite(before)
+    assert after.item() < before.item()

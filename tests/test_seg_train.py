@@ -19,8 +19,17 @@ from ctem.io.schema import read_json
 from ctem.seg.data import EvalSet, collate_eval, open_dataset
 from ctem.seg.metrics import evaluate, scores
 from ctem.seg.train import TrainConfig, load_checkpoint, train
+from ctem.stage import ParamError
 
-torch.set_num_threads(1)
+
+@pytest.fixture(autouse=True)
+def one_torch_thread():
+    """Torch on one thread in each test (the tests share two cores), restored afterwards."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
 
 FAST = dict(batch_size=4, workers=0, threads=1, size=(32, 48))
 
@@ -44,7 +53,7 @@ def test_short_training_lowers_the_loss_and_raises_miou(dataset, tmp_path):
 
     before = _miou(build("dabnet-lite", 6), ds, "train")
     cfg = TrainConfig(epochs=8, lr=1e-2, augment=False, validate=False, **FAST)
-    result = train(ds, tmp_path / "run", cfg)
+    result = train(ds, tmp_path / "run", config=cfg)
     losses = [h["loss"] for h in result.history]
     assert losses[-1] < 0.5 * losses[0]
     after = _miou(result.model, ds, "train")
@@ -61,25 +70,25 @@ def test_short_training_lowers_the_loss_and_raises_miou(dataset, tmp_path):
 
 def test_resume_continues_from_the_checkpoint_epoch(dataset, tmp_path):
     cfg = TrainConfig(epochs=2, validate=False, **FAST)
-    straight = train(dataset, tmp_path / "a", cfg)
-    train(dataset, tmp_path / "b", TrainConfig(epochs=1, validate=False, **FAST))
-    resumed = train(dataset, tmp_path / "b", TrainConfig(epochs=2, validate=False, **FAST), resume=True)
+    straight = train(dataset, tmp_path / "a", config=cfg)
+    train(dataset, tmp_path / "b", config=TrainConfig(epochs=1, validate=False, **FAST))
+    resumed = train(dataset, tmp_path / "b", config=TrainConfig(epochs=2, validate=False, **FAST), resume=True)
     assert [h["epoch"] for h in resumed.history] == [1, 2]
     assert resumed.history[1]["lr"] == pytest.approx(1e-3 * 0.96)
     assert resumed.history[1]["loss"] == pytest.approx(straight.history[1]["loss"], rel=1e-5)
     for (k, a), b in zip(straight.model.state_dict().items(), resumed.model.state_dict().values(), strict=True):
         assert torch.allclose(a.float(), b.float(), atol=1e-6), k
     # already done: resuming to the same epoch count trains nothing
-    again = train(dataset, tmp_path / "b", TrainConfig(epochs=2, validate=False, **FAST), resume=True)
+    again = train(dataset, tmp_path / "b", config=TrainConfig(epochs=2, validate=False, **FAST), resume=True)
     assert len(again.history) == 2
 
 
 def test_existing_run_needs_overwrite_or_resume(dataset, tmp_path):
-    train(dataset, tmp_path / "r", TrainConfig(epochs=1, validate=False, **FAST))
+    train(dataset, tmp_path / "r", config=TrainConfig(epochs=1, validate=False, **FAST))
     with pytest.raises(CtemError, match="--overwrite"):
-        train(dataset, tmp_path / "r", TrainConfig(epochs=1, validate=False, **FAST))
+        train(dataset, tmp_path / "r", config=TrainConfig(epochs=1, validate=False, **FAST))
     with pytest.raises(CtemError, match="no checkpoint to resume"):
-        train(dataset, tmp_path / "empty", TrainConfig(epochs=1, **FAST), resume=True)
+        train(dataset, tmp_path / "empty", config=TrainConfig(epochs=1, **FAST), resume=True)
 
 
 def test_cli_train_with_validation_and_workers(dataset, tmp_path):
@@ -96,17 +105,17 @@ def test_bad_input_is_a_clear_error(dataset, tmp_path):
     assert main(["train", str(dataset), str(tmp_path / "x"), "--model", "nonet", "--epochs", "1"]) == 1
     if not torch.cuda.is_available():
         with pytest.raises(CtemError, match="CUDA is not available"):
-            train(dataset, tmp_path / "y", TrainConfig(epochs=1, device="cuda", **FAST))
+            train(dataset, tmp_path / "y", config=TrainConfig(epochs=1, device="cuda", **FAST))
     broken = make_tiny_dataset(tmp_path / "broken", n_train=2, n_val=0, n_test=1)
     (broken / "img_dir" / "train" / "train01_000000.png").unlink()
     with pytest.raises(CtemError, match="fails validation.*train01_000000.png"):
-        train(broken, tmp_path / "z", TrainConfig(epochs=1, **FAST))
+        train(broken, tmp_path / "z", config=TrainConfig(epochs=1, **FAST))
     bad_label = make_tiny_dataset(tmp_path / "badlabel", n_train=2, n_val=0, n_test=1)
     from ctem.io.labels import write_label
 
     write_label(bad_label / "ann_dir" / "train" / "train01_000001.png", np.full((32, 48), 9, np.uint8))
     with pytest.raises(CtemError, match="train01_000001.png: label values \\[9\\]"):
-        train(bad_label, tmp_path / "w", TrainConfig(epochs=1, validate=False, **FAST))
+        train(bad_label, tmp_path / "w", config=TrainConfig(epochs=1, validate=False, **FAST))
 
 
 def test_torchrun_two_processes_on_cpu_write_one_checkpoint(dataset, tmp_path):
@@ -130,5 +139,29 @@ def test_torchrun_two_processes_on_cpu_write_one_checkpoint(dataset, tmp_path):
 @pytest.mark.slow
 def test_full_size_training_epoch(tmp_path):
     ds = make_tiny_dataset(tmp_path / "big", n_train=8, n_val=0, n_test=2, size=(540, 960))
-    result = train(ds, tmp_path / "run", TrainConfig(epochs=1, batch_size=8, workers=2, validate=False))
+    result = train(ds, tmp_path / "run", config=TrainConfig(epochs=1, batch_size=8, workers=2, validate=False))
     assert result.history[0]["images"] == 8
+
+
+def test_numeric_options_are_checked_finite_and_in_range_by_name(dataset, tmp_path, capsys):
+    """A bad number is one clean error naming its parameter (the option on the command line), before any work."""
+    out = tmp_path / "bad"
+    for args, message in (
+        (["--seed", "-1"], "--seed must be >= 0, got -1"),
+        (["--epochs", "0"], "--epochs must be >= 1, got 0"),
+        (["--batch-size", "0"], "--batch-size must be >= 1, got 0"),
+        (["--workers", "-1"], "--workers must be >= 0, got -1"),
+        (["--threads", "0"], "--threads must be >= 1, got 0"),
+        (["--size", "0x8"], "--size must be positive, got '0x8'"),
+    ):
+        capsys.readouterr()
+        assert main(["train", str(dataset), str(out), *args]) == 1, args
+        err = " ".join(capsys.readouterr().err.split())
+        assert f"error: {message}" in err and err.count("error:") == 1, (args, err)
+    assert not out.exists()
+    for field, value, message in (("lr", float("nan"), "lr must be a finite number, got nan"),
+                                  ("weight_decay", -1.0, "weight_decay must be >= 0, got -1"),
+                                  ("class_weight_c", 1.0, "class_weight_c must be > 1, got 1"),
+                                  ("size", (32,), r"size must be two numbers \(H, W\), got \(32,\)")):
+        with pytest.raises(ParamError, match=f"^{message}$"):
+            TrainConfig(**{field: value})

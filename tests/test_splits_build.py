@@ -17,8 +17,9 @@ from ctem.errors import CtemError
 from ctem.io.classes import default_ctem
 from ctem.io.labels import read_label, read_rgb
 from ctem.io.recording import Recording
-from ctem.splits import build_splits, validate_dataset
+from ctem.splits import SplitParams, build_splits, validate_dataset
 from ctem.splits.pack import PackedSplit
+from ctem.stage import ParamError
 
 SPLITS = ("train", "val", "test")
 RATIOS = (0.7, 0.13, 0.17)
@@ -36,7 +37,8 @@ def collection(tmp_path_factory) -> Path:
 @pytest.fixture(scope="session")
 def dataset(collection, tmp_path_factory) -> tuple[Path, object]:
     out = tmp_path_factory.mktemp("splits_out") / "ds"
-    report = build_splits(collection, out, RATIOS, label_source="ground_truth", seed=0, pack=("all",))
+    report = build_splits(collection, out,
+                          params=SplitParams(ratios=RATIOS, label_source="ground_truth", seed=0, pack=("all",)))
     return out, report
 
 
@@ -102,6 +104,7 @@ def test_stats_match_an_independent_count(dataset):
         assert st["labelled_pixels"] == int(counts.sum())
         np.testing.assert_allclose(st["class_proportions"], counts / counts.sum(), atol=1e-12)
     assert report.stats == stats
+    assert report.to_json() == json.loads((ds / "splits.json").read_text())  # the report is splits.json
     assert (ds / "class_proportions.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert validate_dataset(ds) == []
 
@@ -140,7 +143,8 @@ def test_alternates_for_train_trials_with_partial_masks(dataset, collection):
 def test_partial_trials_train_only_on_their_masks(collection, tmp_path):
     ratios = (0.34, 0.33, 0.33)  # trial_004 (12 frames) would go to val or test if it were free
     out = tmp_path / "ds"
-    rep = build_splits(collection, out, ratios, label_source="ground_truth", partial_trials=["trial_001", "trial_004"])
+    rep = build_splits(collection, out, params=SplitParams(ratios=ratios, label_source="ground_truth",
+                                                           partial_trials=["trial_001", "trial_004"]))
     assert "trial_001" in rep.trials["train"] and "trial_004" in rep.trials["train"]
     for s in _samples(out):
         if s["trial"] in ("trial_001", "trial_004"):
@@ -168,7 +172,7 @@ def test_thinning_keeps_fewer_frames_when_the_rover_stands_still(tmp_path):
     write_trial(root, "b_still", still, seed=5)
     for i in range(2):
         write_trial(root, f"c_other{i}", np.arange(4) * 0.1, seed=10 + i)
-    rep = build_splits(root, tmp_path / "ds", (0.5, 0.25, 0.25), label_source="ground_truth")
+    rep = build_splits(root, tmp_path / "ds", params=SplitParams(ratios=(0.5, 0.25, 0.25), label_source="ground_truth"))
     rows = {r["trial"]: r for r in rep.trial_rows}
     assert rows["a_moving"]["kept"] == 12
     # parked for frames 3..9: 4..9 add nothing (same pose, same view), 10 and 11 move on
@@ -176,8 +180,8 @@ def test_thinning_keeps_fewer_frames_when_the_rover_stands_still(tmp_path):
     kept_frames = sorted(s["frame"] for s in _samples(tmp_path / "ds") if s["trial"] == "b_still")
     assert kept_frames == [0, 1, 2, 3, 10, 11]
     # with the pose test off, the image test still catches the parked frames (same view, sensor noise only)
-    rep = build_splits(root, tmp_path / "ds2", (0.5, 0.25, 0.25), label_source="ground_truth",
-                       min_translation=0.0, min_rotation=0.0)
+    rep = build_splits(root, tmp_path / "ds2", params=SplitParams(ratios=(0.5, 0.25, 0.25), label_source="ground_truth",
+                                                                  min_translation=0.0, min_rotation=0.0))
     rows = {r["trial"]: r for r in rep.trial_rows}
     assert rows["b_still"]["kept"] == 6 and rows["b_still"]["dropped_similar"] == 6
     assert rows["a_moving"]["kept"] == 12
@@ -191,7 +195,7 @@ def test_near_duplicates_across_trials_are_dropped_before_assignment(tmp_path):
     default_ctem().save(root / "classes.json")
     for tid, seed in (("a", 1), ("b_clone", 1), ("c", 2), ("d", 3), ("e", 4)):
         write_trial(root, tid, np.arange(6) * 0.1, seed=seed)
-    rep = build_splits(root, tmp_path / "ds", (0.5, 0.25, 0.25), label_source="ground_truth")
+    rep = build_splits(root, tmp_path / "ds", params=SplitParams(ratios=(0.5, 0.25, 0.25), label_source="ground_truth"))
     rows = {r["trial"]: r for r in rep.trial_rows}
     assert rows["b_clone"]["kept"] == 0 and rows["b_clone"]["dropped_cross_trial"] == 6
     assert rows["b_clone"]["split"] is None and rows["a"]["kept"] == 6
@@ -200,7 +204,7 @@ def test_near_duplicates_across_trials_are_dropped_before_assignment(tmp_path):
 
 
 def test_label_source_annotations_uses_key_frames(collection, tmp_path):
-    rep = build_splits(collection, tmp_path / "ds", RATIOS, label_source="annotations")
+    rep = build_splits(collection, tmp_path / "ds", params=SplitParams(ratios=RATIOS, label_source="annotations"))
     frames = {s["frame"] for s in _samples(tmp_path / "ds")}
     assert frames <= {0, 3, 6, 9}  # annotations every 3rd frame
     assert sum(rep.images.values()) == sum(len(range(0, n, 3)) for n in FRAMES)
@@ -210,8 +214,8 @@ def test_determinism_same_seed_same_bytes(collection, tmp_path):
     a = tmp_path / "a"
     b = tmp_path / "b"
     for out in (a, b):
-        build_splits(collection, out, RATIOS, label_source="ground_truth", seed=3, pack=["val"],
-                     partial_trials=["trial_001"])
+        build_splits(collection, out, params=SplitParams(ratios=RATIOS, label_source="ground_truth", seed=3,
+                                                         pack=["val"], partial_trials=["trial_001"]))
     files_a = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file())
     files_b = sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file())
     assert files_a == files_b and len(files_a) > 80
@@ -234,10 +238,13 @@ def test_cli_build_and_validate(collection, tmp_path):
 # --- bad input: a clear error, nothing written ------------------------------------------------------
 
 
-def _fails(match: str, *args, **kwargs):
-    out = args[1]
+def _fails(match: str, collection: Path, out: Path, ratios=None, **params):
+    """``build_splits(collection, out)`` with these parameters (the ratios given first, as before) fails with an
+    error matching ``match`` (from the parameters' checks or the build) and writes nothing."""
+    if ratios is not None:
+        params["ratios"] = ratios
     with pytest.raises(CtemError, match=match):
-        build_splits(*args, **kwargs)
+        build_splits(collection, out, params=SplitParams(**params))
     assert not out.exists()
     assert not [p for p in out.parent.iterdir() if p.name.startswith(f".{out.name}")]
 
@@ -256,14 +263,15 @@ def test_fewer_trials_than_splits(tmp_path):
     _fails("cannot fill 3 splits", root, tmp_path / "ds", RATIOS, label_source="ground_truth")
     root3 = make_collection(tmp_path / "coll3", (4, 4, 4), seed=2, partial=("trial_000",))
     # three trials, one partial: val and test need fully labelled trials of their own -> still fine
-    build_splits(root3, tmp_path / "ok", RATIOS, label_source="ground_truth", partial_trials=["trial_000"])
+    build_splits(root3, tmp_path / "ok",
+                 params=SplitParams(ratios=RATIOS, label_source="ground_truth", partial_trials=["trial_000"]))
     # two of three partial: one free trial cannot fill val and test
     _fails("cannot fill 3 splits", root3, tmp_path / "ds", RATIOS, label_source="ground_truth",
            partial_trials=["trial_000", "trial_001"])
 
 
 def test_partial_trial_without_partial_masks(collection, tmp_path):
-    _fails(r"trial_002 is listed in --partial-trials but has no partial masks", collection, tmp_path / "ds", RATIOS,
+    _fails(r"trial_002 is listed in partial_trials but has no partial masks", collection, tmp_path / "ds", RATIOS,
            label_source="ground_truth", partial_trials=["trial_002"])
     _fails("no trial 'nope'", collection, tmp_path / "ds", RATIOS, label_source="ground_truth",
            partial_trials=["nope"])
@@ -276,7 +284,7 @@ def test_labels_missing_for_selected_frames(collection, tmp_path):
     _fails(r"000005.png: label missing for selected frame 5 of trial trial_003", root, tmp_path / "ds", RATIOS,
            label_source="ground_truth")
     # no propagated labels at all (the default source): says what to run
-    _fails(r"has no label PNGs \(--label-source labels\) \(run ctem propagate-labels\)", root, tmp_path / "ds",
+    _fails(r"has no label PNGs \(label_source labels\) \(run ctem propagate-labels\)", root, tmp_path / "ds",
            RATIOS)
     # a label of the wrong size or with values outside the class map names the file
     (root / "trials" / "trial_003" / "ground_truth" / "000005.png").write_bytes(
@@ -289,20 +297,50 @@ def test_labels_missing_for_selected_frames(collection, tmp_path):
 
 def test_refuses_to_write_over_the_collection(collection, tmp_path):
     with pytest.raises(CtemError, match="must not be the collection"):
-        build_splits(collection, collection / "trials" / "ds", RATIOS, label_source="ground_truth")
+        build_splits(collection, collection / "trials" / "ds",
+                     params=SplitParams(ratios=RATIOS, label_source="ground_truth"))
     with pytest.raises(CtemError, match="must not be the collection"):
-        build_splits(collection, collection, RATIOS, label_source="ground_truth", overwrite=True)
+        build_splits(collection, collection, params=SplitParams(ratios=RATIOS, label_source="ground_truth"),
+                     overwrite=True)
     assert (collection / "trials" / "trial_000" / "recording.h5").is_file()
 
 
 @pytest.mark.slow
 def test_on_a_synthetic_yard(tmp_path):
     """The full path on ``ctem synth`` output (10 trials x 8 frames): ratios within 5 points, valid."""
-    from ctem.synth.generate import synth_collection
+    from ctem.synth.generate import SynthParams, synth_collection
 
-    coll = synth_collection(tmp_path / "coll", trials=10, frames=8, height=45, width=80, seed=0)
-    rep = build_splits(coll, tmp_path / "ds", RATIOS, label_source="ground_truth")
+    coll = synth_collection(tmp_path / "coll", params=SynthParams(trials=10, frames=8, height=45, width=80)).path
+    rep = build_splits(coll, tmp_path / "ds", params=SplitParams(ratios=RATIOS, label_source="ground_truth"))
     total = sum(rep.images.values())
     for s, r in zip(SPLITS, RATIOS, strict=True):
         assert abs(rep.images[s] / total - r) <= 0.05
     assert validate_dataset(tmp_path / "ds") == []
+
+
+def test_numeric_options_are_checked_finite_and_in_range_by_name(collection, tmp_path, capsys):
+    """Each bad number is one clean error naming its parameter: the option on the command line, the field in
+    the library; nothing is written."""
+    out = tmp_path / "ds"
+    for args, message in (
+        (["--seed", "-1"], "--seed must be >= 0, got -1"),
+        (["--ratios", "nan,0.5,0.5"], "--ratios must be a finite number, got nan"),
+        (["--ratios", "0.5,0.5,inf"], "--ratios must be a finite number, got inf"),
+        (["--min-translation", "nan"], "--min-translation must be a finite number, got nan"),
+        (["--min-rotation", "-1"], "--min-rotation must be >= 0, got -1"),
+        (["--max-similarity", "1.5"], "--max-similarity must be <= 1, got 1.5"),
+        (["--label-source", "nope"], "--label-source must be one of labels, annotations, ground_truth"),
+        (["--pack", "everything"], "--pack must be one of train, val, test, all"),
+    ):
+        capsys.readouterr()
+        assert main(["build-splits", str(collection), str(out), *args]) == 1, args
+        err = " ".join(capsys.readouterr().err.split())
+        assert f"error: {message}" in err, (args, err)
+        assert err.count("error:") == 1
+    assert not out.exists()
+    with pytest.raises(ParamError, match=r"^seed must be >= 0, got -1$") as info:
+        SplitParams(seed=-1)
+    assert info.value.param == "seed"
+    with pytest.raises(ParamError, match=r"^max_similarity must be > 0, got 0$"):
+        SplitParams(max_similarity=0.0)
+    assert SplitParams(ratios=[0.5, 0.25, 0.25], pack=["val"]).ratios == (0.5, 0.25, 0.25)

@@ -13,10 +13,12 @@ import pytest
 import torch
 from splits_fixtures import make_collection
 
+from ctem.cli import main
 from ctem.console import is_quiet, set_quiet
 from ctem.errors import CtemError
 from ctem.io.classes import default_ctem
 from ctem.io.importers.images import import_images
+from ctem.io.importers.params import ImportImagesParams
 from ctem.io.labels import read_label, read_rgb, write_label, write_rgb
 from ctem.io.layout import Collection, frame_name
 from ctem.io.schema import read_json
@@ -24,9 +26,17 @@ from ctem.seg.benchmark import BenchmarkConfig, benchmark_models
 from ctem.seg.data import EvalSet, collate_eval, open_dataset
 from ctem.seg.metrics import evaluate
 from ctem.seg.train import TrainConfig, train
-from ctem.splits import build_splits, validate_dataset
+from ctem.splits import SplitParams, build_splits, validate_dataset
 
-torch.set_num_threads(1)
+
+@pytest.fixture(autouse=True)
+def one_torch_thread():
+    """Torch on one thread in each test (the tests share two cores), restored afterwards."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
 
 C = default_ctem()
 MARS = Path(__file__).resolve().parents[2] / "shared" / "data" / "marsscapes-sample"
@@ -96,7 +106,7 @@ def mixed(tmp_path_factory) -> tuple[Path, Path, object]:
     root = make_collection(work / "coll", (6, 5, 6), seed=7, folders=("ground_truth",))
     _import_sets(root, work)
     out = work / "ds"
-    report = build_splits(root, out, label_source="ground_truth", seed=0)
+    report = build_splits(root, out, params=SplitParams(label_source="ground_truth", seed=0))
     return root, out, report
 
 
@@ -106,7 +116,7 @@ def _samples(ds: Path) -> list[dict]:
 
 def test_image_only_trials_build_thinned_by_similarity_with_labels_from_annotations(image_collection, tmp_path):
     out = tmp_path / "ds"
-    report = build_splits(image_collection, out, seed=0)  # --label-source labels: image-only trials have none
+    report = build_splits(image_collection, out, params=SplitParams(seed=0))  # labels: image-only trials have none
     assert validate_dataset(out) == []
     rows = {r["trial"]: r for r in report.trial_rows}
     assert set(rows) == set(IMAGE_SETS)
@@ -143,15 +153,15 @@ def test_image_only_trials_build_thinned_by_similarity_with_labels_from_annotati
 def test_pack_of_mixed_sizes_and_trial_without_annotations_are_clear_errors(image_collection, tmp_path):
     import shutil
 
-    with pytest.raises(CtemError, match=r"--pack train: a pack needs one image size per split, split train has "
+    with pytest.raises(CtemError, match=r"pack train: a pack needs one image size per split, split train has "
                                         r"\d sizes \(set_\w_\d{6} is \d+x\d+"):
-        build_splits(image_collection, tmp_path / "ds", seed=0, pack=("all",))
+        build_splits(image_collection, tmp_path / "ds", params=SplitParams(seed=0, pack=("all",)))
     assert not (tmp_path / "ds").exists()
     root = tmp_path / "coll"
     shutil.copytree(image_collection, root)
     shutil.rmtree(root / "trials" / "set_b" / "annotations")
     with pytest.raises(CtemError, match=r"set_b/annotations: image-only trial set_b has no label PNGs"):
-        build_splits(root, tmp_path / "ds", seed=0)
+        build_splits(root, tmp_path / "ds", params=SplitParams(seed=0))
     assert not (tmp_path / "ds").exists()
 
 
@@ -171,7 +181,7 @@ def test_partial_image_only_trial_trains_on_its_masks_with_the_annotation_as_ful
         mask[:, : lab.shape[1] // 2] = lab[:, : lab.shape[1] // 2]
         write_label(t.frame_path("partial", f), mask)
     out = tmp_path / "ds"
-    report = build_splits(root, out, partial_trials=["set_d"], seed=0)
+    report = build_splits(root, out, params=SplitParams(partial_trials=["set_d"], seed=0))
     assert validate_dataset(out) == []
     assert "set_d" in report.trials["train"]
     rows = [s for s in _samples(out) if s["trial"] == "set_d"]
@@ -199,9 +209,9 @@ def test_mixed_collection_builds_and_validates(mixed, capsys):
     assert all(s["source_label"].split("/")[2] == "ground_truth" for s in rec)
     # the printed summary says which trials had no poses and where their labels came from
     was = is_quiet()
-    set_quiet(False)
     try:
-        build_splits(root, out, label_source="ground_truth", seed=0, overwrite=True)
+        assert main(["build-splits", str(root), str(out), "--label-source", "ground_truth", "--seed", "0",
+                     "--overwrite"]) == 0
     finally:
         set_quiet(was)
     text = " ".join(capsys.readouterr().err.split())
@@ -214,8 +224,8 @@ def test_benchmark_and_evaluation_at_native_sizes_on_the_mixed_dataset(mixed, tm
     cfg = BenchmarkConfig(models=("dabnet-lite",), epochs=1, size=(32, 48), batch_size=4, workers=0, threads=1,
                           profile_size=(32, 48), profile_threads=1, fps_warmup=1, fps_repeats=2,
                           fresh_process=False, overlays=3)
-    result = benchmark_models(out, tmp_path / "bench", cfg)
-    (row,) = result["runs"]
+    result = benchmark_models(out, tmp_path / "bench", config=cfg)
+    (row,) = result.runs
     stats = read_json(out / "stats.json", "stats")
     # every labelled test pixel is scored, at each label's own size (sizes differ within the split)
     assert sum(map(sum, row["confusion"])) == stats["splits"]["test"]["labelled_pixels"]
@@ -223,8 +233,8 @@ def test_benchmark_and_evaluation_at_native_sizes_on_the_mixed_dataset(mixed, tm
     assert (tmp_path / "bench" / "predictions_dabnet-lite.png").is_file()
     # the same through train() with validation on the (mixed-size) val split, batched
     ds = open_dataset(out)
-    res = train(out, tmp_path / "run", TrainConfig(epochs=1, batch_size=4, workers=0, threads=1, size=(32, 48),
-                                                   eval_batch_size=3))
+    res = train(out, tmp_path / "run", config=TrainConfig(epochs=1, batch_size=4, workers=0, threads=1,
+                                                          size=(32, 48), eval_batch_size=3))
     assert res.history[-1]["val_miou"] is not None
     items = [(s.image, s.annotation) for s in ds.split("val")]
     loader = torch.utils.data.DataLoader(EvalSet(items, (32, 48), ds.classes), batch_size=3,
@@ -245,9 +255,9 @@ def test_marsscapes_tiles_go_through_build_splits_and_training(tmp_path):
         for sub in ("images", "labels"):
             (src / sub).mkdir(parents=True)
             (src / sub / name).symlink_to(MARS / sub / name)
-        import_images(src, root, f"mars_{Path(name).stem}", class_map=cmap, tile=(256, 256))
+        import_images(src, root, f"mars_{Path(name).stem}", class_map=cmap, params=ImportImagesParams(tile=(256, 256)))
     out = tmp_path / "ds"
-    report = build_splits(root, out, label_source="annotations", seed=0)
+    report = build_splits(root, out, params=SplitParams(label_source="annotations", seed=0))
     assert validate_dataset(out) == []
     assert all(r["source"] == "images" and r["dropped_still"] == 0 for r in report.trial_rows)
     samples = _samples(out)
@@ -257,7 +267,7 @@ def test_marsscapes_tiles_go_through_build_splits_and_training(tmp_path):
     px = np.sum([stats["splits"][s]["class_pixels"] for s in ("train", "val", "test")], axis=0)
     for name in ("soil", "bedrock", "gravel", "rock", "background"):
         assert px[C.id_of(name)] > 0, name
-    res = train(out, tmp_path / "run", TrainConfig(model="dabnet-lite", epochs=1, batch_size=8, workers=0, threads=1,
-                                                   size=(64, 64), validate=True, eval_batch_size=8))
+    res = train(out, tmp_path / "run", config=TrainConfig(model="dabnet-lite", epochs=1, batch_size=8, workers=0,
+                                                          threads=1, size=(64, 64), validate=True, eval_batch_size=8))
     assert res.history[-1]["images"] == stats["splits"]["train"]["images"]
     assert np.isfinite(res.history[-1]["loss"]) and res.history[-1]["val_miou"] is not None

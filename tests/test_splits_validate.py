@@ -14,7 +14,7 @@ from splits_fixtures import make_collection
 
 from ctem.cli import main
 from ctem.io.labels import read_label, write_label
-from ctem.splits import build_splits, validate_dataset
+from ctem.splits import SplitParams, build_splits, validate_dataset
 
 
 @pytest.fixture(scope="module")
@@ -22,8 +22,8 @@ def built(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("validate")
     coll = make_collection(root / "coll", (5, 4, 6, 5, 4), seed=7, partial=("trial_002",))
     out = root / "ds"
-    build_splits(coll, out, (0.6, 0.2, 0.2), label_source="ground_truth", partial_trials=["trial_002"],
-                 pack=["all"])
+    build_splits(coll, out, params=SplitParams(ratios=(0.6, 0.2, 0.2), label_source="ground_truth",
+                                               partial_trials=["trial_002"], pack=["all"]))
     return out
 
 

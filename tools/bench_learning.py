@@ -130,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
         cfg = TrainConfig(model="dabnet-lite", epochs=args.epochs, batch_size=args.batch_size, size=(h, w),
                           seed=args.seed, workers=args.workers, threads=args.threads, validate=False)
         t0 = time.perf_counter()
-        result = train(ds, out, cfg, overwrite=args.out is not None)
+        result = train(ds, out, config=cfg, overwrite=args.out is not None)
         train_s_wall = time.perf_counter() - t0
         items = [(s.image, s.annotation) for s in test_s]
         loader = torch.utils.data.DataLoader(EvalSet(items, (h, w), ds.classes), batch_size=4,

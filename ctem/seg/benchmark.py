@@ -10,7 +10,8 @@ Studies:
   their partial mask (nested: each share's fully labelled images include the smaller share's); the curve of
   Fig. 11 and its table.
 
-``OUT`` (written atomically; ``--overwrite`` to replace): ``benchmark.json`` (schema ``benchmark``),
+``OUT`` (written atomically; ``overwrite`` to replace): ``benchmark.json`` (schema ``benchmark``: the
+:class:`BenchmarkReport`),
 ``table.md``, ``confusion_<run>.png`` (Fig. 8) and ``predictions_<run>.png`` (Fig. 9) per run (studies
 ``none`` and ``blocks``), ``partial_ratio.png`` (Fig. 11), and ``runs/<run>/`` with each run's
 ``checkpoint.pt`` and ``train.json``.
@@ -18,6 +19,8 @@ Studies:
 FLOPs (G) is the ptflops multiply-add count (the paper's convention), torch GFLOPs is
 ``FlopCounterMode`` (2 per multiply-add); both and FPS are measured at ``profile_size`` (540x960 by
 default) whatever the training size, FPS in a fresh process per model (CPU, and CUDA when present).
+
+Nothing is printed but progress: the tables (:mod:`ctem.seg.benchmark_table`) are the command line's to show.
 """
 
 from __future__ import annotations
@@ -30,44 +33,32 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader
 
-from ctem.console import console, info, is_quiet, warn
+from ctem.console import info, warn
 from ctem.errors import CtemError
 from ctem.io.atomic import atomic_dir, check_overwrite, write_bytes
 from ctem.io.schema import write_json
+from ctem.seg.benchmark_table import fmt, markdown_table
+from ctem.seg.config import BLOCKS_GRID, RATIOS, STUDIES, BenchmarkConfig
 from ctem.seg.data import EvalSet, Sample, SegDataset, collate_eval, loader_options, native_size, open_dataset
 from ctem.seg.metrics import evaluate, jsonable, scores
 from ctem.seg.profile import profile_in_fresh_process, profile_model, resolve_device
 from ctem.seg.train import TrainConfig, train
-
-STUDIES = ("none", "blocks", "partial-ratio")
-#: Table IV: (M, N, batch size)
-BLOCKS_GRID: tuple[tuple[int, int, int], ...] = ((3, 6, 4), (2, 4, 4), (2, 2, 4), (2, 2, 8))
-RATIOS: tuple[float, ...] = (0, 10, 20, 40, 60, 80, 100)
+from ctem.stage import ParamError, Report, check_value, not_in_json
 
 
 @dataclass
-class BenchmarkConfig:
-    """Options of :func:`benchmark_models`; ``models`` None means the study's default."""
+class BenchmarkReport(Report):
+    """What :func:`benchmark_models` did; :meth:`to_json` is the content of ``benchmark.json``."""
 
-    models: tuple[str, ...] | None = None
-    study: str = "none"
-    epochs: int = 100
-    size: tuple[int, int] | None = None  #: training/evaluation size (H, W); None = the images' own size
-    device: str = "cpu"
-    batch_size: int = 8
-    seed: int = 0
-    workers: int = 2
-    threads: int | None = None
-    augment: bool = True
-    ratio_images: int = 500
-    ratios: tuple[float, ...] = RATIOS
-    profile_size: tuple[int, int] = (540, 960)
-    profile_threads: int = 2
-    fps_warmup: int = 3
-    fps_repeats: int = 10
-    overlays: int = 4  #: test images in each predictions picture
-    fresh_process: bool = True  #: profile each model in a new Python process (False: in this one, faster)
-    note: str = ""  #: a line printed above the table (e.g. that the budget is a toy one)
+    version: int
+    study: str
+    dataset: str  #: the dataset folder
+    classes: list[str]
+    budget: dict[str, Any]  #: epochs, size, device, batch_size, seed, augment, note
+    profile: dict[str, Any]  #: size, cpu_threads, warmup, repeats, devices
+    runs: list[dict[str, Any]]  #: per run: its scores, confusion, complexity and speed
+    files: dict[str, Any]  #: the table and the pictures written
+    out: Path | None = not_in_json(None)  #: the benchmark folder
 
 
 def default_models(study: str) -> tuple[str, ...]:
@@ -83,15 +74,12 @@ def default_models(study: str) -> tuple[str, ...]:
 
 
 def check_models(models: tuple[str, ...]) -> None:
-    """Unknown model names are a CtemError listing the known ones."""
-    from ctem.seg.models import names
+    """Unknown model names are a CtemError listing the known ones; at least one is needed."""
+    from ctem.seg.models import check_names
 
-    known = names()
-    bad = [m for m in models if m not in known]
-    if bad:
-        raise CtemError(f"unknown model(s) {', '.join(bad)}; known models: {', '.join(known)}")
+    check_names(models)
     if not models:
-        raise CtemError("no models to benchmark (--models is empty)")
+        raise ParamError("models", "must name at least one model")
 
 
 def partial_ratio_selection(
@@ -109,11 +97,8 @@ def partial_ratio_selection(
         raise CtemError(
             "partial-ratio study: no train sample has both full_annotation and partial_annotation in splits.json"
         )
-    if n_images < 1:
-        raise CtemError(f"--ratio-images must be at least 1, got {n_images}")
-    bad = [r for r in ratios if not 0 <= r <= 100]
-    if bad:
-        raise CtemError(f"--ratios must be percentages in 0..100, got {bad}")
+    check_value("ratio_images", n_images, {"ge": 1})
+    check_value("ratios", tuple(ratios), {"ge": 0, "le": 100})
     rng = np.random.default_rng(seed)
     n = min(n_images, len(eligible))
     chosen_idx = np.sort(rng.permutation(len(eligible))[:n])
@@ -127,12 +112,9 @@ def partial_ratio_selection(
     return out
 
 
-def _items(selection: list[tuple[Sample, str]]) -> list[tuple[Path, Path]]:
+def selection_items(selection: list[tuple[Sample, str]]) -> list[tuple[Path, Path]]:
+    """The (image, label) pairs of a partial-ratio training set: each sample's full label or partial mask."""
     return [(s.image, s.full_annotation if kind == "full" else s.partial_annotation) for s, kind in selection]
-
-
-def _fmt(v: float | None, scale: float = 1.0, digits: int = 1) -> str:
-    return "-" if v is None or not np.isfinite(v) else f"{v * scale:.{digits}f}"
 
 
 class _Runner:
@@ -196,7 +178,7 @@ class _Runner:
             threads=cfg.threads,
             validate=False,
         )
-        result = train(self.ds, self.out / "runs" / name, tc, items=items)
+        result = train(self.ds, self.out / "runs" / name, config=tc, items=items)
         loader = DataLoader(
             self.test_set,
             batch_size=4,
@@ -248,7 +230,7 @@ class _Runner:
                 f"{name}: test predictions",
             )
             self.pictures += [f"confusion_{name}.png", f"predictions_{name}.png"]
-        info(f"run {name}: test mIoU {_fmt(row['miou'], 100)} %, {row['params']:,} params, "
+        info(f"run {name}: test mIoU {fmt(row['miou'], 100)} %, {row['params']:,} params, "
              f"{row['gmac']:.2f} GMac, {row['fps']['cpu']:.1f} FPS (cpu)")
         return row
 
@@ -266,20 +248,16 @@ def _run_name(model: str, options: dict[str, Any], batch: int | None = None, rat
 
 
 def benchmark_models(
-    dataset_dir: Path | str, out_dir: Path | str, config: BenchmarkConfig, overwrite: bool = False
-) -> dict[str, Any]:
+    dataset_dir: Path | str, out_dir: Path | str, *, config: BenchmarkConfig, overwrite: bool = False
+) -> BenchmarkReport:
     """Run the benchmark ``config.study`` on the dataset at ``dataset_dir``; write ``out_dir``; return the
-    contents of ``benchmark.json``."""
-    if config.study not in STUDIES:
-        raise CtemError(f"--study must be one of {', '.join(STUDIES)}, got {config.study!r}")
+    report (the content of ``benchmark.json``)."""
     models = tuple(config.models) if config.models else default_models(config.study)
     check_models(models)
     if config.study == "blocks":
         non_dab = [m for m in models if m not in ("dabnet", "dabnet-lite")]
         if non_dab:
-            warn(f"--study blocks runs DABNet's (M, N) grid; ignoring --models {', '.join(non_dab)}")
-    if config.epochs < 1:
-        raise CtemError(f"--epochs must be at least 1, got {config.epochs}")
+            warn(f"study blocks runs DABNet's (M, N) grid; ignoring models {', '.join(non_dab)}")
     resolve_device(config.device)
     out_dir = Path(out_dir)
     check_overwrite(out_dir, overwrite)
@@ -296,43 +274,19 @@ def benchmark_models(
 
     with atomic_dir(out_dir, overwrite) as tmp:
         runner = _Runner(ds, tmp, config, size)
-        rows: list[dict[str, Any]] = []
         if config.study == "none":
-            for m in models:
-                rows.append(runner.run(_run_name(m, {}), m, {}, config.batch_size))
+            rows = [runner.run(_run_name(m, {}), m, {}, config.batch_size) for m in models]
         elif config.study == "blocks":
-            for m, n, b in BLOCKS_GRID:
-                opts = {"modules": (m, n)}
-                row = runner.run(_run_name("dabnet", opts, b), "dabnet", opts, b)
-                row["modules"] = [m, n]
-                rows.append(row)
+            rows = _blocks_study(runner)
         else:
             assert selections is not None
-            curves: dict[str, tuple[list[float], list[float]]] = {}
-            for m in models:
-                xs, ys = [], []
-                for r, sel in selections.items():
-                    row = runner.run(_run_name(m, {}, ratio=r), m, {}, config.batch_size, _items(sel), pictures=False)
-                    n_full = sum(1 for _, kind in sel if kind == "full")
-                    row.update(full_ratio=float(r), n_full=n_full, n_partial=len(sel) - n_full)
-                    rows.append(row)
-                    if row["miou"] is not None:
-                        xs.append(float(r))
-                        ys.append(100.0 * row["miou"])
-                curves[m] = (xs, ys)
-            from ctem.seg.plots import plot_ratio_curve
-
-            n = len(next(iter(selections.values())))
-            plot_ratio_curve(curves, tmp / "partial_ratio.png",
-                             f"test mIoU vs fully labelled share ({n} training images, {config.epochs} epochs)")
-            runner.pictures.append("partial_ratio.png")
-
-        result = {
-            "version": 1,
-            "study": config.study,
-            "dataset": str(ds.root),
-            "classes": ds.classes.names,
-            "budget": {
+            rows = _partial_ratio_study(runner, models, selections)
+        report = BenchmarkReport(
+            version=1,
+            study=config.study,
+            dataset=str(ds.root),
+            classes=ds.classes.names,
+            budget={
                 "epochs": config.epochs,
                 "size": list(size),
                 "device": config.device,
@@ -341,105 +295,59 @@ def benchmark_models(
                 "augment": config.augment,
                 "note": config.note,
             },
-            "profile": {
+            profile={
                 "size": list(config.profile_size),
                 "cpu_threads": config.profile_threads,
                 "warmup": config.fps_warmup,
                 "repeats": config.fps_repeats,
                 "devices": list(runner.devices),
             },
-            "runs": rows,
-            "files": {"table": "table.md", "pictures": runner.pictures},
-        }
-        write_json(tmp / "benchmark.json", result, "benchmark")
-        text = markdown_table(result)
-        write_bytes(tmp / "table.md", text.encode())
-    show_table(result)
+            runs=rows,
+            files={"table": "table.md", "pictures": runner.pictures},
+            out=out_dir,
+        )
+        write_json(tmp / "benchmark.json", report.to_json(), "benchmark")
+        write_bytes(tmp / "table.md", markdown_table(report).encode())
     info(f"wrote {out_dir / 'benchmark.json'}, {out_dir / 'table.md'} and {len(runner.pictures)} picture(s)")
-    return result
+    return report
 
 
-def _columns(result: dict[str, Any]) -> tuple[list[str], list[list[str]]]:
-    """Header and rows of the study's table (strings)."""
-    study = result["study"]
-    devices = result["profile"]["devices"]
-    classes = result["classes"]
-    head: list[str]
-    if study == "blocks":
-        head = ["M", "N", "Batch-size"]
-    elif study == "partial-ratio":
-        head = ["Model", "Full (%)", "Full imgs", "Partial imgs"]
-    else:
-        head = ["Method"]
-    head += ["mIoU (%)", "Params (M)", "FLOPs (G)", "torch GFLOPs"]
-    head += [f"FPS ({d})" for d in devices]
-    head += [f"IoU {c}" for c in classes]
-    body = []
-    for r in result["runs"]:
-        if study == "blocks":
-            cells = [str(r["modules"][0]), str(r["modules"][1]), str(r["batch_size"])]
-        elif study == "partial-ratio":
-            cells = [r["model"], f"{r['full_ratio']:g}", str(r["n_full"]), str(r["n_partial"])]
-        else:
-            cells = [r["name"]]
-        cells += [_fmt(r["miou"], 100), f"{r['params'] / 1e6:.2f}", f"{r['gmac']:.2f}", f"{r['torch_gflops']:.2f}"]
-        cells += [_fmt(r["fps"].get(d)) for d in devices]
-        cells += [_fmt(v, 100) for v in r["iou"]]
-        body.append(cells)
-    return head, body
+def _blocks_study(runner: _Runner) -> list[dict[str, Any]]:
+    """DABNet's (M, N) grid of Table IV."""
+    rows = []
+    for m, n, b in BLOCKS_GRID:
+        opts = {"modules": (m, n)}
+        row = runner.run(_run_name("dabnet", opts, b), "dabnet", opts, b)
+        row["modules"] = [m, n]
+        rows.append(row)
+    return rows
 
 
-def _legend(result: dict[str, Any]) -> list[str]:
-    b, p = result["budget"], result["profile"]
-    ph, pw = p["size"]
-    lines = [
-        f"Dataset {result['dataset']}; trained {b['epochs']} epoch(s) at {b['size'][0]}x{b['size'][1]} on "
-        f"{b['device']}, batch {b['batch_size']}, seed {b['seed']}, augmentation {'on' if b['augment'] else 'off'}; "
-        "evaluated on the test split (mIoU and IoU in the mmsegmentation convention).",
-        f"FLOPs (G): ptflops multiply-adds at {ph}x{pw} (the paper's convention); torch GFLOPs: FlopCounterMode "
-        f"(2 per multiply-add). FPS: batch 1 at {ph}x{pw}, median of {p['repeats']} after {p['warmup']} warm-up, "
-        f"fresh process per model, CPU with {p['cpu_threads']} threads; timings on a shared machine are noisy.",
-    ]
-    if b["note"]:
-        lines.insert(0, f"**{b['note']}**")
-    return lines
+def _partial_ratio_study(runner: _Runner, models: tuple[str, ...],
+                         selections: dict[float, list[tuple[Sample, str]]]) -> list[dict[str, Any]]:
+    """Each model trained on each fully labelled share; the curve of Fig. 11."""
+    config = runner.config
+    rows = []
+    curves: dict[str, tuple[list[float], list[float]]] = {}
+    for m in models:
+        xs, ys = [], []
+        for r, sel in selections.items():
+            row = runner.run(_run_name(m, {}, ratio=r), m, {}, config.batch_size, selection_items(sel),
+                             pictures=False)
+            n_full = sum(1 for _, kind in sel if kind == "full")
+            row.update(full_ratio=float(r), n_full=n_full, n_partial=len(sel) - n_full)
+            rows.append(row)
+            if row["miou"] is not None:
+                xs.append(float(r))
+                ys.append(100.0 * row["miou"])
+        curves[m] = (xs, ys)
+    from ctem.seg.plots import plot_ratio_curve
 
-
-def markdown_table(result: dict[str, Any]) -> str:
-    """The study's table as Markdown, with its budget and conventions."""
-    title = {"none": "Comparison of segmentation models (cf. Table V)",
-             "blocks": "DABNet with different DAB module counts (cf. Table IV)",
-             "partial-ratio": "Full vs partial annotation (cf. Fig. 11)"}[result["study"]]
-    head, body = _columns(result)
-    lines = [f"# {title}", ""] + [ln + "\n" for ln in _legend(result)]
-    lines.append("| " + " | ".join(head) + " |")
-    lines.append("|" + "|".join("---" for _ in head) + "|")
-    lines += ["| " + " | ".join(row) + " |" for row in body]
-    return "\n".join(lines) + "\n"
-
-
-def show_table(result: dict[str, Any]) -> None:
-    """Print the study's table to the console (unless quiet): the main columns, then per-class IoU."""
-    if is_quiet():
-        return
-    from rich.table import Table
-
-    head, body = _columns(result)
-    n_class = len(result["classes"])
-    n_main = len(head) - n_class
-    n_key = n_main - 4 - len(result["profile"]["devices"])  # the identifying columns
-    for title, cols in (
-        (f"benchmark-models --study {result['study']}", list(range(n_main))),
-        ("test IoU per class (%)", list(range(n_key)) + list(range(n_main, len(head)))),
-    ):
-        table = Table(title=title)
-        for i in cols:
-            table.add_column(head[i], justify="left" if head[i] in ("Method", "Model") else "right")
-        for row in body:
-            table.add_row(*(row[i] for i in cols))
-        console.print(table)
-    for ln in _legend(result):
-        console.print(ln, soft_wrap=True)
+    n = len(next(iter(selections.values())))
+    plot_ratio_curve(curves, runner.out / "partial_ratio.png",
+                     f"test mIoU vs fully labelled share ({n} training images, {config.epochs} epochs)")
+    runner.pictures.append("partial_ratio.png")
+    return rows
 
 
 def run_demo_benchmark(
@@ -454,7 +362,7 @@ def run_demo_benchmark(
     seed: int = 0,
     profile_size: tuple[int, int] = (540, 960),
     fresh_process: bool = True,
-) -> dict[str, Any]:
+) -> BenchmarkReport:
     """The demo's tiny benchmark: a few models, one or two epochs at a small size, no loader workers, FPS
     from 3 repeats at ``profile_size``; writes ``table.md``, ``benchmark.json`` and both pictures per model
     (``confusion_<model>.png`` like Fig. 8, ``predictions_<model>.png`` like Fig. 9) with a toy-budget note."""
@@ -465,7 +373,7 @@ def run_demo_benchmark(
         fps_warmup=1, fps_repeats=3, overlays=3, note=note, profile_size=profile_size,
         fresh_process=fresh_process,
     )
-    return benchmark_models(dataset_dir, out_dir, config, overwrite=overwrite)
+    return benchmark_models(dataset_dir, out_dir, config=config, overwrite=overwrite)
 
 
 __all__ = [
@@ -473,10 +381,11 @@ __all__ = [
     "RATIOS",
     "STUDIES",
     "BenchmarkConfig",
+    "BenchmarkReport",
     "benchmark_models",
     "check_models",
     "default_models",
-    "markdown_table",
     "partial_ratio_selection",
     "run_demo_benchmark",
+    "selection_items",
 ]

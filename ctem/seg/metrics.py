@@ -72,14 +72,6 @@ def jsonable(values: Iterable[float]) -> list[float | None]:
     return [None if (v is None or not np.isfinite(v)) else float(v) for v in values]
 
 
-def predict_logits(model: torch.nn.Module, images: torch.Tensor, out_size: tuple[int, int]) -> torch.Tensor:
-    """(B, 3, h, w) normalised images -> (B, K, H, W) logits bilinearly resized to the label size ``out_size``."""
-    logits = model(images)
-    if tuple(logits.shape[-2:]) != tuple(out_size):
-        logits = torch.nn.functional.interpolate(logits, size=out_size, mode="bilinear", align_corners=False)
-    return logits
-
-
 def evaluate(
     model: torch.nn.Module,
     loader: Iterable,

@@ -27,6 +27,7 @@ import torch
 import torch.nn as nn
 
 from ctem.errors import CtemError
+from ctem.stage import ParamError
 
 
 def count_parameters(model: nn.Module) -> int:
@@ -82,17 +83,18 @@ def _model_device(model: nn.Module) -> torch.device:
 
 
 def resolve_device(device: str) -> torch.device:
-    """``"cpu"``, ``"cuda"`` or ``"cuda:N"`` as a torch device; CUDA asked for but absent is a CtemError."""
+    """``"cpu"``, ``"cuda"`` or ``"cuda:N"`` as a torch device; CUDA asked for but absent is a
+    :class:`ctem.stage.ParamError` of parameter ``device``."""
     if device == "cpu":
         return torch.device("cpu")
     if device.startswith("cuda"):
         if not torch.cuda.is_available():
-            raise CtemError(f"--device {device}: CUDA is not available on this machine (torch {torch.__version__})")
+            raise ParamError("device", f"{device}: CUDA is not available on this machine (torch {torch.__version__})")
         dev = torch.device(device)
         if dev.index is not None and dev.index >= torch.cuda.device_count():
-            raise CtemError(f"--device {device}: only {torch.cuda.device_count()} CUDA device(s) present")
+            raise ParamError("device", f"{device}: only {torch.cuda.device_count()} CUDA device(s) present")
         return dev
-    raise CtemError(f"--device must be cpu or cuda (or cuda:N), got {device!r}")
+    raise ParamError("device", f"must be cpu or cuda (or cuda:N), got {device!r}")
 
 
 def measure_latency(
@@ -256,7 +258,7 @@ def model_summaries(height: int = 540, width: int = 960, num_classes: int = 6) -
     from ctem.seg.models import build, names
 
     if height < 1 or width < 1:
-        raise CtemError(f"--size must be positive, got {height}x{width}")
+        raise ParamError("size", f"must be positive, got {height}x{width}")
     rows = []
     for name in names():
         model = build(name, num_classes)
@@ -268,24 +270,4 @@ def model_summaries(height: int = 540, width: int = 960, num_classes: int = 6) -
                 "torch_gflops": torch_gflops(model, height, width),
             }
         )
-    return rows
-
-
-def show_models(height: int = 540, width: int = 960, num_classes: int = 6) -> list[dict[str, Any]]:
-    """Print :func:`model_summaries` as a table (to stdout, also when quiet) and return it."""
-    from rich.console import Console
-    from rich.table import Table
-
-    rows = model_summaries(height, width, num_classes)
-    table = Table(title=f"segmentation models at {num_classes} classes, input 1x3x{height}x{width}")
-    table.add_column("model")
-    table.add_column("parameters", justify="right")
-    table.add_column("GMac (ptflops, paper's FLOPs)", justify="right")
-    table.add_column("torch GFLOPs (FlopCounterMode)", justify="right")
-    for r in rows:
-        table.add_row(r["name"], f"{r['params']:,}", f"{r['gmac']:.3f}", f"{r['torch_gflops']:.3f}")
-    out = Console(highlight=False)
-    if not out.is_terminal:
-        out = Console(highlight=False, width=160)
-    out.print(table)
     return rows

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -27,11 +27,13 @@ import torch.nn as nn
 from rich.progress import TextColumn
 from torch.utils.data import DataLoader, RandomSampler
 
+from ctem.compute import available_cpus
 from ctem.console import info, make_progress
 from ctem.errors import CtemError
-from ctem.io.atomic import atomic_file, check_overwrite
+from ctem.io.atomic import atomic_file, check_overwrite, prepare_parent
 from ctem.io.schema import write_json
 from ctem.seg.augment import AugmentConfig
+from ctem.seg.config import EPOCH_SEED_STRIDE, TrainConfig
 from ctem.seg.data import (
     EvalSet,
     SegDataset,
@@ -45,32 +47,11 @@ from ctem.seg.data import (
 from ctem.seg.losses import WeightedCrossEntropy, class_weights
 from ctem.seg.metrics import evaluate, scores
 from ctem.seg.profile import resolve_device
+from ctem.stage import ParamError
 
 CHECKPOINT = "checkpoint.pt"
 METADATA = "train.json"
 CHECKPOINT_FORMAT = "ctem-seg-checkpoint"
-
-
-@dataclass
-class TrainConfig:
-    """What to train and how (defaults: the paper's recipe, DABNet-Lite)."""
-
-    model: str = "dabnet-lite"
-    options: dict[str, Any] = field(default_factory=dict)  #: builder options, e.g. {"modules": [2, 4]}
-    epochs: int = 1
-    batch_size: int = 8  #: global batch (split over torchrun processes)
-    lr: float = 1e-3
-    weight_decay: float = 5e-4
-    lr_decay: float = 0.96  #: per epoch
-    size: tuple[int, int] | None = None  #: (H, W) training and evaluation size; None = the images' own size
-    augment: bool = True
-    seed: int = 0
-    device: str = "cpu"
-    workers: int = 2
-    threads: int | None = None  #: torch CPU threads (None: at most 2)
-    class_weight_c: float = 1.1
-    validate: bool = True  #: evaluate the val split after each epoch (when it has samples)
-    eval_batch_size: int = 4
 
 
 @dataclass
@@ -88,13 +69,6 @@ def _dist_context() -> tuple[int, int, int]:
     rank = int(os.environ.get("RANK", "0"))
     local = int(os.environ.get("LOCAL_RANK", "0"))
     return world, rank, local
-
-
-def _config_to_json(config: TrainConfig) -> dict[str, Any]:
-    d = asdict(config)
-    d["size"] = list(config.size) if config.size else None
-    d["options"] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in config.options.items()}
-    return d
 
 
 def _config_from_json(d: dict[str, Any]) -> TrainConfig:
@@ -128,22 +102,11 @@ def load_checkpoint(path: Path | str, device: str = "cpu") -> tuple[nn.Module, d
     return model.to(resolve_device(device)).eval(), ckpt
 
 
-def _check_config(config: TrainConfig) -> None:
-    if config.epochs < 1:
-        raise CtemError(f"--epochs must be at least 1, got {config.epochs}")
-    if config.batch_size < 1:
-        raise CtemError(f"--batch-size must be at least 1, got {config.batch_size}")
-    if config.workers < 0:
-        raise CtemError(f"--workers must be >= 0, got {config.workers}")
-    if config.size is not None and (len(config.size) != 2 or min(config.size) < 1):
-        raise CtemError(f"--size must be two positive numbers HxW, got {config.size}")
-
-
 def train(
     dataset: SegDataset | Path | str,
     out_dir: Path | str,
-    config: TrainConfig,
     *,
+    config: TrainConfig,
     items: list[tuple[Path, Path]] | None = None,
     val_items: list[tuple[Path, Path]] | None = None,
     resume: bool = False,
@@ -155,7 +118,9 @@ def train(
     ``resume``: continue from ``out_dir/checkpoint.pt`` up to ``config.epochs`` epochs in all (the
     checkpoint's recipe is kept; epochs, device, workers and threads come from ``config``).
     """
-    _check_config(config)
+    from ctem.seg.models import check_names
+
+    check_names([config.model])  # before anything is written
     ds = dataset if isinstance(dataset, SegDataset) else open_dataset(dataset)
     out_dir = Path(out_dir)
     ckpt_path = out_dir / CHECKPOINT
@@ -187,85 +152,135 @@ def train(
     size = tuple(config.size) if config.size else native_size(train_items[0][0])
     config = replace(config, size=(int(size[0]), int(size[1])))
     if config.batch_size % world:
-        raise CtemError(f"--batch-size {config.batch_size} is not divisible by the {world} torchrun processes")
+        raise ParamError("batch_size", f"{config.batch_size} is not divisible by the {world} torchrun processes")
 
     # --- device, threads, processes ---------------------------------------------------------------------
     device = resolve_device(config.device)
     if device.type == "cuda" and world > 1:
         device = torch.device("cuda", local_rank)
         torch.cuda.set_device(device)
-    torch.set_num_threads(config.threads or max(1, min(2, os.cpu_count() or 1)))
+    torch.set_num_threads(config.threads or available_cpus())
     own_group = False
     if world > 1 and not dist.is_initialized():
         dist.init_process_group(backend="nccl" if device.type == "cuda" else "gloo")
         own_group = True
-    main = rank == 0
-    if main:
+    created = not out_dir.exists()
+    if rank == 0:
+        prepare_parent(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
         if not resume:
             for name in (CHECKPOINT, METADATA):
                 (out_dir / name).unlink(missing_ok=True)
 
     try:
-        return _run(ds, out_dir, config, train_items, val_items, ckpt, device, world, rank, main)
+        run = _Run.start(_Setup(ds, out_dir, config, device, world, rank), ckpt)
+        return run.train(train_items, val_items)
+    except BaseException:
+        if rank == 0 and created and out_dir.is_dir() and not any(out_dir.iterdir()):
+            out_dir.rmdir()  # nothing was written: leave no empty OUT behind
+        raise
     finally:
         if own_group:
             dist.destroy_process_group()
 
 
-def _run(
-    ds: SegDataset,
-    out_dir: Path,
-    config: TrainConfig,
-    train_items: list[tuple[Path, Path]],
-    val_items: list[tuple[Path, Path]],
-    ckpt: dict[str, Any] | None,
-    device: torch.device,
-    world: int,
-    rank: int,
-    main: bool,
-) -> TrainResult:
-    classes = ds.classes
-    k = classes.num_classes
-    torch.manual_seed(config.seed)
-    model = _build_model(config, k).to(device)
-    weights = class_weights(ds.proportions, config.class_weight_c)
-    criterion = WeightedCrossEntropy(weights, classes.ignore_index).to(device)
-    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
-    scheduler = torch.optim.lr_scheduler.ExponentialLR(optimizer, gamma=config.lr_decay)
-    history: list[dict[str, Any]] = []
-    start_epoch = 0
-    if ckpt is not None:
-        model.load_state_dict(ckpt["model_state"])
-        optimizer.load_state_dict(ckpt["optimizer_state"])
-        scheduler.load_state_dict(ckpt["scheduler_state"])
-        history = list(ckpt["history"])
-        start_epoch = int(ckpt["epoch"])
-        if main:
-            info(f"resuming {config.model} from epoch {start_epoch} ({out_dir / CHECKPOINT})")
-    net: nn.Module = model
-    if world > 1:
-        net = nn.parallel.DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None)
+@dataclass(frozen=True)
+class _Setup:
+    """Where and how one training run works: its dataset, output folder, configuration and processes."""
 
-    augment = AugmentConfig(ignore_index=classes.ignore_index) if config.augment else None
-    train_set = TrainSet(train_items, config.size, classes, augment, config.seed)
-    val_set = EvalSet(val_items, config.size, classes) if val_items else None
-    per_rank_batch = config.batch_size // world
-    pin = device.type == "cuda"
-    t_all = time.perf_counter()
+    ds: SegDataset
+    out_dir: Path
+    config: TrainConfig
+    device: torch.device
+    world: int  #: torchrun processes
+    rank: int  #: this process's
 
-    for epoch in range(start_epoch, config.epochs):
+    @property
+    def main(self) -> bool:
+        """This process writes, validates and shows progress."""
+        return self.rank == 0
+
+
+@dataclass
+class _Run:
+    """The state of one training run: the network, its optimiser and the history so far."""
+
+    setup: _Setup
+    model: nn.Module
+    criterion: nn.Module
+    optimizer: torch.optim.Optimizer
+    scheduler: Any
+    weights: np.ndarray
+    history: list[dict[str, Any]] = field(default_factory=list)
+    start_epoch: int = 0
+
+    @classmethod
+    def start(cls, setup: _Setup, ckpt: dict[str, Any] | None) -> _Run:
+        """A fresh network (seeded), or the one of ``ckpt`` with its optimiser, scheduler and history."""
+        config, classes = setup.config, setup.ds.classes
+        torch.manual_seed(config.seed)
+        model = _build_model(config, classes.num_classes).to(setup.device)
+        weights = class_weights(setup.ds.proportions, config.class_weight_c)
+        criterion = WeightedCrossEntropy(weights, classes.ignore_index).to(setup.device)
+        optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+        scheduler = torch.optim.lr_scheduler.ExponentialLR(optimizer, gamma=config.lr_decay)
+        run = cls(setup, model, criterion, optimizer, scheduler, weights)
+        if ckpt is not None:
+            model.load_state_dict(ckpt["model_state"])
+            optimizer.load_state_dict(ckpt["optimizer_state"])
+            scheduler.load_state_dict(ckpt["scheduler_state"])
+            run.history = list(ckpt["history"])
+            run.start_epoch = int(ckpt["epoch"])
+            if setup.main:
+                info(f"resuming {config.model} from epoch {run.start_epoch} ({setup.out_dir / CHECKPOINT})")
+        return run
+
+    def train(self, train_items: list[tuple[Path, Path]], val_items: list[tuple[Path, Path]]) -> TrainResult:
+        """Run the epochs left; after each, validate and save (the main process)."""
+        setup, config, classes = self.setup, self.setup.config, self.setup.ds.classes
+        net: nn.Module = self.model
+        if setup.world > 1:
+            net = nn.parallel.DistributedDataParallel(
+                self.model, device_ids=[setup.device.index] if setup.device.type == "cuda" else None)
+        augment = AugmentConfig(ignore_index=classes.ignore_index) if config.augment else None
+        train_set = TrainSet(train_items, config.size, classes, augment, config.seed)
+        val_set = EvalSet(val_items, config.size, classes) if val_items else None
+        t_all = time.perf_counter()
+        for epoch in range(self.start_epoch, config.epochs):
+            record = self._epoch(net, train_set, epoch)
+            if setup.main and val_set is not None:
+                record["val_miou"] = self._validate(val_set)
+            self.history.append(record)
+            if setup.main:
+                val = f", val mIoU {100 * record['val_miou']:.1f} %" if record["val_miou"] is not None else ""
+                info(
+                    f"epoch {epoch + 1}/{config.epochs}: loss {record['loss']:.4f}, lr {record['lr']:.3g}, "
+                    f"{record['images_per_second']:.1f} img/s (loader wait {100 * record['loader_share']:.0f} %)"
+                    f"{val}"
+                )
+                self._save(epoch + 1)
+            if setup.world > 1:
+                dist.barrier()
+        self.model.eval()
+        return TrainResult(self.model, self.history, setup.out_dir, config, time.perf_counter() - t_all)
+
+    def _epoch(self, net: nn.Module, train_set: TrainSet, epoch: int) -> dict[str, Any]:
+        """Train one epoch; its history record (``val_miou`` None)."""
+        setup, config = self.setup, self.setup.config
+        world, device = setup.world, setup.device
         train_set.set_epoch(epoch)
         if world > 1:
             sampler: Any = torch.utils.data.distributed.DistributedSampler(
-                train_set, num_replicas=world, rank=rank, shuffle=True, seed=config.seed
+                train_set, num_replicas=world, rank=setup.rank, shuffle=True, seed=config.seed
             )
             sampler.set_epoch(epoch)
         else:
-            sampler = RandomSampler(train_set, generator=torch.Generator().manual_seed(config.seed * 100003 + epoch))
+            generator = torch.Generator().manual_seed(config.seed * EPOCH_SEED_STRIDE + epoch)
+            sampler = RandomSampler(train_set, generator=generator)
+        pin = device.type == "cuda"
         loader = DataLoader(
             train_set,
-            batch_size=per_rank_batch,
+            batch_size=config.batch_size // world,
             sampler=sampler,
             **loader_options(config.workers),
             pin_memory=pin,
@@ -278,7 +293,8 @@ def _run(
             TextColumn("loss {task.fields[loss]:.4f}"), TextColumn("{task.fields[ips]:.1f} img/s")
         ) as progress:
             task = progress.add_task(
-                f"epoch {epoch + 1}/{config.epochs}", total=len(loader), loss=float("nan"), ips=0.0, visible=main
+                f"epoch {epoch + 1}/{config.epochs}", total=len(loader), loss=float("nan"), ips=0.0,
+                visible=setup.main
             )
             t_wait = time.perf_counter()
             for batch in loader:
@@ -287,10 +303,10 @@ def _run(
                 images = batch["image"].to(device, non_blocking=pin)
                 labels = batch["label"].to(device, non_blocking=pin)
                 logits = net(images)
-                loss = criterion(logits, labels)
-                optimizer.zero_grad(set_to_none=True)
+                loss = self.criterion(logits, labels)
+                self.optimizer.zero_grad(set_to_none=True)
                 loss.backward()
-                optimizer.step()
+                self.optimizer.step()
                 loss_value = float(loss.detach())  # synchronises, so compute time is real
                 t_wait = time.perf_counter()
                 compute_s += t_wait - t_got
@@ -302,9 +318,9 @@ def _run(
         totals = torch.tensor([loss_sum, float(n_images)], dtype=torch.float64)
         if world > 1:
             dist.all_reduce(totals)
-        lr_used = optimizer.param_groups[0]["lr"]
-        scheduler.step()
-        record: dict[str, Any] = {
+        lr_used = self.optimizer.param_groups[0]["lr"]
+        self.scheduler.step()
+        return {
             "epoch": epoch + 1,
             "loss": float(totals[0] / max(totals[1], 1.0)),
             "lr": lr_used,
@@ -316,75 +332,58 @@ def _run(
             "loader_share": data_s / max(data_s + compute_s, 1e-9),
             "val_miou": None,
         }
-        if main and val_set is not None:
-            loader_v = DataLoader(
-                val_set,
-                batch_size=config.eval_batch_size,
-                **loader_options(config.workers),
-                collate_fn=collate_eval,
-            )
-            cm, _ = evaluate(model, loader_v, k, device, classes.ignore_index)
-            miou = scores(cm)["miou"]
-            record["val_miou"] = miou if np.isfinite(miou) else None
-        history.append(record)
-        if main:
-            val = f", val mIoU {100 * record['val_miou']:.1f} %" if record["val_miou"] is not None else ""
-            info(
-                f"epoch {epoch + 1}/{config.epochs}: loss {record['loss']:.4f}, lr {lr_used:.3g}, "
-                f"{record['images_per_second']:.1f} img/s (loader wait {100 * record['loader_share']:.0f} %){val}"
-            )
-            _save(out_dir, config, ds, model, optimizer, scheduler, epoch + 1, history, weights, world, device)
-        if world > 1:
-            dist.barrier()
-    model.eval()
-    return TrainResult(model, history, out_dir, config, time.perf_counter() - t_all)
+
+    def _validate(self, val_set: EvalSet) -> float | None:
+        """mIoU of the network on ``val_set`` (None when undefined)."""
+        setup, config, classes = self.setup, self.setup.config, self.setup.ds.classes
+        loader = DataLoader(
+            val_set,
+            batch_size=config.eval_batch_size,
+            **loader_options(config.workers),
+            collate_fn=collate_eval,
+        )
+        cm, _ = evaluate(self.model, loader, classes.num_classes, setup.device, classes.ignore_index)
+        miou = scores(cm)["miou"]
+        return miou if np.isfinite(miou) else None
+
+    def _save(self, epoch: int) -> None:
+        """Write ``checkpoint.pt`` and ``train.json`` after ``epoch`` epochs (each atomically)."""
+        setup, config, ds = self.setup, self.setup.config, self.setup.ds
+        cfg = config.to_json()
+        ckpt = {
+            "format": CHECKPOINT_FORMAT,
+            "version": 1,
+            "model": config.model,
+            "options": cfg["options"],
+            "num_classes": ds.classes.num_classes,
+            "class_names": ds.classes.names,
+            "size": list(config.size),
+            "epoch": epoch,
+            "config": cfg,
+            "model_state": {k: v.detach().cpu() for k, v in self.model.state_dict().items()},
+            "optimizer_state": self.optimizer.state_dict(),
+            "scheduler_state": self.scheduler.state_dict(),
+            "history": self.history,
+        }
+        with atomic_file(setup.out_dir / CHECKPOINT) as tmp:
+            torch.save(ckpt, tmp)
+        meta = {
+            "version": 1,
+            "model": config.model,
+            "options": cfg["options"],
+            "dataset": str(ds.root),
+            "classes": ds.classes.names,
+            "size": list(config.size),
+            "epochs_done": epoch,
+            "world_size": setup.world,
+            "device": str(setup.device),
+            "class_proportions": [float(p) for p in ds.proportions],
+            "class_weights": [float(w) for w in self.weights],
+            "config": cfg,
+            "history": self.history,
+            "checkpoint": CHECKPOINT,
+        }
+        write_json(setup.out_dir / METADATA, meta, "train")
 
 
-def _save(
-    out_dir: Path,
-    config: TrainConfig,
-    ds: SegDataset,
-    model: nn.Module,
-    optimizer: torch.optim.Optimizer,
-    scheduler: Any,
-    epoch: int,
-    history: list[dict[str, Any]],
-    weights: np.ndarray,
-    world: int,
-    device: torch.device,
-) -> None:
-    cfg = _config_to_json(config)
-    ckpt = {
-        "format": CHECKPOINT_FORMAT,
-        "version": 1,
-        "model": config.model,
-        "options": cfg["options"],
-        "num_classes": ds.classes.num_classes,
-        "class_names": ds.classes.names,
-        "size": list(config.size),
-        "epoch": epoch,
-        "config": cfg,
-        "model_state": {k: v.detach().cpu() for k, v in model.state_dict().items()},
-        "optimizer_state": optimizer.state_dict(),
-        "scheduler_state": scheduler.state_dict(),
-        "history": history,
-    }
-    with atomic_file(out_dir / CHECKPOINT) as tmp:
-        torch.save(ckpt, tmp)
-    meta = {
-        "version": 1,
-        "model": config.model,
-        "options": cfg["options"],
-        "dataset": str(ds.root),
-        "classes": ds.classes.names,
-        "size": list(config.size),
-        "epochs_done": epoch,
-        "world_size": world,
-        "device": str(device),
-        "class_proportions": [float(p) for p in ds.proportions],
-        "class_weights": [float(w) for w in weights],
-        "config": cfg,
-        "history": history,
-        "checkpoint": CHECKPOINT,
-    }
-    write_json(out_dir / METADATA, meta, "train")
+__all__ = ["CHECKPOINT", "CHECKPOINT_FORMAT", "METADATA", "TrainConfig", "TrainResult", "load_checkpoint", "train"]

@@ -14,10 +14,10 @@ Layout::
       splits.json                        every sample (schema "splits")
       stats.json                         per split images, labelled pixels, class pixels and proportions
       class_proportions.png              bar chart of the class proportions per split
-      pack/<split>.h5                    optional HDF5 pack of a split (--pack)
+      pack/<split>.h5                    optional HDF5 pack of a split (parameter pack)
 """
 
-from ctem.splits.build import SplitsReport, build_splits
+from ctem.splits.build import SplitParams, SplitsReport, build_splits
 from ctem.splits.validate import validate_dataset
 
-__all__ = ["SplitsReport", "build_splits", "validate_dataset"]
+__all__ = ["SplitParams", "SplitsReport", "build_splits", "validate_dataset"]

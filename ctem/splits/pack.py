@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import itertools
 import json
-import os
-import uuid
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
@@ -25,6 +23,7 @@ import h5py
 import numpy as np
 
 from ctem.errors import CtemError
+from ctem.io.atomic import atomic_file
 from ctem.io.schema import dumps, validate
 
 SCHEMA = "pack"
@@ -51,30 +50,22 @@ def write_pack(
     meta = {"format": FORMAT, "version": 1, "split": split, "num_samples": len(stems), "height": int(h),
             "width": int(w), "ignore_index": int(ignore_index), "classes": list(classes)}
     validate(meta, SCHEMA, str(path))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.parent / f".{path.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
-    try:
-        with h5py.File(tmp, "w", track_order=True) as f:
-            f.attrs["meta"] = dumps(meta)
-            di = f.create_dataset("image", (len(stems), h, w, 3), np.uint8, chunks=(1, h, w, 3), **_COMPRESSION)
-            da = f.create_dataset("annotation", (len(stems), h, w), np.uint8, chunks=(1, h, w), **_COMPRESSION)
-            i = -1
-            for i, (im, an) in enumerate(itertools.chain([first], it)):
-                if i >= len(stems):
-                    raise CtemError(f"{path}: more samples than the {len(stems)} stems")
-                if im.shape != (h, w, 3) or an.shape != (h, w):
-                    raise CtemError(f"{path}: sample {stems[i]}: size {im.shape[1]}x{im.shape[0]} differs from "
-                                    f"{w}x{h}; --pack needs one image size per split")
-                di[i] = im
-                da[i] = an
-            if i + 1 != len(stems):
-                raise CtemError(f"{path}: {i + 1} samples for {len(stems)} stems")
-            f.create_dataset("stem", data=np.array([s.encode() for s in stems], dtype=h5py.string_dtype()))
-        os.replace(tmp, path)
-    except BaseException:
-        if tmp.exists():
-            tmp.unlink()
-        raise
+    with atomic_file(path) as tmp, h5py.File(tmp, "w", track_order=True) as f:
+        f.attrs["meta"] = dumps(meta)
+        di = f.create_dataset("image", (len(stems), h, w, 3), np.uint8, chunks=(1, h, w, 3), **_COMPRESSION)
+        da = f.create_dataset("annotation", (len(stems), h, w), np.uint8, chunks=(1, h, w), **_COMPRESSION)
+        i = -1
+        for i, (im, an) in enumerate(itertools.chain([first], it)):
+            if i >= len(stems):
+                raise CtemError(f"{path}: more samples than the {len(stems)} stems")
+            if im.shape != (h, w, 3) or an.shape != (h, w):
+                raise CtemError(f"{path}: sample {stems[i]}: size {im.shape[1]}x{im.shape[0]} differs from "
+                                f"{w}x{h}; a pack needs one image size per split")
+            di[i] = im
+            da[i] = an
+        if i + 1 != len(stems):
+            raise CtemError(f"{path}: {i + 1} samples for {len(stems)} stems")
+        f.create_dataset("stem", data=np.array([s.encode() for s in stems], dtype=h5py.string_dtype()))
 
 
 class PackedSplit:

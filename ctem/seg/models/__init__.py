@@ -49,6 +49,14 @@ def names() -> list[str]:
     return list(_REGISTRY)
 
 
+def check_names(models: tuple[str, ...] | list[str]) -> None:
+    """Unknown model names are a CtemError listing the known ones."""
+    known = names()
+    bad = [m for m in models if m not in known]
+    if bad:
+        raise CtemError(f"unknown model(s) {', '.join(bad)}; known models: {', '.join(known)}")
+
+
 def build(name: str, num_classes: int, **options) -> nn.Module:
     """Build model ``name`` for ``num_classes`` classes; unknown names are a CtemError listing the known ones."""
     _load_all()

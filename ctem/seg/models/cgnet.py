@@ -25,18 +25,7 @@ import torch.nn.functional as F
 
 from ctem.errors import CtemError
 from ctem.seg.models import register
-
-
-class BNPReLU(nn.Module):
-    """BatchNorm2d (eps 1e-3) then PReLU with one slope per channel. Shape-preserving."""
-
-    def __init__(self, channels: int) -> None:
-        super().__init__()
-        self.bn = nn.BatchNorm2d(channels, eps=1e-3)
-        self.act = nn.PReLU(channels)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.act(self.bn(x))
+from ctem.seg.models.blocks import BNPReLU
 
 
 class ConvBNPReLU(nn.Module):

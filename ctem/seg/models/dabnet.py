@@ -21,22 +21,11 @@ import torch.nn.functional as F
 
 from ctem.errors import CtemError
 from ctem.seg.models import register
+from ctem.seg.models.blocks import BNPReLU
 from ctem.seg.models.padding import PaddedSegNet
 
 #: block-2 dilations of the official code; a block of N modules takes the first N
 BLOCK2_DILATIONS = (4, 4, 8, 8, 16, 16)
-
-
-class BNPReLU(nn.Module):
-    """BatchNorm2d (eps 1e-3) then PReLU with one slope per channel ("BR")."""
-
-    def __init__(self, channels: int) -> None:
-        super().__init__()
-        self.bn = nn.BatchNorm2d(channels, eps=1e-3)
-        self.acti = nn.PReLU(channels)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.acti(self.bn(x))
 
 
 class Conv(nn.Module):

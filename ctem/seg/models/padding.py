@@ -5,9 +5,9 @@ an input of 540 rows (not a multiple of 8 or 16) breaks them or returns logits o
 rule: pad the image at the bottom and right with zeros up to the next multiple, run the network, crop the logits
 back to the input size. Labels are never resized.
 
-Use it by subclassing :class:`PaddedSegNet` (set ``pad_multiple``, implement ``forward_padded``), or by
-wrapping an existing module with :class:`PadToMultiple`. Padding is functional (``F.pad``), so ptflops counts
-the network at the padded size and counts nothing for the padding itself.
+Use it by subclassing :class:`PaddedSegNet` (set ``pad_multiple``, implement ``forward_padded``). Padding is
+functional (``F.pad``), so ptflops counts the network at the padded size and counts nothing for the padding
+itself.
 """
 
 from __future__ import annotations
@@ -63,19 +63,3 @@ class PaddedSegNet(nn.Module, abc.ABC):
         """(N, 3, H, W) image -> (N, K, H, W) logits, for any H, W."""
         h, w = x.shape[-2:]
         return crop_to(self.forward_padded(pad_to_multiple(x, self.pad_multiple)), h, w)
-
-
-class PadToMultiple(nn.Module):
-    """Wrap ``net`` so that it takes any input size (pads to ``multiple``, crops the logits back)."""
-
-    def __init__(self, net: nn.Module, multiple: int):
-        super().__init__()
-        if multiple < 1:
-            raise ValueError(f"multiple must be positive, got {multiple}")
-        self.net = net
-        self.multiple = multiple
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """(N, C, H, W) -> (N, K, H, W) logits, for any H, W."""
-        h, w = x.shape[-2:]
-        return crop_to(self.net(pad_to_multiple(x, self.multiple)), h, w)

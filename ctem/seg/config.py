@@ -1,0 +1,83 @@
+"""The parameters of training (:class:`TrainConfig`, :func:`ctem.seg.train.train`) and of a benchmark
+(:class:`BenchmarkConfig`, :func:`ctem.seg.benchmark.benchmark_models`): defaults, checks and documentation of
+each field, in a module without torch so that the command line can build its options from them cheaply."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from ctem.stage import ParamError, Params, param
+
+STUDIES = ("none", "blocks", "partial-ratio")
+#: Table IV: (M, N, batch size)
+BLOCKS_GRID: tuple[tuple[int, int, int], ...] = ((3, 6, 4), (2, 4, 4), (2, 2, 4), (2, 2, 8))
+RATIOS: tuple[float, ...] = (0, 10, 20, 40, 60, 80, 100)
+#: the shuffling of epoch ``e`` is drawn from ``seed * EPOCH_SEED_STRIDE + e``: a prime stride, so that no two
+#: (seed, epoch) pairs with fewer epochs than the stride share a generator
+EPOCH_SEED_STRIDE = 100003
+
+
+@dataclass(frozen=True)
+class TrainConfig(Params):
+    """What to train and how (defaults: the paper's recipe, DABNet-Lite)."""
+
+    model: str = param("dabnet-lite", "Registered model name (see ctem models).")
+    options: dict[str, Any] = param(doc="Builder options, e.g. {'modules': [2, 4]}.", default_factory=dict)
+    epochs: int = param(1, "Epochs in all (when resuming: up to this many).", ge=1)
+    batch_size: int = param(8, "Global batch size (split over torchrun processes).", ge=1)
+    lr: float = param(1e-3, "Adam learning rate.", gt=0)
+    weight_decay: float = param(5e-4, "Adam weight decay.", ge=0)
+    lr_decay: float = param(0.96, "Learning-rate factor per epoch.", gt=0)
+    size: tuple[int, int] | None = param(None, "Training and evaluation size (H, W); default: the images' own.",
+                                         ge=1, optional=True)
+    augment: bool = param(True, "Scale, flip and brightness augmentation.")
+    seed: int = param(0, "Seed of the weights, the shuffling and the augmentation.", ge=0)
+    device: str = param("cpu", "cpu or cuda (or cuda:N).")
+    workers: int = param(2, "Data-loader worker processes.", ge=0)
+    threads: int | None = param(None, "Torch CPU threads; default: every core this process may use.", ge=1,
+                                optional=True)
+    class_weight_c: float = param(1.1, "Constant c of the class weights 1 / ln(p_k + c) (eq. 3).", gt=1)
+    validate: bool = param(True, "Evaluate the val split after each epoch (when it has samples).")
+    eval_batch_size: int = param(4, "Batch size of the validation.", ge=1)
+
+    def cross_check(self) -> None:
+        if self.size is not None and (not isinstance(self.size, tuple) or len(self.size) != 2):
+            raise ParamError("size", f"must be two numbers (H, W), got {self.size}")
+
+
+@dataclass(frozen=True)
+class BenchmarkConfig(Params):
+    """Parameters of :func:`ctem.seg.benchmark.benchmark_models`."""
+
+    models: tuple[str, ...] | None = param(None, "Models to run; default: the study's (all for none, DABNet for "
+                                                 "blocks, DABNet-Lite for partial-ratio).", optional=True)
+    study: str = param("none", "none, blocks or partial-ratio.", choices=STUDIES)
+    epochs: int = param(100, "Training epochs per run.", ge=1)
+    size: tuple[int, int] | None = param(None, "Training/evaluation size (H, W); default: the images' own.", ge=1,
+                                         optional=True)
+    device: str = param("cpu", "cpu or cuda (or cuda:N).")
+    batch_size: int = param(8, "Batch size of each run (blocks: the grid's own).", ge=1)
+    seed: int = param(0, "Seed of the training and of the partial-ratio selection.", ge=0)
+    workers: int = param(2, "Data-loader worker processes.", ge=0)
+    threads: int | None = param(None, "Torch CPU threads for training; default: every core this process may use.",
+                                ge=1, optional=True)
+    augment: bool = param(True, "Scale, flip and brightness augmentation.")
+    ratio_images: int = param(500, "Training images of the partial-ratio study.", ge=1)
+    ratios: tuple[float, ...] = param(RATIOS, "Fully labelled shares (%) of the partial-ratio study.", ge=0, le=100)
+    profile_size: tuple[int, int] = param((540, 960), "Size (H, W) for FLOPs and FPS.", ge=1)
+    profile_threads: int = param(2, "CPU threads of the FPS measurement.", ge=1)
+    fps_warmup: int = param(3, "Untimed forwards before the timed ones.", ge=0)
+    fps_repeats: int = param(10, "Timed forwards per model (median reported).", ge=1)
+    overlays: int = param(4, "Test images in each predictions picture.", ge=0)
+    fresh_process: bool = param(True, "Profile each model in a new Python process (False: in this one, faster).")
+    note: str = param("", "A line above the table (e.g. that the budget is a toy one).")
+
+    def cross_check(self) -> None:
+        for name in ("size", "profile_size"):
+            v = getattr(self, name)
+            if v is not None and (not isinstance(v, tuple) or len(v) != 2):
+                raise ParamError(name, f"must be two numbers (H, W), got {v}")
+
+
+__all__ = ["BLOCKS_GRID", "EPOCH_SEED_STRIDE", "RATIOS", "STUDIES", "BenchmarkConfig", "TrainConfig"]
