@@ -13,6 +13,7 @@ from ctem.errors import CtemError
 from ctem.io.classes import default_ctem
 from ctem.io.importers.annotations import import_annotations
 from ctem.io.importers.images import crop, import_images, tile_origins
+from ctem.io.importers.params import ImportImagesParams
 from ctem.io.labels import read_label, read_rgb
 from ctem.io.layout import Collection
 from ctem.io.schema import read_json
@@ -42,7 +43,7 @@ def make_set(root, sizes=(("a", 50, 70), ("b", 20, 20), ("c", 30, 40))):
 def test_image_set_untiled_is_an_image_only_trial(tmp_path):
     src = tmp_path / "my set"
     data = make_set(src)
-    out = import_images(src, tmp_path / "coll", class_map=tmp_path / "map.json")
+    out = import_images(src, tmp_path / "coll", class_map=tmp_path / "map.json").path
     assert out.name == "my_set"  # the trial id comes from the folder name
     trial = Collection.open(tmp_path / "coll").trial("my_set")
     assert trial.image_only and trial.frames_in("annotations") == [0, 1, 2]
@@ -87,8 +88,8 @@ def test_unlabelled_crops_are_left_out_and_bad_input(tmp_path):
     lab = np.full((40, 64), 255, np.uint8)
     lab[:, :20] = 0
     Image.fromarray(lab, mode="L").save(src / "labels" / "a.png")
-    out = import_images(src, tmp_path / "coll", "t", tile=(32, 32), class_map=tmp_path / "map.json",
-                        min_labelled=0.1)
+    out = import_images(src, tmp_path / "coll", "t", params=ImportImagesParams(tile=(32, 32), min_labelled=0.1),
+                        class_map=tmp_path / "map.json").path
     manifest = read_json(out / "import.json", "import")
     assert [f["tile"][0] for f in manifest["frames"]] == [0, 0]  # the right-hand crops have no labels
     assert len(manifest["dropped"]) == 2

@@ -15,11 +15,12 @@ from ctem.geometry.se3 import invert
 from ctem.io.classes import default_ctem
 from ctem.io.importers import import_rgbd
 from ctem.io.importers.images import import_images
+from ctem.io.importers.params import ImportRgbdParams
 from ctem.io.labels import read_label, read_rgb
 from ctem.io.layout import Collection
 from ctem.io.recording import Recording
 from ctem.io.schema import read_json
-from ctem.labels.propagate import KeyFrame, PropagationParams, propagate_frame
+from ctem.labels.propagation import KeyFrame, PropagationParams, propagate_frame
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 SCENES = DATA / "7scenes-redkitchen"
@@ -32,7 +33,7 @@ def kitchen(tmp_path_factory) -> Recording:
     if not SCENES.is_dir():
         pytest.skip(f"real data not available: {SCENES} is absent (a clone without ../shared)")
     root = tmp_path_factory.mktemp("real") / "coll"
-    out = import_rgbd(SCENES, root, "redkitchen", "7scenes")
+    out = import_rgbd(SCENES, root, "redkitchen", params=ImportRgbdParams(format="7scenes")).path
     rec = Recording(out / "recording.h5")
     yield rec
     rec.close()
@@ -116,7 +117,7 @@ def test_marsscapes_panoramas_import_with_the_class_map(tmp_path):
         pytest.skip(f"real data not available: {MARS} is absent (a clone without ../shared)")
     cmap = tmp_path / "marsscapes_to_ctem.json"
     cmap.write_text(json.dumps(MARS_MAP))
-    out = import_images(MARS, tmp_path / "coll", "marsscapes", class_map=cmap)
+    out = import_images(MARS, tmp_path / "coll", "marsscapes", class_map=cmap).path
     trial = Collection.open(tmp_path / "coll").trial("marsscapes")
     assert trial.image_only
     names = sorted(p.name for p in (MARS / "images").iterdir())

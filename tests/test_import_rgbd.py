@@ -15,6 +15,7 @@ from ctem.geometry.se3 import from_quat_trans, make
 from ctem.io.classes import ClassInfo, ClassMap, default_ctem
 from ctem.io.importers import import_rgbd
 from ctem.io.importers.calibration import Calibration
+from ctem.io.importers.params import ImportRgbdParams
 from ctem.io.importers.stamps import associate, stamp_from_name
 from ctem.io.layout import Collection
 from ctem.io.recording import Recording
@@ -54,7 +55,7 @@ def make_tum(root, n=5, extra_color=False):
 
 def test_tum_frames_depth_association_intrinsics_and_poses(tmp_path):
     src = make_tum(tmp_path / "rgbd_dataset_freiburg1_xyz")
-    out = import_rgbd(src, tmp_path / "coll", "tum1", "tum")
+    out = import_rgbd(src, tmp_path / "coll", "tum1", params=ImportRgbdParams(format="tum")).path
     with Recording(out / "recording.h5") as rec:
         assert rec.num_frames == 5
         np.testing.assert_allclose(rec.stamps, 100.0 + 0.1 * np.arange(5), atol=1e-9)
@@ -76,9 +77,9 @@ def test_tum_frames_depth_association_intrinsics_and_poses(tmp_path):
 def test_tum_unmatched_colour_frame_is_an_error_naming_its_line_unless_skipped(tmp_path):
     src = make_tum(tmp_path / "seq", extra_color=True)
     with pytest.raises(CtemError, match=r"rgb\.txt, line 8: colour frame rgb/100\.550000\.png .* no depth"):
-        import_rgbd(src, tmp_path / "coll", "t", "tum")
+        import_rgbd(src, tmp_path / "coll", "t", params=ImportRgbdParams(format="tum"))
     assert not (tmp_path / "coll").exists()  # nothing half-written
-    out = import_rgbd(src, tmp_path / "coll", "t", "tum", skip_unmatched=True)
+    out = import_rgbd(src, tmp_path / "coll", "t", params=ImportRgbdParams(format="tum", skip_unmatched=True)).path
     manifest = read_json(out / "import.json", "import")
     assert len(manifest["frames"]) == 5
     assert manifest["dropped"] == [{"name": "rgb/100.550000.png", "reason": "no depth within 0.02 s"}]
@@ -88,20 +89,20 @@ def test_tum_bad_input(tmp_path):
     src = make_tum(tmp_path / "seq")
     (src / "rgb" / "100.200000.png").unlink()
     with pytest.raises(CtemError, match=r"100\.200000\.png: file not found"):
-        import_rgbd(src, tmp_path / "coll", "t", "tum")
+        import_rgbd(src, tmp_path / "coll", "t", params=ImportRgbdParams(format="tum"))
     assert not (tmp_path / "coll").exists()
 
     src = make_tum(tmp_path / "seq2")
     write_depth(src / "depth" / "100.203000.png", np.zeros((H + 2, W), np.uint16))
     with pytest.raises(CtemError, match=r"100\.203000\.png: depth is 32x26 .* colour image .* is 32x24"):
-        import_rgbd(src, tmp_path / "coll", "t", "tum")
+        import_rgbd(src, tmp_path / "coll", "t", params=ImportRgbdParams(format="tum"))
 
     src = make_tum(tmp_path / "seq3")
     lines = (src / "groundtruth.txt").read_text().splitlines()
     lines[5] = lines[5].replace(" ", " x", 1)
     (src / "groundtruth.txt").write_text("\n".join(lines))
     with pytest.raises(CtemError, match=r"groundtruth\.txt, line 6: a field is not a number"):
-        import_rgbd(src, tmp_path / "coll", "t", "tum")
+        import_rgbd(src, tmp_path / "coll", "t", params=ImportRgbdParams(format="tum"))
 
     assert main(["-q", "import-rgbd", str(src), str(tmp_path / "coll"), "--trial", "t", "--format", "tum"]) == 1
     assert main(["-q", "import-rgbd", str(src), str(tmp_path / "coll"), "--trial", "t", "--format", "tum",
@@ -114,7 +115,7 @@ def test_frames_without_poses_are_left_out_and_listed(tmp_path):
     gt = (src / "groundtruth.txt").read_text().splitlines()
     keep = [ln for ln in gt if ln.startswith("#") or float(ln.split()[0]) <= 100.25]
     (src / "groundtruth.txt").write_text("\n".join(keep) + "\n")
-    out = import_rgbd(src, tmp_path / "coll", "t", "tum")
+    out = import_rgbd(src, tmp_path / "coll", "t", params=ImportRgbdParams(format="tum")).path
     with Recording(out / "recording.h5") as rec:
         assert rec.num_frames == 3
         assert np.array_equal(rec.color(2), color_of(2))
@@ -131,18 +132,18 @@ def test_new_collection_classes_existing_collection_and_overwrite(tmp_path):
                  "--classes", str(tmp_path / "classes.json")]) == 0
     assert Collection.open(coll).classes == mine
     # a second trial joins the collection and keeps its class map; a different --classes is refused
-    import_rgbd(src, coll, "b", "tum")
+    import_rgbd(src, coll, "b", params=ImportRgbdParams(format="tum"))
     default_ctem().save(tmp_path / "other.json")
     with pytest.raises(CtemError, match="differs from --classes"):
-        import_rgbd(src, coll, "c", "tum", classes=tmp_path / "other.json")
+        import_rgbd(src, coll, "c", params=ImportRgbdParams(format="tum"), classes=tmp_path / "other.json")
     with pytest.raises(CtemError, match="already exists; pass --overwrite"):
-        import_rgbd(src, coll, "a", "tum")
+        import_rgbd(src, coll, "a", params=ImportRgbdParams(format="tum"))
     (coll / "trials" / "a" / "annotations").mkdir()
-    import_rgbd(src, coll, "a", "tum", overwrite=True)
+    import_rgbd(src, coll, "a", params=ImportRgbdParams(format="tum"), overwrite=True)
     assert not (coll / "trials" / "a" / "annotations").exists()  # the old trial is replaced whole
     assert Collection.open(coll).trial_ids() == ["a", "b"]
     with pytest.raises(CtemError, match="trial id"):
-        import_rgbd(src, coll, "bad id", "tum")
+        import_rgbd(src, coll, "bad id", params=ImportRgbdParams(format="tum"))
 
 
 def test_association_rule_and_stamps_in_names():
@@ -178,7 +179,7 @@ def make_sevenscenes(root, numbers=(10, 11, 12), intrinsics=True):
 
 def test_sevenscenes_stamps_poses_invalid_depth_and_intrinsics(tmp_path):
     src = make_sevenscenes(tmp_path / "seq-01")
-    out = import_rgbd(src, tmp_path / "coll", "s", "7scenes", rate=10.0)
+    out = import_rgbd(src, tmp_path / "coll", "s", params=ImportRgbdParams(format="7scenes", rate=10.0)).path
     with Recording(out / "recording.h5") as rec:
         np.testing.assert_allclose(rec.stamps, [1.0, 1.1, 1.2])
         np.testing.assert_allclose(rec.camera_poses(), from_quat_trans(pose_at(np.array([0.0, 0.5, 1.0]))),
@@ -187,15 +188,16 @@ def test_sevenscenes_stamps_poses_invalid_depth_and_intrinsics(tmp_path):
         np.testing.assert_allclose(rec.info.K, [[500, 0, 16], [0, 510, 12], [0, 0, 1]])
         assert rec.depth_scale == 1000.0
     src2 = make_sevenscenes(tmp_path / "seq-02", intrinsics=False)
-    with Recording(import_rgbd(src2, tmp_path / "coll", "s2", "7scenes") / "recording.h5") as rec:
+    out2 = import_rgbd(src2, tmp_path / "coll", "s2", params=ImportRgbdParams(format="7scenes")).path
+    with Recording(out2 / "recording.h5") as rec:
         np.testing.assert_allclose(rec.info.K, [[585, 0, 320], [0, 585, 240], [0, 0, 1]])
         np.testing.assert_allclose(np.diff(rec.stamps), 1 / 30)
     (src2 / "frame-000011.depth.png").unlink()
     with pytest.raises(CtemError, match=r"frame-000011\.depth\.png: file not found"):
-        import_rgbd(src2, tmp_path / "coll", "s3", "7scenes")
+        import_rgbd(src2, tmp_path / "coll", "s3", params=ImportRgbdParams(format="7scenes"))
     (src / "frame-000012.pose.txt").write_text("1 0 0 0\n0 1 0 0\n0 0 1 0\n")
     with pytest.raises(CtemError, match=r"frame-000012\.pose\.txt: expected a 4x4 matrix"):
-        import_rgbd(src, tmp_path / "coll", "s4", "7scenes")
+        import_rgbd(src, tmp_path / "coll", "s4", params=ImportRgbdParams(format="7scenes"))
 
 
 # --- generic folder -------------------------------------------------------------------------------------
@@ -246,9 +248,10 @@ def test_folder_with_motive_export_in_millimetres_and_two_bodies(tmp_path):
     mm = truth.copy()
     mm[:, :3] *= 1000.0
     motive_csv(src / "mocap.csv", t, mm, other=mm[::-1].copy(), missing_row=7)
-    with pytest.raises(CtemError, match="several rigid bodies .*--rigid-body"):
-        import_rgbd(src, tmp_path / "coll", "f", "folder", stamp_unit="ns")
-    out = import_rgbd(src, tmp_path / "coll", "f", "folder", stamp_unit="ns", rigid_body="rover")
+    with pytest.raises(CtemError, match="several rigid bodies .*rigid_body"):
+        import_rgbd(src, tmp_path / "coll", "f", params=ImportRgbdParams(format="folder", stamp_unit="ns"))
+    params = ImportRgbdParams(format="folder", stamp_unit="ns", rigid_body="rover")
+    out = import_rgbd(src, tmp_path / "coll", "f", params=params).path
     with Recording(out / "recording.h5") as rec:
         np.testing.assert_allclose(rec.stamps, 10.0 + 0.2 * np.arange(4), atol=1e-9)
         assert len(rec.mocap_stamps) == len(t) - 1  # the untracked row is skipped
@@ -274,7 +277,7 @@ def test_folder_with_plain_csv_frames_csv_and_bad_rows(tmp_path):
     names = [f"{10.0 + 0.2 * k:.6f}.png" for k in (0, 2)]
     (src / "frames.csv").write_text("stamp,color,depth\n" + "\n".join(
         f"{10.05 + 0.4 * i:.2f},color/color_{n},depth/depth_{n}" for i, n in enumerate(names)) + "\n")
-    out = import_rgbd(src, tmp_path / "coll", "p", "folder")
+    out = import_rgbd(src, tmp_path / "coll", "p", params=ImportRgbdParams(format="folder")).path
     with Recording(out / "recording.h5") as rec:
         np.testing.assert_allclose(rec.stamps, [10.05, 10.45])  # frames.csv stamps win over the names
         assert np.array_equal(rec.color(1), color_of(2))
@@ -283,15 +286,37 @@ def test_folder_with_plain_csv_frames_csv_and_bad_rows(tmp_path):
     rows[40] = rows[40].replace(rows[40].split(",")[3], "abc")
     (src / "mocap.csv").write_text("\n".join(rows) + "\n")
     with pytest.raises(CtemError, match=r"mocap\.csv, line 41: field 4 \('abc'\) is not a number"):
-        import_rgbd(src, tmp_path / "coll", "q", "folder")
+        import_rgbd(src, tmp_path / "coll", "q", params=ImportRgbdParams(format="folder"))
     rows[40] = ",".join(rows[40].split(",")[:5])
     (src / "mocap.csv").write_text("\n".join(rows) + "\n")
     with pytest.raises(CtemError, match=r"mocap\.csv, line 41: expected 8 fields, got 5"):
-        import_rgbd(src, tmp_path / "coll", "q", "folder")
+        import_rgbd(src, tmp_path / "coll", "q", params=ImportRgbdParams(format="folder"))
     motive_csv(src / "mocap.csv", t, truth, units="Furlongs")
     with pytest.raises(CtemError, match="unknown Length Units 'Furlongs'"):
-        import_rgbd(src, tmp_path / "coll", "q", "folder")
+        import_rgbd(src, tmp_path / "coll", "q", params=ImportRgbdParams(format="folder"))
     (src / "calibration.json").write_text(json.dumps({"version": 1, "K": [[1, 0, 0], [0, 1, 0], [0, 0, 1]]}))
     with pytest.raises(CtemError, match="depth_scale"):
-        import_rgbd(src, tmp_path / "coll", "q", "folder")
+        import_rgbd(src, tmp_path / "coll", "q", params=ImportRgbdParams(format="folder"))
     assert Collection.open(tmp_path / "coll").trial_ids() == ["p"]
+
+
+def test_formats_are_a_registry_and_the_params_name_what_is_wrong(tmp_path, capsys):
+    from ctem.io.importers import reader, register_reader, rgbd_formats
+    from ctem.stage import ParamError
+
+    assert rgbd_formats() == ["tum", "7scenes", "folder", "rosbag"]
+    assert reader("7scenes").__name__ == "read_sevenscenes"
+    with pytest.raises(ValueError, match="registered twice"):
+        register_reader("tum")(lambda src: None)
+    with pytest.raises(ParamError, match="^rate is not an option of format tum"):
+        ImportRgbdParams(format="tum", rate=30.0)
+    with pytest.raises(ParamError, match="^format must be one of tum, 7scenes, folder, rosbag, got 'kinect'$"):
+        ImportRgbdParams(format="kinect")
+    with pytest.raises(ParamError, match="^max_dt must be > 0, got -1$"):
+        ImportRgbdParams(format="tum", max_dt=-1.0)
+    assert ImportRgbdParams(format="folder", stamp_unit="ns").reader_options() == {"stamp_unit": "ns"}
+    src = make_tum(tmp_path / "rgbd_dataset_freiburg1_x")
+    assert main(["-q", "import-rgbd", str(src), str(tmp_path / "coll"), "--trial", "t", "--format", "tum",
+                 "--max-dt", "nan"]) == 1
+    assert "error: --max-dt must be a finite number, got nan" in capsys.readouterr().err
+    assert not (tmp_path / "coll").exists()

@@ -11,6 +11,7 @@ from ctem.cli import main
 from ctem.errors import CtemError
 from ctem.geometry.se3 import from_quat_trans
 from ctem.io.importers import import_rgbd
+from ctem.io.importers.params import ImportRgbdParams
 from ctem.io.recording import Recording
 from ctem.io.schema import read_json
 
@@ -112,7 +113,7 @@ def standard_messages(b: BagMaker, depth_encoding="16UC1", color_encoding="bgr8"
 def test_bag_frames_are_synchronised_on_header_stamps(tmp_path, ros):
     b = BagMaker(ros)
     bag = b.write(tmp_path / ("run.bag" if ros == 1 else "run_bag"), standard_messages(b))
-    out = import_rgbd(bag, tmp_path / "coll", "r", "rosbag")
+    out = import_rgbd(bag, tmp_path / "coll", "r", params=ImportRgbdParams(format="rosbag")).path
     with Recording(out / "recording.h5") as rec:
         assert rec.num_frames == N
         np.testing.assert_allclose(rec.stamps, T0 + 0.1 * np.arange(N), atol=1e-6)
@@ -133,8 +134,8 @@ def test_ros2_depth_in_metres_32fc1_and_topic_choice(tmp_path):
     msgs = standard_messages(b, depth_encoding="32FC1be", color_encoding="rgb8")
     msgs.append(("/camera/left/image_raw", "sensor_msgs/msg/Image", T0, b.image(T0, color_of(0), "rgb8")))
     bag = b.write(tmp_path / "bag32", msgs)
-    with pytest.raises(CtemError, match="several colour image topics .*--color-topic"):
-        import_rgbd(bag, tmp_path / "coll", "r", "rosbag")
+    with pytest.raises(CtemError, match="several colour image topics .*color_topic"):
+        import_rgbd(bag, tmp_path / "coll", "r", params=ImportRgbdParams(format="rosbag"))
     assert main(["-q", "import-rgbd", str(bag), str(tmp_path / "coll"), "--trial", "r", "--format", "rosbag",
                  "--color-topic", "/camera/color/image_raw"]) == 0
     with Recording(tmp_path / "coll" / "trials" / "r" / "recording.h5") as rec:
@@ -150,19 +151,19 @@ def test_bag_bad_input(tmp_path):
     msgs.append(("/camera/ir", "sensor_msgs/msg/Image", T0, b.image(T0, color_of(0)[..., :2].copy(), "yuv422")))
     bag = b.write(tmp_path / "bad.bag", msgs)
     with pytest.raises(CtemError, match=r"topic /camera/ir, message 0: unknown image encoding 'yuv422'"):
-        import_rgbd(bag, tmp_path / "coll", "r", "rosbag", color_topic="/camera/ir")
+        import_rgbd(bag, tmp_path / "coll", "r", params=ImportRgbdParams(format="rosbag", color_topic="/camera/ir"))
     # calibration missing: no CameraInfo and no --calibration
     bag2 = b.write(tmp_path / "noinfo.bag", [m for m in standard_messages(b) if "camera_info" not in m[0]])
-    with pytest.raises(CtemError, match="no sensor_msgs/CameraInfo topic; pass --calibration"):
-        import_rgbd(bag2, tmp_path / "coll", "r", "rosbag")
+    with pytest.raises(CtemError, match="no sensor_msgs/CameraInfo topic; give a calibration file \\(calibration\\)"):
+        import_rgbd(bag2, tmp_path / "coll", "r", params=ImportRgbdParams(format="rosbag"))
     # a colour frame whose depth is missing
     drop = [m for m in standard_messages(b) if not (m[0] == "/camera/depth/image_raw" and m[2] > T0 + 0.35)]
     bag3 = b.write(tmp_path / "gap.bag", drop)
     with pytest.raises(CtemError, match=r"topic /camera/color/image_raw, message 3 .* no depth image"):
-        import_rgbd(bag3, tmp_path / "coll", "r", "rosbag")
-    out = import_rgbd(bag3, tmp_path / "coll", "r", "rosbag", skip_unmatched=True)
+        import_rgbd(bag3, tmp_path / "coll", "r", params=ImportRgbdParams(format="rosbag"))
+    out = import_rgbd(bag3, tmp_path / "coll", "r", params=ImportRgbdParams(format="rosbag", skip_unmatched=True)).path
     with Recording(out / "recording.h5") as rec:
         assert rec.num_frames == 3
     (tmp_path / "junk.bag").write_bytes(b"not a bag")
     with pytest.raises(CtemError, match="not a readable ROS bag"):
-        import_rgbd(tmp_path / "junk.bag", tmp_path / "coll", "j", "rosbag")
+        import_rgbd(tmp_path / "junk.bag", tmp_path / "coll", "j", params=ImportRgbdParams(format="rosbag"))

@@ -18,6 +18,7 @@ from ctem.io.schema import read_json
 from ctem.properties import mixture
 from ctem.properties.evaluate import evaluate_routes
 from ctem.properties.fit_collection import fit_properties
+from ctem.properties.params import PredictParams, RouteParams
 from ctem.properties.predict import predict_properties
 from ctem.properties.routes import FULL_SCALE
 from ctem.properties.table import load_properties
@@ -33,7 +34,7 @@ def world(tmp_path_factory):
     path = WavyPath(duration=120.0, speed=0.18, weave=0.8, period=40.0)
     make_collection(coll, duration=120.0, yard=CheckerYard(cell=0.5), path=path, seed=3)
     out = root / "fit"
-    table = fit_properties(coll, out)
+    table = fit_properties(coll, out).table
     ckpt = make_checkpoint(root / "ckpt.pt", default_ctem())
     return {"root": root, "coll": coll, "out": out, "table": table, "ckpt": ckpt}
 
@@ -83,7 +84,7 @@ def test_undrivable_and_unobservable_classes_come_from_the_class_map(world):
 def test_predicted_maps_are_the_mixture_of_the_network_probabilities(world):
     out = world["root"] / "pred"
     props = world["out"] / "properties.json"
-    predict_properties(world["coll"], world["ckpt"], props, out, every=40, pictures=1)
+    predict_properties(world["coll"], world["ckpt"], props, out, params=PredictParams(every=40, pictures=1))
     from ctem.io.recording import Recording
     from ctem.seg.augment import normalize
     from ctem.seg.train import load_checkpoint
@@ -107,8 +108,8 @@ def test_predicted_maps_are_the_mixture_of_the_network_probabilities(world):
 
 def test_routes_metrics_match_their_definitions_on_the_pairs(world):
     out = world["root"] / "routes"
-    res = evaluate_routes(world["coll"], world["ckpt"], world["out"] / "properties.json", lookahead=12.0,
-                          out=out, every=10)
+    res = evaluate_routes(world["coll"], world["ckpt"], world["out"] / "properties.json",
+                          params=RouteParams(lookahead=12.0, every=10), out=out).to_json()
     assert read_json(out / "routes.json", "routes")["counts"]["pairs"] == res["counts"]["pairs"] > 100
     rows = list(csv.DictReader(open(out / "route_samples.csv")))
     for prop in ("N", "phi"):
@@ -132,7 +133,8 @@ def test_cli_reports_a_too_short_lookahead(world, capsys):
     rc = main(["evaluate-routes", str(world["coll"]), "--model", str(world["ckpt"]), "--properties",
                str(world["out"] / "properties.json"), "--every", "20"])
     assert rc == 1
-    assert "use a longer --lookahead" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "error: --lookahead 3 s: no route sample was seen ahead" in err and "use a longer lookahead" in err
 
 
 def test_properties_missing_a_class_and_a_checkpoint_for_another_class_map(world, tmp_path):
@@ -168,7 +170,7 @@ def test_trials_without_wheel_logs_or_labels_are_skipped_with_a_count(world, tmp
     shutil.copytree(coll / "trials" / "trial_000", t2)
     shutil.rmtree(t2 / "annotations")
     shutil.rmtree(t2 / "ground_truth")
-    table = fit_properties(coll, tmp_path / "fit")
+    table = fit_properties(coll, tmp_path / "fit").table
     data = table.meta["data"]
     assert data["trials"] == ["trial_000"]
     assert data["trials_without_wheel_logs"] == ["trial_001"]

@@ -10,13 +10,13 @@ from ctem.geometry.se3 import relative
 from ctem.io.labels import read_label
 from ctem.io.layout import Collection
 from ctem.io.recording import Recording
-from ctem.synth.generate import make_trial, synth_collection
+from ctem.synth.generate import SynthParams, make_trial, synth_collection
 
 
 @pytest.fixture(scope="session")
 def yard(tmp_path_factory):
     root = tmp_path_factory.mktemp("synth") / "yard"
-    synth_collection(root, trials=2, frames=14, height=135, width=240, seed=0, workers=1)
+    synth_collection(root, params=SynthParams(trials=2, frames=14, height=135, width=240, seed=0, workers=1))
     return Collection.open(root)
 
 
@@ -100,9 +100,9 @@ def test_rocks_occlude_what_lies_behind():
 
 def test_same_seed_same_bytes_and_workers_do_not_matter(tmp_path):
     a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
-    synth_collection(a, trials=1, frames=6, height=36, width=64, seed=3, workers=1)
-    synth_collection(b, trials=1, frames=6, height=36, width=64, seed=3, workers=2)
-    synth_collection(c, trials=1, frames=6, height=36, width=64, seed=4, workers=1)
+    synth_collection(a, params=SynthParams(trials=1, frames=6, height=36, width=64, seed=3, workers=1))
+    synth_collection(b, params=SynthParams(trials=1, frames=6, height=36, width=64, seed=3, workers=2))
+    synth_collection(c, params=SynthParams(trials=1, frames=6, height=36, width=64, seed=4, workers=1))
     files = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file())
     assert files == sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file())
     for f in files:
@@ -135,7 +135,7 @@ def test_colour_only_classifier_stays_below_75_percent(yard):
 def test_cli_bad_input(tmp_path, capsys):
     out = tmp_path / "col"
     assert main(["synth", str(out), "--trials", "0"]) == 1
-    assert "--trials must be at least 1" in capsys.readouterr().err
+    assert "--trials must be >= 1, got 0" in capsys.readouterr().err
     assert main(["synth", str(out), "--height", "-5"]) == 1
     assert not out.exists()
     assert main(["synth", str(out), "--bogus"]) == 2
@@ -145,3 +145,29 @@ def test_cli_bad_input(tmp_path, capsys):
     assert "already exists; pass --overwrite" in capsys.readouterr().err
     assert main(["-q", "synth", str(out), "--frames", "2", "--height", "16", "--width", "16", "--overwrite"]) == 0
     assert Collection.open(out).trial("trial_000").frames_in("ground_truth") == [0, 1]
+
+
+def test_cli_negative_seed_and_nan_name_the_parameter(tmp_path, capsys):
+    out = tmp_path / "col"
+    small = ["--trials", "1", "--frames", "3", "--height", "90", "--width", "160"]
+    assert main(["synth", str(out), *small, "--seed", "-1"]) == 1
+    err = capsys.readouterr().err
+    assert "error: --seed must be >= 0, got -1" in err and "Traceback" not in err
+    assert main(["synth", str(out), *small, "--clock-offset", "nan"]) == 1
+    assert "error: --clock-offset must be a finite number, got nan" in capsys.readouterr().err
+    assert main(["synth", str(out), *small, "--clock-offset", "0.7"]) == 1
+    assert "--clock-offset must be <= 0.5, got 0.7" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_params_check_themselves_and_the_report_says_what_was_written(tmp_path):
+    from ctem.stage import ParamError
+
+    with pytest.raises(ParamError, match="^seed must be >= 0, got -1$"):
+        SynthParams(seed=-1)
+    with pytest.raises(ParamError, match="^key_every must be >= 1, got 0$"):
+        SynthParams(key_every=0)
+    assert "workers" not in SynthParams(workers=2).to_json()  # how the work runs, not what it gives
+    report = synth_collection(tmp_path / "c", params=SynthParams(trials=1, frames=2, height=16, width=16, workers=0))
+    assert report.path == tmp_path / "c" and report.trial_ids == ["trial_000"]
+    assert report.to_json() == {"trial_ids": ["trial_000"], "frames": 2, "height": 16, "width": 16}

@@ -20,13 +20,13 @@ from rich.console import Console
 from rich.table import Table
 
 from ctem.console import set_quiet
-from ctem.synth.generate import synth_collection
+from ctem.synth.generate import SynthParams, synth_collection
 
 
 def run(size: tuple[int, int], trials: int, frames: int, workers: int) -> float:
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
-        synth_collection(Path(d) / "c", trials, frames, size[0], size[1], seed=0, workers=workers)
+        synth_collection(Path(d) / "c", params=SynthParams(trials, frames, size[0], size[1], workers=workers))
         return trials * frames / (time.perf_counter() - t0)
 
 

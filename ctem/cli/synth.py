@@ -7,23 +7,29 @@ from pathlib import Path
 import typer
 
 from ctem.cli.app import app
+from ctem.cli.options import option
 from ctem.console import info
+from ctem.synth.params import SynthParams
 
 
 @app.command("synth")
 def synth(
     out: Path = typer.Argument(..., help="Collection folder to create."),
-    trials: int = typer.Option(2, "--trials", "-t", help="Number of trials (each re-arranges the yard)."),
-    frames: int = typer.Option(40, "--frames", "-f", help="Frames per trial (5 Hz)."),
-    height: int = typer.Option(540, "--height", help="Image height in pixels."),
-    width: int = typer.Option(960, "--width", help="Image width in pixels."),
-    seed: int = typer.Option(0, "--seed", "-s", help="Random seed: same seed, same bytes."),
-    key_every: int = typer.Option(10, "--key-every", help="Write an annotation (key frame) every N frames."),
-    clock_offset: float = typer.Option(0.0, "--clock-offset", help="Camera clock lag behind mocap, seconds."),
+    trials: int = option(SynthParams, "trials", "-t"),
+    frames: int = option(SynthParams, "frames", "-f"),
+    height: int = option(SynthParams, "height"),
+    width: int = option(SynthParams, "width"),
+    seed: int = option(SynthParams, "seed", "-s"),
+    key_every: int = option(SynthParams, "key_every"),
+    clock_offset: float = option(SynthParams, "clock_offset"),
+    workers: int | None = option(SynthParams, "workers"),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists."),
 ) -> None:
     """Render a synthetic collection with ground truth for every frame."""
     from ctem.synth.generate import synth_collection
 
-    synth_collection(out, trials, frames, height, width, seed, key_every, clock_offset, overwrite)
-    info(f"wrote {trials} trial(s) x {frames} frame(s) at {width}x{height} to {out}")
+    params = SynthParams(trials=trials, frames=frames, height=height, width=width, seed=seed, key_every=key_every,
+                         clock_offset=clock_offset, workers=workers)
+    report = synth_collection(out, params=params, overwrite=overwrite)
+    info(f"wrote {len(report.trial_ids)} trial(s) x {report.frames} frame(s) at {report.width}x{report.height} "
+         f"to {report.path}")

@@ -21,7 +21,6 @@ The writer writes to a temporary file and renames it into place when closed with
 from __future__ import annotations
 
 import os
-import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,7 +32,7 @@ from ctem import __version__
 from ctem.errors import CtemError
 from ctem.geometry.camera import PinholeCamera
 from ctem.geometry.trajectory import PoseTrajectory, camera_poses
-from ctem.io.atomic import check_overwrite
+from ctem.io.atomic import check_overwrite, temp_sibling
 from ctem.io.schema import validate
 
 SCHEMA = "recording"
@@ -129,7 +128,7 @@ class RecordingWriter:
         _check_transform(camera.T_body_camera, f"{self.path}: /camera attribute T_body_camera")
         _ = camera.camera  # validates K and size
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._tmp = self.path.parent / f".{self.path.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+        self._tmp = temp_sibling(self.path)
         self._f = h5py.File(self._tmp, "w", track_order=True)
         root = {
             "format": FORMAT,

@@ -15,18 +15,18 @@ from ctem.errors import CtemError
 from ctem.geometry.se3 import invert
 from ctem.io.classes import ClassMap
 from ctem.io.labels import read_label
-from ctem.io.layout import Trial
+from ctem.io.layout import LABEL_SOURCES, Trial
 from ctem.io.recording import Recording
+from ctem.properties.params import AUTO
 
-LABEL_SOURCES = ("labels", "annotations", "ground_truth")
 
-
-def pick_label_source(trial: Trial, requested: str = "auto") -> str:
-    """The label folder to read: ``requested``, or with "auto" the first of labels (propagated),
-    annotations, ground_truth that has frames. A trial without any is a CtemError."""
-    if requested != "auto":
+def pick_label_source(trial: Trial, requested: str = AUTO) -> str:
+    """The label folder to read: ``requested``, or with "auto" the first of
+    :data:`ctem.io.layout.LABEL_SOURCES` (propagated labels, annotations, ground truth) that has frames. A trial
+    without any is a CtemError."""
+    if requested != AUTO:
         if requested not in LABEL_SOURCES:
-            raise CtemError(f"unknown label source {requested!r} (one of auto, {', '.join(LABEL_SOURCES)})")
+            raise CtemError(f"unknown label source {requested!r} (one of {AUTO}, {', '.join(LABEL_SOURCES)})")
         if not trial.frames_in(requested):
             raise CtemError(f"{trial.dir}: no label maps in {requested}/")
         return requested

@@ -8,216 +8,318 @@ full-scale error and interval coverage per property, for the network and, beside
 segmentation (the ground-truth labels: one-hot probabilities), which separates segmentation error from
 the property model's error. On synthetic data the in-situ estimates are also compared with the truth.
 
+The steps: :func:`evaluate_routes` loads the network and the property table, pairs every usable trial's
+route samples with what each frame predicted for them (``_score_trial``, per frame ``_frame_pairs``), scores
+the pairs (``_metrics``) and writes the outputs (``_write_outputs``).
+
 Output folder (optional): ``routes.json`` (schema ``routes``), ``route_<trial>.png`` (Fig. 14) and
 ``route_samples.csv`` (every pair).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from ctem.console import info, track, warn
 from ctem.errors import CtemError
-from ctem.io.atomic import atomic_dir, write_bytes
+from ctem.io.atomic import atomic_dir
+from ctem.io.classes import ClassMap
+from ctem.io.csvfile import write_csv
 from ctem.io.labels import read_label
-from ctem.io.layout import Collection
+from ctem.io.layout import LABEL_SOURCES, Collection, Trial
 from ctem.io.recording import Recording
 from ctem.io.schema import write_json
-from ctem.properties.assign import LABEL_SOURCES, frame_mocap_times, frame_poses, visible_pixels
-from ctem.properties.fit_collection import trial_estimates
-from ctem.properties.insitu import InSituConfig
+from ctem.properties.assign import frame_mocap_times, frame_poses, visible_pixels
+from ctem.properties.fit_collection import TrialEstimates, trial_estimates
+from ctem.properties.insitu import InSituConfig, WheelSamples
 from ctem.properties.mixture import mixture, mixture_coverage
 from ctem.properties.network import class_probabilities, load_network
-from ctem.properties.routes import DEFINITIONS, FULL_SCALE, GAUSSIAN_NOMINAL_COVERAGE, PAPER, score_route
+from ctem.properties.params import AUTO, RouteParams
+from ctem.properties.routes import (
+    DEFINITIONS,
+    FULL_SCALE,
+    GAUSSIAN_NOMINAL_COVERAGE,
+    PAPER,
+    PROPERTIES,
+    score_route,
+)
 from ctem.properties.table import load_properties
+from ctem.stage import ParamError, Report, not_in_json
 
 ROUTES_FILE = "routes.json"
 SAMPLES_FILE = "route_samples.csv"
-ORACLE_SOURCES = ("ground_truth", "labels", "annotations")
+ORACLE_SOURCES = tuple(sorted(LABEL_SOURCES, key=lambda k: k != "ground_truth"))
+"""The label folders an oracle reads, the ground truth first (exact), then as :data:`LABEL_SOURCES`."""
+PAIR_COLUMNS = ("trial", "wheel", "frame", "t", "delay", "u", "v")
+"""The first columns of ``route_samples.csv``: where and when each pair was seen; the values follow."""
 
 
-def _empty_pairs() -> dict:
-    return {k: [] for k in ("trial", "wheel", "frame", "t", "delay", "u", "v", "has_oracle")}
+@dataclass
+class RouteReport(Report):
+    """The scores of ``ctem evaluate-routes``; :meth:`to_json` is what ``routes.json`` holds."""
+
+    version: int
+    generator: str
+    collection: str
+    trials: list[str]
+    checkpoint: str
+    properties: str
+    lookahead_s: float
+    full_scale: dict[str, list[float]]
+    definitions: dict[str, str]
+    paper: dict[str, dict[str, float]]
+    gaussian_nominal_coverage: float
+    counts: dict[str, int]
+    network: dict | None
+    oracle: dict | None
+    network_on_oracle_pairs: dict | None
+    per_wheel: dict[str, dict]
+    in_situ_vs_truth: dict | None
+    out: Path | None = not_in_json(None)
+
+
+@dataclass
+class _Model:
+    """The network and the per-class property arrays (K,) it is read through."""
+
+    network: Any
+    size: tuple[int, int] | None
+    arrays: dict[str, np.ndarray]
+    classes: ClassMap
+    device: str
+
+
+class _FrameView:
+    """One frame, read lazily: its depth, the network's class probabilities and (where an oracle folder has the
+    frame) its label map are read when a route sample first needs them."""
+
+    def __init__(self, rec: Recording, k: int, T_wc: np.ndarray, model: _Model, label_path: Path | None):
+        self.rec, self.k, self.T_wc, self.model, self.label_path = rec, k, T_wc, model, label_path
+
+    @cached_property
+    def depth(self) -> np.ndarray:
+        return self.rec.depth(self.k)
+
+    @cached_property
+    def prob(self) -> np.ndarray:
+        m = self.model
+        return class_probabilities(m.network, self.rec.color(self.k), m.size, m.device)
+
+    @cached_property
+    def label(self) -> np.ndarray | None:
+        if self.label_path is None:
+            return None
+        return read_label(self.label_path, self.rec.shape, self.model.classes)
+
+
+@dataclass
+class _Pairs:
+    """Route samples paired with predictions, as lists of per-(frame, wheel) arrays (concatenated at the end)."""
+
+    trial: list[str] = field(default_factory=list)
+    wheel: list[str] = field(default_factory=list)
+    frame: list[np.ndarray] = field(default_factory=list)
+    t: list[np.ndarray] = field(default_factory=list)
+    delay: list[np.ndarray] = field(default_factory=list)
+    u: list[np.ndarray] = field(default_factory=list)
+    v: list[np.ndarray] = field(default_factory=list)
+    has_oracle: list[np.ndarray] = field(default_factory=list)
+    values: dict[str, list[np.ndarray]] = field(default_factory=dict)
+    have_truth: bool = True
+
+    def add(self, trial: str, wheel: str, k: int, stamps: np.ndarray, t_frame: float, cols: np.ndarray,
+            rows: np.ndarray, has: np.ndarray, values: dict[str, np.ndarray]) -> None:
+        n = stamps.size
+        self.trial += [trial] * n
+        self.wheel += [wheel] * n
+        self.frame.append(np.full(n, k))
+        self.t.append(stamps)
+        self.delay.append(stamps - t_frame)
+        self.u.append(cols)
+        self.v.append(rows)
+        self.has_oracle.append(has)
+        for key, val in values.items():
+            self.values.setdefault(key, []).append(np.asarray(val, np.float64))
+        if not all(f"truth_{prop}" in values for prop in PROPERTIES):
+            self.have_truth = False
+
+    def arrays(self) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+        """(where: frame, t, delay, u, v, has_oracle (n,); values (n,) by name, true values only if every pair
+        has them)."""
+        where = {k: np.concatenate(getattr(self, k)) for k in ("frame", "t", "delay", "u", "v", "has_oracle")}
+        values = {k: np.concatenate(v) for k, v in self.values.items()
+                  if self.have_truth or not k.startswith("truth_")}
+        return where, values
 
 
 def evaluate_routes(
     collection: Path | str,
     checkpoint: Path | str,
     properties: Path | str,
-    lookahead: float = 3.0,
+    *,
+    params: RouteParams | None = None,
     trials: list[str] | None = None,
     out: Path | str | None = None,
-    every: int = 1,
-    config: InSituConfig | None = None,
-    device: str = "cpu",
     overwrite: bool = False,
-) -> dict:
-    """Score predicted route properties (see module doc); returns the ``routes.json`` object."""
-    from ctem.properties.plots import plot_route
-
-    if not lookahead > 0:
-        raise CtemError(f"--lookahead must be positive seconds, got {lookahead}")
-    if every < 1:
-        raise CtemError(f"--every must be at least 1, got {every}")
+) -> RouteReport:
+    """Score predicted route properties (see module doc); writes ``out`` if given."""
+    p = params if params is not None else RouteParams()
     coll = Collection.open(collection)
     classes = coll.classes
     table = load_properties(properties, classes)
-    arrays = table.arrays(classes, str(properties))
-    model, ckpt = load_network(checkpoint, classes, device)
-    size = tuple(ckpt["size"]) if ckpt.get("size") else None
-    cols = _empty_pairs()
-    vals: dict[str, list[float]] = {}
+    network, ckpt = load_network(checkpoint, classes, p.device)
+    model = _Model(network, tuple(ckpt["size"]) if ckpt.get("size") else None,
+                   table.arrays(classes, str(properties)), classes, p.device)
     counts = {"frames": 0, "frames_without_pose": 0, "trials_without_wheel_logs": 0, "trials_without_labels": 0,
-              "pairs": 0,
-              "pairs_without_oracle_label": 0}
+              "pairs": 0, "pairs_without_oracle_label": 0}
+    pairs = _Pairs()
     plots = {}
-    trial_ids = []
-    have_truth = True
     for trial in coll.trials(trials):
-        if not any(trial.frames_in(k) for k in LABEL_SOURCES):
-            counts["trials_without_labels"] += 1
-            warn(f"{trial.dir}: no label maps (needed for the class under the wheels); trial skipped")
-            continue
-        te = trial_estimates(trial, classes, "auto", config)
-        if te is None:
-            counts["trials_without_wheel_logs"] += 1
-            warn(f"{trial.recording_path}: no wheel logs; trial skipped")
-            continue
-        trial_ids.append(trial.id)
-        oracle_kind = next((k for k in ORACLE_SOURCES if trial.frames_in(k)), None)
-        oracle_frames = set(trial.frames_in(oracle_kind)) if oracle_kind else set()
-        latest: dict[str, dict[int, tuple]] = {w: {} for w in te.samples}
-        with Recording(trial.recording_path) as rec:
-            times = frame_mocap_times(rec)
-            frames = list(range(0, rec.num_frames, every))
-            uv_of: dict[int, dict[str, np.ndarray]] = {}  # per frame: the route pixels it sees
-            have_pose, poses = frame_poses(rec, frames)
-            for j, k in enumerate(track(frames, f"routes {trial.id}")):
-                counts["frames"] += 1
-                if not have_pose[j]:
-                    counts["frames_without_pose"] += 1
-                    continue
-                T_wc = poses[j]
-                depth = prob = label = None
-                for wname, s in te.samples.items():
-                    idx = np.flatnonzero(s.ok & (s.stamp > times[k]) & (s.stamp <= times[k] + lookahead))
-                    if idx.size == 0:
-                        continue
-                    if depth is None:
-                        depth = rec.depth(k)
-                    vis, rows, cc = visible_pixels(rec, k, T_wc, s.position[idx], depth=depth)
-                    if not vis.any():
-                        continue
-                    idx, rows, cc = idx[vis], rows[vis], cc[vis]
-                    if prob is None:
-                        prob = class_probabilities(model, rec.color(k), size, device)
-                        if k in oracle_frames:
-                            label = read_label(trial.frame_path(oracle_kind, k), rec.shape, classes)
-                    p = prob[rows, cc].astype(np.float64)
-                    p /= p.sum(-1, keepdims=True)
-                    rec_vals = {}
-                    for prop in ("N", "phi"):
-                        mu_c, sd_c = arrays[f"{prop}_mu"], arrays[f"{prop}_sigma"]
-                        mean, std = mixture(p, mu_c, sd_c)
-                        rec_vals[f"{prop}_mean"] = mean
-                        rec_vals[f"{prop}_std"] = std
-                        rec_vals[f"{prop}_implied"] = mixture_coverage(p, mu_c, sd_c, mean, std)
-                    if label is not None:
-                        lab = label[rows, cc]
-                        has = lab != classes.ignore_index
-                    else:
-                        lab = np.zeros(idx.size, np.uint8)
-                        has = np.zeros(idx.size, bool)
-                    lab_safe = np.where(has, lab, 0)
-                    for prop in ("N", "phi"):
-                        mu_c, sd_c = arrays[f"{prop}_mu"], arrays[f"{prop}_sigma"]
-                        rec_vals[f"oracle_{prop}_mean"] = np.where(has, mu_c[lab_safe], 0.0)
-                        rec_vals[f"oracle_{prop}_std"] = np.where(has, sd_c[lab_safe], 0.0)
-                        sd = sd_c[lab_safe]
-                        rec_vals[f"oracle_{prop}_implied"] = np.where(has & (sd > 0), GAUSSIAN_NOMINAL_COVERAGE, 1.0)
-                    rec_vals["in_situ_N"] = s.N[idx]
-                    rec_vals["in_situ_phi"] = s.phi[idx]
-                    if "truth_N" in s.truth and "truth_phi" in s.truth:
-                        rec_vals["truth_N"] = s.truth["truth_N"][idx]
-                        rec_vals["truth_phi"] = s.truth["truth_phi"][idx]
-                    else:
-                        have_truth = False
-                    n = idx.size
-                    cols["trial"] += [trial.id] * n
-                    cols["wheel"] += [wname] * n
-                    cols["frame"].append(np.full(n, k))
-                    cols["t"].append(s.stamp[idx])
-                    cols["delay"].append(s.stamp[idx] - times[k])
-                    cols["u"].append(cc)
-                    cols["v"].append(rows)
-                    cols["has_oracle"].append(has)
-                    for key, v in rec_vals.items():
-                        vals.setdefault(key, []).append(np.asarray(v, np.float64))
-                    for j, i in enumerate(idx):  # frames come in increasing order: the last one wins
-                        latest[wname][int(i)] = tuple(rec_vals[key][j] for key in _SERIES_KEYS) + (bool(has[j]),)
-                    uv_of.setdefault(k, {})[wname] = np.stack([cc, rows], 1).astype(float)
-            # the picture: the frame that sees the most of the route ahead
-            best = max(uv_of, key=lambda f: sum(len(v) for v in uv_of[f].values())) if uv_of else None
-            best_image = rec.color(best) if best is not None else None
-            best_uv = uv_of.get(best, {})
-        series = _series(te, latest)
-        plots[trial.id] = (best_image, best_uv, series)
-    if not trial_ids:
+        te = _usable_estimates(trial, classes, p.insitu, counts)
+        if te is not None:
+            plots[trial.id] = _score_trial(trial, te, model, p, pairs, counts)
+    if not plots:
         raise CtemError(f"{coll.root}: no trial has both wheel logs (/wheels in recording.h5) and label maps")
-    if not cols["t"]:
-        hint = _earliest_view(coll, trial_ids, config)
-        raise CtemError(f"{coll.root}: no route sample was seen ahead in any frame within --lookahead {lookahead} s"
-                        + (f"; the frames first see the route {hint:.1f} s before the wheels get there: "
-                           f"use a longer --lookahead" if hint is not None else ""))
-    pairs = {k: np.concatenate(v) for k, v in cols.items() if k not in ("trial", "wheel")}
-    data = {k: np.concatenate(v) for k, v in vals.items()}
-    wheels = np.asarray(cols["wheel"])
-    counts["pairs"] = int(pairs["t"].size)
-    counts["pairs_without_oracle_label"] = int((~pairs["has_oracle"].astype(bool)).sum())
-    result = _metrics(data, pairs["has_oracle"].astype(bool), wheels, have_truth)
-    result = {
-        "version": 1,
-        "generator": "ctem evaluate-routes",
-        "collection": str(coll.root),
-        "trials": trial_ids,
-        "checkpoint": str(checkpoint),
-        "properties": str(properties),
-        "lookahead_s": float(lookahead),
-        "full_scale": {k: list(v) for k, v in FULL_SCALE.items()},
-        "definitions": DEFINITIONS,
-        "paper": PAPER,
-        "gaussian_nominal_coverage": GAUSSIAN_NOMINAL_COVERAGE,
-        "counts": counts,
-        **result,
-    }
-    _print(result)
+    if not pairs.t:
+        hint = _earliest_view(coll, list(plots), p.insitu)
+        raise ParamError("lookahead", f"{p.lookahead:g} s: no route sample was seen ahead in any frame of {coll.root}"
+                         + (f"; the frames first see the route {hint:.1f} s before the wheels get there: "
+                            f"use a longer lookahead" if hint is not None else ""))
+    where, values = pairs.arrays()
+    has_oracle = where["has_oracle"].astype(bool)
+    counts["pairs"] = int(where["t"].size)
+    counts["pairs_without_oracle_label"] = int((~has_oracle).sum())
+    report = RouteReport(
+        version=1,
+        generator="ctem evaluate-routes",
+        collection=str(coll.root),
+        trials=list(plots),
+        checkpoint=str(checkpoint),
+        properties=str(properties),
+        lookahead_s=float(p.lookahead),
+        full_scale={k: list(v) for k, v in FULL_SCALE.items()},
+        definitions=DEFINITIONS,
+        paper=PAPER,
+        gaussian_nominal_coverage=GAUSSIAN_NOMINAL_COVERAGE,
+        counts=counts,
+        **_metrics(values, has_oracle, np.asarray(pairs.wheel), pairs.have_truth),
+    )
     if out is not None:
-        out = Path(out)
-        with atomic_dir(out, overwrite) as tmp:
-            write_json(tmp / ROUTES_FILE, result, "routes")
-            for tid, (img, uv, series) in plots.items():
-                plot_route(img, uv, series, tmp / f"route_{tid}.png",
-                           title=f"{tid}: predicted properties along the driven route (Fig. 14)")
-            header = ["trial", "wheel", "frame", "t", "delay", "u", "v", *data.keys()]
-            lines = [",".join(header)]
-            for i in range(pairs["t"].size):
-                row = [cols["trial"][i], cols["wheel"][i], str(int(pairs["frame"][i])), f"{pairs['t'][i]:.4f}",
-                       f"{pairs['delay'][i]:.4f}", str(int(pairs["u"][i])), str(int(pairs["v"][i]))]
-                row += [f"{data[k][i]:.6g}" for k in data]
-                lines.append(",".join(row))
-            write_bytes(tmp / SAMPLES_FILE, ("\n".join(lines) + "\n").encode())
-        info(f"wrote {out}")
-    return result
+        report.out = Path(out)
+        _write_outputs(report.out, report, pairs, where, values, plots, overwrite)
+        info(f"wrote {report.out}")
+    return report
 
 
-def _earliest_view(coll: Collection, trial_ids: list[str], config) -> float | None:
+def _usable_estimates(trial: Trial, classes: ClassMap, config: InSituConfig, counts: dict[str, int]
+                      ) -> TrialEstimates | None:
+    """The trial's in-situ estimates, or None (warned and counted) without label maps or wheel logs."""
+    if not any(trial.frames_in(k) for k in LABEL_SOURCES):
+        counts["trials_without_labels"] += 1
+        warn(f"{trial.dir}: no label maps (needed for the class under the wheels); trial skipped")
+        return None
+    te = trial_estimates(trial, classes, AUTO, config)
+    if te is None:
+        counts["trials_without_wheel_logs"] += 1
+        warn(f"{trial.recording_path}: no wheel logs; trial skipped")
+    return te
+
+
+def _score_trial(trial: Trial, te: TrialEstimates, model: _Model, p: RouteParams, pairs: _Pairs,
+                 counts: dict[str, int]) -> tuple[np.ndarray | None, dict[str, np.ndarray], dict]:
+    """Pair the route samples of one trial (into ``pairs``); returns what its Fig. 14 shows: (the frame that sees
+    the most of the route ahead, its route pixels per wheel, the series along the route per wheel)."""
+    oracle_kind = next((k for k in ORACLE_SOURCES if trial.frames_in(k)), None)
+    oracle_frames = set(trial.frames_in(oracle_kind)) if oracle_kind else set()
+    # per wheel sample: the values of the latest frame that saw it (frames come in increasing order)
+    latest: dict[str, dict[int, tuple[dict[str, float], bool]]] = {w: {} for w in te.samples}
+    uv_of: dict[int, dict[str, np.ndarray]] = {}  # per frame: the route pixels it sees
+    with Recording(trial.recording_path) as rec:
+        times = frame_mocap_times(rec)
+        frames = list(range(0, rec.num_frames, p.every))
+        have_pose, poses = frame_poses(rec, frames)
+        for j, k in enumerate(track(frames, f"routes {trial.id}")):
+            counts["frames"] += 1
+            if not have_pose[j]:
+                counts["frames_without_pose"] += 1
+                continue
+            label_path = trial.frame_path(oracle_kind, k) if k in oracle_frames else None
+            view = _FrameView(rec, k, poses[j], model, label_path)
+            for wname, s in te.samples.items():
+                seen = _seen_ahead(view, s, float(times[k]), p.lookahead)
+                if seen is None:
+                    continue
+                idx, rows, cols = seen
+                values, has = _pair_values(view, s, idx, rows, cols)
+                pairs.add(trial.id, wname, k, s.stamp[idx], times[k], cols, rows, has, values)
+                for n, i in enumerate(idx):
+                    latest[wname][int(i)] = ({key: v[n] for key, v in values.items()}, bool(has[n]))
+                uv_of.setdefault(k, {})[wname] = np.stack([cols, rows], 1).astype(float)
+        best = max(uv_of, key=lambda f: sum(len(v) for v in uv_of[f].values())) if uv_of else None
+        best_image = rec.color(best) if best is not None else None
+    return best_image, uv_of.get(best, {}), _series(te, latest)
+
+
+def _seen_ahead(view: _FrameView, s: WheelSamples, t_frame: float, lookahead: float
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """The usable samples of one wheel within ``lookahead`` s after the frame that the frame sees: (sample
+    indices, rows, cols), or None."""
+    idx = np.flatnonzero(s.ok & (s.stamp > t_frame) & (s.stamp <= t_frame + lookahead))
+    if idx.size == 0:
+        return None
+    vis, rows, cols = visible_pixels(view.rec, view.k, view.T_wc, s.position[idx], depth=view.depth)
+    if not vis.any():
+        return None
+    return idx[vis], rows[vis], cols[vis]
+
+
+def _pair_values(view: _FrameView, s: WheelSamples, idx: np.ndarray, rows: np.ndarray, cols: np.ndarray
+                 ) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """The values of the pairs seen at pixels (rows, cols): the network's mixture mean, std and implied
+    coverage, the oracle's (the true class's Gaussian), the in-situ estimates and (synthetic data) the truth;
+    and which pairs have an oracle label."""
+    arrays, classes = view.model.arrays, view.model.classes
+    prob = view.prob[rows, cols].astype(np.float64)
+    prob /= prob.sum(-1, keepdims=True)
+    values: dict[str, np.ndarray] = {}
+    for prop in PROPERTIES:
+        mu_c, sd_c = arrays[f"{prop}_mu"], arrays[f"{prop}_sigma"]
+        mean, std = mixture(prob, mu_c, sd_c)
+        values[f"{prop}_mean"] = mean
+        values[f"{prop}_std"] = std
+        values[f"{prop}_implied"] = mixture_coverage(prob, mu_c, sd_c, mean, std)
+    label = view.label
+    if label is not None:
+        lab = label[rows, cols]
+        has = lab != classes.ignore_index
+    else:
+        lab = np.zeros(idx.size, np.uint8)
+        has = np.zeros(idx.size, bool)
+    lab_safe = np.where(has, lab, 0)
+    for prop in PROPERTIES:
+        mu_c, sd_c = arrays[f"{prop}_mu"], arrays[f"{prop}_sigma"]
+        values[f"oracle_{prop}_mean"] = np.where(has, mu_c[lab_safe], 0.0)
+        values[f"oracle_{prop}_std"] = np.where(has, sd_c[lab_safe], 0.0)
+        values[f"oracle_{prop}_implied"] = np.where(has & (sd_c[lab_safe] > 0), GAUSSIAN_NOMINAL_COVERAGE, 1.0)
+    for prop in PROPERTIES:
+        values[f"in_situ_{prop}"] = getattr(s, prop)[idx]
+    if all(f"truth_{prop}" in s.truth for prop in PROPERTIES):
+        for prop in PROPERTIES:
+            values[f"truth_{prop}"] = s.truth[f"truth_{prop}"][idx]
+    return values, has
+
+
+def _earliest_view(coll: Collection, trial_ids: list[str], config: InSituConfig) -> float | None:
     """Smallest delay (s) with which any frame sees a usable wheel sample ahead (any lookahead), or None."""
     best = None
     for tid in trial_ids:
         trial = coll.trial(tid)
-        te = trial_estimates(trial, coll.classes, "auto", config)
+        te = trial_estimates(trial, coll.classes, AUTO, config)
         with Recording(trial.recording_path) as rec:
             times = frame_mocap_times(rec)
             frames = np.arange(0, rec.num_frames, max(1, rec.num_frames // 20))
@@ -225,50 +327,49 @@ def _earliest_view(coll: Collection, trial_ids: list[str], config) -> float | No
             for j, k in enumerate(frames):
                 if not have[j]:
                     continue
-                T_wc = poses[j]
                 depth = rec.depth(k)
                 for s in te.samples.values():
                     idx = np.flatnonzero(s.ok & (s.stamp > times[k]))
                     if idx.size:
-                        vis, _, _ = visible_pixels(rec, k, T_wc, s.position[idx], depth=depth)
+                        vis, _, _ = visible_pixels(rec, k, poses[j], s.position[idx], depth=depth)
                         if vis.any():
                             d = float((s.stamp[idx][vis] - times[k]).min())
                             best = d if best is None else min(best, d)
     return best
 
 
-_SERIES_KEYS = ("N_mean", "N_std", "phi_mean", "phi_std", "oracle_N_mean", "oracle_phi_mean")
-
-
-def _series(te, latest) -> dict:
+def _series(te: TrialEstimates, latest: dict[str, dict[int, tuple[dict[str, float], bool]]]) -> dict:
     """wheel -> property -> arrays along the route (each wheel sample with its latest prediction)."""
     out = {}
     for wname, d in latest.items():
         if not d:
             continue
         idx = np.array(sorted(d))
-        rows = np.array([d[i][:-1] for i in idx])
-        has = np.array([d[i][-1] for i in idx])
+        has = np.array([d[i][1] for i in idx])
         s = te.samples[wname]
+
+        def column(key: str, d=d, idx=idx) -> np.ndarray:
+            return np.array([d[i][0][key] for i in idx])
+
         out[wname] = {}
-        for j, prop in enumerate(("N", "phi")):
-            ser = {"t": s.stamp[idx], "mean": rows[:, 2 * j], "std": rows[:, 2 * j + 1],
-                   "in_situ": (s.N if prop == "N" else s.phi)[idx]}
+        for prop in PROPERTIES:
+            ser = {"t": s.stamp[idx], "mean": column(f"{prop}_mean"), "std": column(f"{prop}_std"),
+                   "in_situ": getattr(s, prop)[idx]}
             if has.all():
-                ser["oracle"] = rows[:, 4 + j]
+                ser["oracle"] = column(f"oracle_{prop}_mean")
             out[wname][prop] = ser
     return out
 
 
 def _metrics(data: dict[str, np.ndarray], has_oracle: np.ndarray, wheels: np.ndarray, have_truth: bool) -> dict:
+    """The scores of routes.json: network and oracle over all pairs, per wheel, and in-situ against truth."""
+
     def block(sel: np.ndarray, prefix: str) -> dict | None:
         if not sel.any():
             return None
-        out = {}
-        for prop in ("N", "phi"):
-            out[prop] = score_route(data[f"{prefix}{prop}_mean"][sel], data[f"{prefix}{prop}_std"][sel],
-                                    data[f"in_situ_{prop}"][sel], prop, data[f"{prefix}{prop}_implied"][sel]).to_dict()
-        return out
+        return {prop: score_route(data[f"{prefix}{prop}_mean"][sel], data[f"{prefix}{prop}_std"][sel],
+                                  data[f"in_situ_{prop}"][sel], prop, data[f"{prefix}{prop}_implied"][sel]).to_dict()
+                for prop in PROPERTIES}
 
     every = np.ones(wheels.size, bool)
     res = {"network": block(every, ""), "oracle": block(has_oracle, "oracle_")}
@@ -277,45 +378,37 @@ def _metrics(data: dict[str, np.ndarray], has_oracle: np.ndarray, wheels: np.nda
         w: {"network": block(wheels == w, ""), "oracle": block((wheels == w) & has_oracle, "oracle_")}
         for w in sorted(set(wheels.tolist()))
     }
+    res["in_situ_vs_truth"] = None
     if have_truth and "truth_N" in data:
-        res["in_situ_vs_truth"] = {
-            prop: {
-                "samples": int(data[f"truth_{prop}"].size),
-                "mean_abs_error": float(np.mean(np.abs(data[f"in_situ_{prop}"] - data[f"truth_{prop}"]))),
-                "full_scale_error": float(np.mean(np.abs(data[f"in_situ_{prop}"] - data[f"truth_{prop}"]))
-                                          / (FULL_SCALE[prop][1] - FULL_SCALE[prop][0])),
-            }
-            for prop in ("N", "phi")
-        }
-    else:
-        res["in_situ_vs_truth"] = None
+        res["in_situ_vs_truth"] = {prop: _truth_error(data[f"in_situ_{prop}"], data[f"truth_{prop}"], prop)
+                                   for prop in PROPERTIES}
     return res
 
 
-def _print(result: dict) -> None:
-    from rich.table import Table
-
-    from ctem.console import console, is_quiet
-
-    if is_quiet():
-        return
-    t = Table(title=f"route metrics, lookahead {result['lookahead_s']} s ({result['counts']['pairs']} pairs)")
-    for col in ("metric", "network", "oracle (true labels)", "paper"):
-        t.add_column(col, justify="right" if col != "metric" else "left")
-
-    def get(block, prop, key):
-        return "-" if block is None else f"{block[prop][key]:.3f}"
-
-    for prop in ("N", "phi"):
-        t.add_row(f"full-scale error {prop}", get(result["network"], prop, "full_scale_error"),
-                  get(result["oracle"], prop, "full_scale_error"), f"{PAPER['full_scale_error'][prop]:.3f}")
-        t.add_row(f"coverage {prop}", get(result["network"], prop, "coverage"),
-                  get(result["oracle"], prop, "coverage"), f"{PAPER['coverage'][prop]:.3f}")
-        t.add_row(f"implied coverage {prop}", get(result["network"], prop, "implied_coverage"),
-                  get(result["oracle"], prop, "implied_coverage"), "-")
-    console.print(t)
-    for name, text in DEFINITIONS.items():
-        console.print(f"[dim]{name}: {text}[/dim]")
+def _truth_error(in_situ: np.ndarray, truth: np.ndarray, prop: str) -> dict:
+    mae = float(np.mean(np.abs(in_situ - truth)))
+    lo, hi = FULL_SCALE[prop]
+    return {"samples": int(truth.size), "mean_abs_error": mae, "full_scale_error": mae / (hi - lo)}
 
 
-__all__ = ["LABEL_SOURCES", "evaluate_routes"]
+def _write_outputs(out: Path, report: RouteReport, pairs: _Pairs, where: dict[str, np.ndarray],
+                   values: dict[str, np.ndarray], plots: dict, overwrite: bool) -> None:
+    """routes.json, a Fig. 14 per trial and route_samples.csv, into ``out`` as one folder."""
+    from ctem.properties.plots import plot_route
+
+    with atomic_dir(out, overwrite) as tmp:
+        write_json(tmp / ROUTES_FILE, report.to_json(), "routes")
+        for tid, (img, uv, series) in plots.items():
+            plot_route(img, uv, series, tmp / f"route_{tid}.png",
+                       title=f"{tid}: predicted properties along the driven route (Fig. 14)")
+
+        def rows():
+            for i in range(where["t"].size):
+                yield [pairs.trial[i], pairs.wheel[i], str(int(where["frame"][i])), f"{where['t'][i]:.4f}",
+                       f"{where['delay'][i]:.4f}", str(int(where["u"][i])), str(int(where["v"][i])),
+                       *(f"{values[k][i]:.6g}" for k in values)]
+
+        write_csv(tmp / SAMPLES_FILE, [*PAIR_COLUMNS, *values], rows())
+
+
+__all__ = ["ORACLE_SOURCES", "ROUTES_FILE", "SAMPLES_FILE", "RouteReport", "evaluate_routes"]

@@ -15,11 +15,12 @@ import numpy as np
 
 from ctem.console import info, track, warn
 from ctem.errors import CtemError
-from ctem.io.atomic import atomic_dir, write_bytes
+from ctem.io.atomic import atomic_dir
 from ctem.io.classes import ClassMap
-from ctem.io.layout import Collection, Trial
+from ctem.io.csvfile import write_csv
+from ctem.io.layout import LABEL_SOURCES, Collection, Trial
 from ctem.io.recording import Recording
-from ctem.properties.assign import LABEL_SOURCES, classes_under_wheels, pick_label_source
+from ctem.properties.assign import classes_under_wheels, pick_label_source
 from ctem.properties.fit import fit_gaussian
 from ctem.properties.insitu import (
     CLASS_REASON,
@@ -29,7 +30,9 @@ from ctem.properties.insitu import (
     contact_points_world,
     estimate_in_situ,
 )
-from ctem.properties.table import ClassProperties, PropertyTable, save_properties
+from ctem.properties.params import AUTO, FitParams
+from ctem.properties.table import ClassProperties, PropertyTable, class_map_prior, save_properties
+from ctem.stage import Report, not_in_json
 from ctem.terramech.wheel import SoilParams
 
 NOT_DRIVABLE_REASON = "class not drivable (values come from the class map)"
@@ -54,7 +57,7 @@ class TrialEstimates:
 def trial_estimates(
     trial: Trial,
     classes: ClassMap,
-    label_source: str = "auto",
+    label_source: str = AUTO,
     config: InSituConfig | None = None,
     soil: SoilParams | None = None,
 ) -> TrialEstimates | None:
@@ -88,16 +91,6 @@ def _drivable_ids(classes: ClassMap) -> list[int]:
     return [c.id for c in classes.classes if c.properties is None or c.properties.get("drivable", True)]
 
 
-def _prior(c, note: str) -> ClassProperties:
-    if c.properties is None:
-        raise CtemError(f"class map: class {c.name!r} has no properties to fall back on ({note})")
-    p = c.properties
-    return ClassProperties(
-        c.id, c.name, bool(p["drivable"]), "class map", 0, float(p["N"]["mu"]), float(p["N"]["sigma"]),
-        float(p["phi"]["mu"]), float(p["phi"]["sigma"]), note,
-    )
-
-
 def fit_table(
     classes: ClassMap, N: np.ndarray, phi: np.ndarray, cls: np.ndarray, min_samples: int = 30
 ) -> tuple[PropertyTable, dict[str, int]]:
@@ -110,9 +103,9 @@ def fit_table(
         counts[c.name] = n
         drivable = c.properties is None or bool(c.properties.get("drivable", True))
         if not drivable:
-            rows.append(_prior(c, "not drivable: values from the class map"))
+            rows.append(class_map_prior(c, "not drivable: values from the class map"))
         elif n < min_samples:
-            rows.append(_prior(c, f"{n} usable in-situ sample(s), fewer than min_samples {min_samples}: "
+            rows.append(class_map_prior(c, f"{n} usable in-situ sample(s), fewer than min_samples {min_samples}: "
                                   f"values from the class map"))
         else:
             n_mu, n_sd = fit_gaussian(N[sel])
@@ -121,48 +114,95 @@ def fit_table(
     return PropertyTable(tuple(rows)), counts
 
 
+@dataclass
+class FitReport(Report):
+    """What ``ctem fit-properties`` fitted: the table with its ``meta`` (which is what ``properties.json``
+    holds, skip counts included) and where it was written."""
+
+    table: PropertyTable = not_in_json()
+    path: Path = not_in_json()
+
+    def to_json(self) -> dict:
+        return self.table.to_json()
+
+
+@dataclass
+class _UsedSamples:
+    """The usable wheel samples of all trials, concatenated (n,), and what was counted on the way."""
+
+    columns: dict[str, np.ndarray]  #: trial, wheel, stamp, class, N, phi (and tN, tphi with truth)
+    has_truth: bool
+    total: int
+    skipped: dict[str, int]
+    seen: int  #: samples with a known class and a true class
+    agree: int  #: of them, where the two agree
+
+
 def fit_properties(
     collection: Path | str,
     out: Path | str,
+    *,
+    params: FitParams | None = None,
     trials: list[str] | None = None,
-    label_source: str = "auto",
-    min_samples: int = 30,
-    config: InSituConfig | None = None,
-    soil: SoilParams | None = None,
     overwrite: bool = False,
-) -> PropertyTable:
+) -> FitReport:
     """Fit per-class N and phi distributions from a collection's wheel logs; write ``OUT`` (see module doc)."""
     from ctem.properties.plots import plot_histograms
 
-    cfg = config or InSituConfig()
-    soil = soil or SoilParams()
-    if min_samples < 2:
-        raise CtemError(f"--min-samples must be at least 2, got {min_samples}")
+    p = params if params is not None else FitParams()
     coll = Collection.open(collection)
     classes = coll.classes
+    results, no_wheels, no_labels = _estimate_trials(coll, trials, p)
+    used = _used_samples(results, classes)
+    table, _ = fit_table(classes, used.columns["N"], used.columns["phi"], used.columns["class"], p.min_samples)
+    # samples of classes that fell back to the class map are not part of any fit: count them as skipped
+    fitted = [c.id for c in table.classes if c.source == "fit"]
+    keep = np.isin(used.columns["class"], fitted)
+    used.skipped[FEW_REASON] = int((~keep).sum())
+    cat = {k: v[keep] for k, v in used.columns.items()}
+    meta = _meta(coll, classes, results, no_wheels, no_labels, used, cat, p)
+    table = PropertyTable(table.classes, meta)
+    out = Path(out)
+    N, phi, cls = cat["N"], cat["phi"], cat["class"]
+    with atomic_dir(out, overwrite) as tmp:
+        save_properties(tmp / PROPERTIES_FILE, table)
+        by_class = {c.name: (N[cls == c.id], phi[cls == c.id]) for c in classes.classes}
+        plot_histograms(by_class, table, tmp / HISTOGRAMS_FILE)
+        _write_estimates(tmp / ESTIMATES_FILE, cat, used.has_truth)
+    info(f"fitted {sum(c.source == 'fit' for c in table.classes)} class(es) from {N.size} of {used.total} wheel "
+         f"samples; wrote {out}")
+    return FitReport(PropertyTable(table.classes, meta, str(out / PROPERTIES_FILE)), out / PROPERTIES_FILE)
+
+
+def _estimate_trials(
+    coll: Collection, trials: list[str] | None, p: FitParams
+) -> tuple[list[TrialEstimates], list[str], list[str]]:
+    """In-situ estimates of every trial that has wheel logs and labels; (estimates, without wheel logs,
+    without labels)."""
     results: list[TrialEstimates] = []
-    no_wheels = []
-    no_labels = []
-    wheel_params = {}
+    no_wheels: list[str] = []
+    no_labels: list[str] = []
     for trial in track(coll.trials(trials), "in-situ estimates"):
-        if label_source == "auto" and not any(trial.frames_in(k) for k in LABEL_SOURCES):
+        if p.label_source == AUTO and not any(trial.frames_in(k) for k in LABEL_SOURCES):
             no_labels.append(trial.id)
             warn(f"{trial.dir}: no label maps ({', '.join(k + '/' for k in LABEL_SOURCES)}); trial skipped")
             continue
-        te = trial_estimates(trial, classes, label_source, cfg, soil)
+        te = trial_estimates(trial, coll.classes, p.label_source, p.insitu, p.soil)
         if te is None:
             no_wheels.append(trial.id)
             warn(f"{trial.recording_path}: no wheel logs (/wheels); trial skipped")
             continue
         results.append(te)
-        wheel_params[trial.id] = te.wheel
     if not results:
         raise CtemError(f"{coll.root}: no trial has both wheel logs (/wheels in recording.h5) and label maps")
+    return results, no_wheels, no_labels
 
+
+def _used_samples(results: list[TrialEstimates], classes: ClassMap) -> _UsedSamples:
+    """Concatenate the usable samples of every trial and wheel; sum the skip counts; check the labels."""
     parts: dict[str, list] = {k: [] for k in ("trial", "wheel", "stamp", "class", "N", "phi", "tN", "tphi")}
     skipped: dict[str, int] = {}
-    total = 0
-    agree = seen = 0
+    total = agree = seen = 0
     has_truth = True
     for te in results:
         for r, n in te.skipped.items():
@@ -188,28 +228,22 @@ def fit_properties(
                 parts["tphi"].append(s.truth["truth_phi"][ok])
             else:
                 has_truth = False
-    cat = {k: np.concatenate(v) if k not in ("trial", "wheel") else np.asarray(v, str) for k, v in parts.items()
-           if k not in ("tN", "tphi") or has_truth}
-    table, _ = fit_table(classes, cat["N"], cat["phi"], cat["class"], min_samples)
-    # samples of classes that fell back to the class map are not part of any fit: count them as skipped
-    fitted = [c.id for c in table.classes if c.source == "fit"]
-    keep = np.isin(cat["class"], fitted)
-    skipped[FEW_REASON] = int((~keep).sum())
-    cat = {k: v[keep] for k, v in cat.items()}
-    N, phi, cls = cat["N"], cat["phi"], cat["class"]
-    csv_rows = []
-    for i in range(N.size):
-        row = [cat["trial"][i], cat["wheel"][i], f"{cat['stamp'][i]:.4f}", str(int(cls[i])), f"{N[i]:.6f}",
-               f"{phi[i]:.4f}"]
-        if has_truth:
-            row += [f"{cat['tN'][i]:.6f}", f"{cat['tphi'][i]:.4f}"]
-        csv_rows.append(",".join(row))
+    columns = {k: np.concatenate(v) if k not in ("trial", "wheel") else np.asarray(v, str)
+               for k, v in parts.items() if k not in ("tN", "tphi") or has_truth}
+    return _UsedSamples(columns, has_truth, total, skipped, seen, agree)
+
+
+def _meta(coll: Collection, classes: ClassMap, results: list[TrialEstimates], no_wheels: list[str],
+          no_labels: list[str], used: _UsedSamples, cat: dict[str, np.ndarray], p: FitParams) -> dict:
+    """Everything of ``properties.json`` but the classes: the data, the estimator and the checks."""
+    cls = cat["class"]
     truth = {}
-    if has_truth:
+    if used.has_truth:
         for k in np.unique(cls):
             sel = cls == k
             truth[int(k)] = [np.stack([cat["tN"][sel], cat["tphi"][sel]])]
-    meta = {
+    seen, agree = used.seen, used.agree
+    return {
         "generator": "ctem fit-properties",
         "class_map": classes.name,
         "units": {"N": "1", "phi": "deg"},
@@ -219,33 +253,38 @@ def fit_properties(
             "trials_without_wheel_logs": no_wheels,
             "trials_without_labels": no_labels,
             "label_source": {te.trial: te.label_source for te in results},
-            "wheel_samples": int(total),
-            "used_samples": int(N.size),
-            "skipped": skipped,
+            "wheel_samples": int(used.total),
+            "used_samples": int(cls.size),
+            "skipped": used.skipped,
         },
         "estimator": {
             "model": "paper eq. 6 with the corrected f2 (NOTES section 3), SI units; slip eq. 10 from mocap",
             "fit": "Gaussian maximum likelihood per class (eq. 4-5: mean and population variance)",
-            "min_samples": int(min_samples),
-            "wheel_by_trial": wheel_params,
-            "soil": soil.to_dict(),
-            "in_situ": cfg.to_dict(),
+            "min_samples": int(p.min_samples),
+            "wheel_by_trial": {te.trial: te.wheel for te in results},
+            "soil": p.soil.to_dict(),
+            "in_situ": p.insitu.to_dict(),
         },
         "label_check": {"samples": seen, "agreement": (agree / seen) if seen else None} if seen or agree else None,
-        "truth_check": _truth_check(classes, truth) if has_truth and truth else None,
+        "truth_check": _truth_check(classes, truth) if used.has_truth and truth else None,
     }
-    table = PropertyTable(table.classes, meta)
-    out = Path(out)
-    with atomic_dir(out, overwrite) as tmp:
-        save_properties(tmp / PROPERTIES_FILE, table)
-        by_class = {c.name: (N[cls == c.id], phi[cls == c.id]) for c in classes.classes}
-        plot_histograms(by_class, table, tmp / HISTOGRAMS_FILE)
-        header = "trial,wheel,stamp,class,N,phi_deg" + (",truth_N,truth_phi_deg" if has_truth else "")
-        write_bytes(tmp / ESTIMATES_FILE, ("\n".join([header, *csv_rows]) + "\n").encode())
-    info(f"fitted {sum(c.source == 'fit' for c in table.classes)} class(es) from {N.size} of {total} wheel "
-         f"samples; wrote {out}")
-    _print_table(table, skipped)
-    return PropertyTable(table.classes, meta, str(out / PROPERTIES_FILE))
+
+
+def _write_estimates(path: Path, cat: dict[str, np.ndarray], has_truth: bool) -> None:
+    """``estimates.csv``: every used sample (trial, wheel, stamp, class, N, phi; true values on synthetic data)."""
+    header = ["trial", "wheel", "stamp", "class", "N", "phi_deg"]
+    if has_truth:
+        header += ["truth_N", "truth_phi_deg"]
+
+    def rows():
+        for i in range(cat["N"].size):
+            row = [cat["trial"][i], cat["wheel"][i], f"{cat['stamp'][i]:.4f}", str(int(cat["class"][i])),
+                   f"{cat['N'][i]:.6f}", f"{cat['phi'][i]:.4f}"]
+            if has_truth:
+                row += [f"{cat['tN'][i]:.6f}", f"{cat['tphi'][i]:.4f}"]
+            yield row
+
+    write_csv(path, header, rows())
 
 
 def _truth_check(classes: ClassMap, truth: dict[int, list[np.ndarray]]) -> dict:
@@ -261,24 +300,5 @@ def _truth_check(classes: ClassMap, truth: dict[int, list[np.ndarray]]) -> dict:
     return out
 
 
-def _print_table(table: PropertyTable, skipped: dict[str, int]) -> None:
-    from rich.table import Table
-
-    from ctem.console import console, is_quiet
-
-    if is_quiet():
-        return
-    t = Table(title="terrain properties per class")
-    for col in ("class", "source", "samples", "N mu", "N sigma", "phi mu (deg)", "phi sigma (deg)"):
-        t.add_column(col, justify="right" if col != "class" else "left")
-    for c in table.classes:
-        t.add_row(c.name, c.source, str(c.samples), f"{c.N_mu:.3f}", f"{c.N_sigma:.3f}", f"{c.phi_mu:.2f}",
-                  f"{c.phi_sigma:.2f}")
-    console.print(t)
-    s = Table(title="skipped wheel samples")
-    s.add_column("reason")
-    s.add_column("samples", justify="right")
-    for r, n in skipped.items():
-        if n:
-            s.add_row(r, str(n))
-    console.print(s)
+__all__ = ["ESTIMATES_FILE", "HISTOGRAMS_FILE", "PROPERTIES_FILE", "FitReport", "TrialEstimates", "fit_properties",
+           "fit_table", "trial_estimates"]

@@ -13,6 +13,7 @@ import numpy as np
 
 from ctem.geometry.trajectory import PoseTrajectory
 from ctem.io.wheels import WheelLog
+from ctem.properties.params import InSituConfig
 from ctem.terramech.estimate import INVALID_REASONS, dominant_invalid, estimate_dominant
 from ctem.terramech.steady import STEADY_REASONS, steady_mask, window_slope
 from ctem.terramech.wheel import SoilParams
@@ -32,23 +33,6 @@ SKIP_REASONS = (
     *INVALID_REASONS[1:],
     *STEADY_REASONS,
 )
-
-
-@dataclass(frozen=True)
-class InSituConfig:
-    """Settings of the in-situ estimation (all written into properties.json)."""
-
-    min_sinkage: float = 1e-3  #: m; below it N is unobservable (bedrock sinks micrometres)
-    min_rim_speed: float = 0.02  #: m/s of r_s omega; slower wheels have no defined slip
-    min_speed: float = 0.01  #: m/s of ground speed
-    speed_window: float = 0.3  #: s, least-squares window for the contact point's velocity from mocap
-    steady_window: float = 0.5  #: s
-    max_accel: float = 0.1  #: m/s^2
-    junction_margin: float = 0.15  #: m of travel
-    max_pose_gap: float = 0.1  #: s, a longer gap between mocap samples leaves the stamps in it without pose
-
-    def to_dict(self) -> dict:
-        return {k: getattr(self, k) for k in self.__dataclass_fields__}
 
 
 @dataclass

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ctem.compute import available_cpus
 from ctem.errors import CtemError
 from ctem.io.classes import ClassMap
 
@@ -17,13 +18,14 @@ from ctem.io.classes import ClassMap
 def load_network(checkpoint: Path | str, classes: ClassMap, device: str = "cpu", threads: int | None = None):
     """(model in eval mode, checkpoint dict); a checkpoint trained for another class map is a CtemError.
 
-    ``threads``: torch CPU threads (None: the current setting, at most 2).
+    ``threads``: torch CPU threads (None: the current setting), at most the cores this process may use.
     """
     import torch
 
     from ctem.seg.train import load_checkpoint
 
-    torch.set_num_threads(max(1, min(int(threads if threads is not None else torch.get_num_threads()), 2)))
+    wanted = int(threads if threads is not None else torch.get_num_threads())
+    torch.set_num_threads(max(1, min(wanted, available_cpus())))
     model, ckpt = load_checkpoint(checkpoint, device)
     names = list(ckpt.get("class_names") or [])
     if names != classes.names or int(ckpt.get("num_classes", -1)) != classes.num_classes:

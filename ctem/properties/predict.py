@@ -13,6 +13,7 @@ trials' recordings). Output folder ``OUT``:
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import h5py
@@ -27,17 +28,23 @@ from ctem.io.layout import Collection, frame_name
 from ctem.io.recording import Recording
 from ctem.properties.mixture import mixture
 from ctem.properties.network import class_probabilities, load_network
+from ctem.properties.params import PredictParams
+from ctem.properties.routes import PROPERTIES
 from ctem.properties.table import PropertyTable, load_properties
+from ctem.stage import Report
 
 MAPS_FILE = "maps.h5"
 PICTURES = "pictures"
+MAP_NAMES = tuple(f"{prop}_{stat}" for prop in PROPERTIES for stat in ("mean", "std"))
+"""The maps of every image: ``N_mean``, ``N_std``, ``phi_mean``, ``phi_std``."""
 
 
 def property_maps(probabilities: np.ndarray, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """(H, W, K) probabilities and per-class arrays (K,) -> {N_mean, N_std, phi_mean, phi_std} (H, W) float64."""
-    n_mean, n_std = mixture(probabilities, arrays["N_mu"], arrays["N_sigma"])
-    p_mean, p_std = mixture(probabilities, arrays["phi_mu"], arrays["phi_sigma"])
-    return {"N_mean": n_mean, "N_std": n_std, "phi_mean": p_mean, "phi_std": p_std}
+    out = {}
+    for prop in PROPERTIES:
+        out[f"{prop}_mean"], out[f"{prop}_std"] = mixture(probabilities, arrays[f"{prop}_mu"], arrays[f"{prop}_sigma"])
+    return out
 
 
 def _source_items(source: Path, trials: list[str] | None, splits: list[str] | None, every: int):
@@ -81,36 +88,44 @@ def iter_predictions(
         yield name, image, prob, property_maps(prob, arrays)
 
 
+@dataclass
+class PredictReport(Report):
+    """What ``ctem predict-properties`` wrote: how many images, and the mean of every map over all pixels."""
+
+    images: int
+    out: str
+    N_mean: float
+    N_std: float
+    phi_mean: float
+    phi_std: float
+
+
 def predict_properties(
     source: Path | str,
     checkpoint: Path | str,
     properties: Path | str,
     out: Path | str,
+    *,
+    params: PredictParams | None = None,
     trials: list[str] | None = None,
     splits: list[str] | None = None,
-    every: int = 1,
-    pictures: int = 8,
-    device: str = "cpu",
     overwrite: bool = False,
-) -> dict:
+) -> PredictReport:
     """Write dense property maps (see module doc); returns a summary (images, mean maps per property)."""
     from ctem.properties.plots import plot_property_maps
 
-    if every < 1:
-        raise CtemError(f"--every must be at least 1, got {every}")
-    if pictures < 0:
-        raise CtemError(f"--pictures must be >= 0, got {pictures}")
+    p = params if params is not None else PredictParams()
     source = Path(source)
-    classes, items = _source_items(source, trials, splits, every)
+    classes, items = _source_items(source, trials, splits, p.every)
     if not items:
         raise CtemError(f"{source}: no images to predict")
     table: PropertyTable = load_properties(properties, classes)
     arrays = table.arrays(classes, str(properties))
-    model, ckpt = load_network(checkpoint, classes, device)
-    show = set(np.unique(np.linspace(0, len(items) - 1, min(pictures, len(items))).round().astype(int)).tolist()) \
-        if pictures else set()
+    model, ckpt = load_network(checkpoint, classes, p.device)
+    show = set(np.unique(np.linspace(0, len(items) - 1, min(p.pictures, len(items))).round().astype(int)).tolist()) \
+        if p.pictures else set()
     out = Path(out)
-    sums = {k: 0.0 for k in ("N_mean", "N_std", "phi_mean", "phi_std")}
+    sums = dict.fromkeys(MAP_NAMES, 0.0)
     pixels = 0
     with atomic_dir(out, overwrite) as tmp:
         with h5py.File(tmp / MAPS_FILE, "w") as f:
@@ -122,20 +137,26 @@ def predict_properties(
                 "(law of total variance; the paper's eq. 9 with its typo corrected); phi in degrees"
             )
             for i, (name, image, prob, maps) in enumerate(
-                track(iter_predictions(model, ckpt, items, arrays, device), "property maps", total=len(items))
+                track(iter_predictions(model, ckpt, items, arrays, p.device), "property maps", total=len(items))
             ):
-                g = f.create_group(name)
-                for k, v in maps.items():
-                    if not np.isfinite(v).all():
-                        raise CtemError(f"{name}: non-finite {k} in the property map")
-                    g.create_dataset(k, data=v.astype(np.float32), compression="gzip", compression_opts=1)
-                    sums[k] += float(v.sum())
-                g.create_dataset("class", data=prob.argmax(-1).astype(np.uint8), compression="gzip",
-                                 compression_opts=1)
-                pixels += v.size
+                _write_maps(f.create_group(name), name, prob, maps, sums)
+                pixels += prob.shape[0] * prob.shape[1]
                 if i in show:
                     plot_property_maps(image, maps, tmp / PICTURES / f"{name.replace('/', '_')}.png",
                                        title=f"{name}: terrain properties predicted from sight (Fig. 13)")
-    summary = {"images": len(items), "out": str(out), **{k: v / pixels for k, v in sums.items()}}
     info(f"wrote property maps of {len(items)} image(s) to {out}")
-    return summary
+    return PredictReport(len(items), str(out), **{k: v / pixels for k, v in sums.items()})
+
+
+def _write_maps(g: h5py.Group, name: str, prob: np.ndarray, maps: dict[str, np.ndarray], sums: dict[str, float]):
+    """One image's maps into group ``g`` (float32) and the arg-max class; add each map's sum to ``sums``."""
+    for k, v in maps.items():
+        if not np.isfinite(v).all():
+            raise CtemError(f"{name}: non-finite {k} in the property map")
+        g.create_dataset(k, data=v.astype(np.float32), compression="gzip", compression_opts=1)
+        sums[k] += float(v.sum())
+    g.create_dataset("class", data=prob.argmax(-1).astype(np.uint8), compression="gzip", compression_opts=1)
+
+
+__all__ = ["MAPS_FILE", "MAP_NAMES", "PICTURES", "PredictReport", "iter_predictions", "predict_properties",
+           "property_maps"]

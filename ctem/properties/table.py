@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from ctem.errors import CtemError
-from ctem.io.classes import ClassMap
+from ctem.io.classes import ClassInfo, ClassMap
 from ctem.io.schema import read_json, write_json
 
 SCHEMA = "properties"
@@ -117,17 +117,13 @@ def load_properties(path: Path | str, classmap: ClassMap | None = None) -> Prope
     return table
 
 
-def prior_table(classmap: ClassMap, note: str = "class map prior") -> PropertyTable:
-    """A table straight from the class map's properties (Table VI for the CTEM default)."""
-    rows = []
-    for c in classmap.classes:
-        if c.properties is None:
-            raise CtemError(f"class map: class {c.name!r} has no properties")
-        p = c.properties
-        rows.append(
-            ClassProperties(
-                c.id, c.name, bool(p["drivable"]), "class map", 0, float(p["N"]["mu"]), float(p["N"]["sigma"]),
-                float(p["phi"]["mu"]), float(p["phi"]["sigma"]), note,
-            )
-        )
-    return PropertyTable(tuple(rows), {"generator": "class map"})
+def class_map_prior(info: ClassInfo, note: str) -> ClassProperties:
+    """The row of class ``info`` from the class map's own properties (Table VI for the CTEM default), for a class
+    that cannot be fitted; ``note`` says why."""
+    if info.properties is None:
+        raise CtemError(f"class map: class {info.name!r} has no properties to fall back on ({note})")
+    p = info.properties
+    return ClassProperties(
+        info.id, info.name, bool(p["drivable"]), "class map", 0, float(p["N"]["mu"]), float(p["N"]["sigma"]),
+        float(p["phi"]["mu"]), float(p["phi"]["sigma"]), note,
+    )

@@ -13,7 +13,6 @@ from pathlib import Path
 import numpy as np
 
 from ctem.console import make_progress
-from ctem.errors import CtemError
 from ctem.geometry.camera import PinholeCamera
 from ctem.geometry.se3 import make
 from ctem.io.atomic import atomic_dir
@@ -22,6 +21,7 @@ from ctem.io.labels import write_label
 from ctem.io.layout import frame_name
 from ctem.io.recording import CameraInfo, RecordingWriter
 from ctem.synth import sensors
+from ctem.synth.params import SynthParams, SynthReport
 from ctem.synth.path import RoverPath
 from ctem.synth.wheels import simulate_wheels
 from ctem.synth.yard import Yard
@@ -58,6 +58,11 @@ class SynthTrial:
     classes: ClassMap
 
 
+def trial_id(index: int) -> str:
+    """The id of synthetic trial ``index``: ``trial_000``, ``trial_001``, ..."""
+    return f"trial_{index:03d}"
+
+
 def make_trial(
     seed: int, index: int, frames: int, height: int, width: int, classes: ClassMap, clock_offset: float = 0.0
 ) -> SynthTrial:
@@ -77,7 +82,7 @@ def make_trial(
     yard = Yard(rng, classes, avoid=path.xy[:: max(1, len(path.xy) // 400)], view_points=ahead)
     path.height_at = yard.height_at
     camera = BASE_CAMERA.scaled(width, height)
-    return SynthTrial(f"trial_{index:03d}", yard, path, camera, T_bc, times, clock_offset, classes)
+    return SynthTrial(trial_id(index), yard, path, camera, T_bc, times, clock_offset, classes)
 
 
 def render_frame(trial: SynthTrial, k: int, seed: int, index: int):
@@ -145,66 +150,53 @@ def _trial_job(args: tuple) -> str:
     return trial.trial_id
 
 
-def synth_collection(
-    out: Path | str,
-    trials: int = 2,
-    frames: int = 40,
-    height: int = 540,
-    width: int = 960,
-    seed: int = 0,
-    key_every: int = 10,
-    clock_offset: float = 0.0,
-    overwrite: bool = False,
-    workers: int | None = None,
-) -> Path:
+def synth_collection(out: Path | str, *, params: SynthParams | None = None, overwrite: bool = False) -> SynthReport:
     """Write a synthetic collection to ``out`` (atomically: it appears complete or not at all).
 
-    ``clock_offset`` (s) shifts the camera clock against mocap (mocap = camera + offset); the recording
+    ``params.clock_offset`` (s) shifts the camera clock against mocap (mocap = camera + offset); the recording
     stores offset 0, as a real rig would before calibration, and the true value in its ``source`` attribute.
-    ``workers`` processes render whole trials in parallel (0: in this process; default: 2 for big jobs,
-    else 0); the bytes written do not depend on it.
     """
-    for name, value, lo in (("trials", trials, 1), ("frames", frames, 1), ("height", height, 16),
-                            ("width", width, 16), ("key-every", key_every, 1)):
-        if value < lo:
-            raise CtemError(f"--{name} must be at least {lo}, got {value}")
-    if abs(clock_offset) > 0.5:
-        raise CtemError(f"--clock-offset must be within +-0.5 s, got {clock_offset}")
+    p = params if params is not None else SynthParams()
     out = Path(out)
     classes = default_ctem()
-    if workers is None:
-        # worker processes pay for their start (about 2 s) only on big jobs
-        big = trials * frames * height * width >= 20_000_000
-        workers = min(2, os.cpu_count() or 1) if big else 0
+    workers = p.resolved_workers()
+    trial_ids = [trial_id(i) for i in range(p.trials)]
     with atomic_dir(out, overwrite) as tmp, make_progress() as progress:
         classes.save(tmp / "classes.json")
         (tmp / "trials").mkdir()
-        task = progress.add_task("synth", total=trials * frames)
-        workers = min(workers, trials)
+        task = progress.add_task("synth", total=p.trials * p.frames)
         if workers <= 0:
-            for i in range(trials):
-                trial = make_trial(seed, i, frames, height, width, classes, clock_offset)
+            for i in range(p.trials):
+                trial = make_trial(p.seed, i, p.frames, p.height, p.width, classes, p.clock_offset)
                 progress.update(task, description=f"synth {trial.trial_id}")
-                write_trial(trial, tmp / "trials" / trial.trial_id, seed, i, key_every,
+                write_trial(trial, tmp / "trials" / trial.trial_id, p.seed, i, p.key_every,
                             tick=lambda: progress.advance(task))
         else:
-            # whole trials in worker processes, each building its own yard once; frames are reported back
-            ctx = mp.get_context("spawn")
-            with ctx.Manager() as manager:
-                with _single_openmp_thread():
-                    pool = ctx.Pool(workers)  # the workers start now, with the limit in their environment
-                with pool:
-                    queue = manager.Queue()
-                    jobs = [(seed, i, frames, height, width, clock_offset, key_every, str(tmp / "trials"), queue)
-                            for i in range(trials)]
-                    result = pool.map_async(_trial_job, jobs, chunksize=1)
-                    done = 0
-                    while done < trials * frames:
-                        try:
-                            done += queue.get(timeout=0.5)
-                            progress.advance(task)
-                        except queue_module.Empty:
-                            if result.ready():
-                                break
-                    result.get()  # re-raises a worker's error
-    return out
+            _write_in_workers(p, workers, tmp / "trials", lambda: progress.advance(task))
+    return SynthReport(out, trial_ids, p.frames, p.height, p.width)
+
+
+def _write_in_workers(p: SynthParams, workers: int, trials_dir: Path, tick) -> None:
+    """Whole trials in worker processes, each building its own yard once; ``tick()`` per frame written."""
+    ctx = mp.get_context("spawn")
+    with ctx.Manager() as manager:
+        with _single_openmp_thread():
+            pool = ctx.Pool(workers)  # the workers start now, with the limit in their environment
+        with pool:
+            queue = manager.Queue()
+            jobs = [(p.seed, i, p.frames, p.height, p.width, p.clock_offset, p.key_every, str(trials_dir), queue)
+                    for i in range(p.trials)]
+            result = pool.map_async(_trial_job, jobs, chunksize=1)
+            done = 0
+            while done < p.trials * p.frames:
+                try:
+                    done += queue.get(timeout=0.5)
+                    tick()
+                except queue_module.Empty:
+                    if result.ready():
+                        break
+            result.get()  # re-raises a worker's error
+
+
+__all__ = ["SynthParams", "SynthReport", "SynthTrial", "make_trial", "render_frame", "synth_collection",
+           "write_trial"]

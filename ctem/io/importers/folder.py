@@ -2,8 +2,8 @@
 
 ::
 
-    SRC/calibration.json   K, depth scale, T_body_camera, clock offset (schema calibration; or --calibration)
-    SRC/mocap.csv          body poses: an OptiTrack Motive export or stamp,tx,ty,tz,qx,qy,qz,qw (or --mocap)
+    SRC/calibration.json   K, depth scale, T_body_camera, clock offset (schema calibration; or the calibration option)
+    SRC/mocap.csv          body poses: an OptiTrack Motive export or stamp,tx,ty,tz,qx,qy,qz,qw (or the mocap option)
     SRC/color/*            colour images (png, jpg, ...)
     SRC/depth/*.png        16-bit depth images in 1/depth_scale metres, 0 = invalid
     SRC/frames.csv         optional: stamp,color,depth rows (paths relative to SRC) instead of stamps in names
@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from ctem.errors import CtemError
+from ctem.io.importers import register_reader
 from ctem.io.importers.calibration import read_calibration
 from ctem.io.importers.mocap_csv import read_pose_csv
 from ctem.io.importers.rgbd import RgbdSource, check_increasing, load_pair
@@ -66,6 +67,7 @@ def read_frames_csv(path: Path, src: Path) -> tuple[np.ndarray, list[tuple[str, 
     return np.asarray(stamps), names
 
 
+@register_reader('folder')
 def read_folder(
     src: Path | str,
     calibration: Path | str | None = None,
@@ -84,7 +86,7 @@ def read_folder(
         raise CtemError(f"{src}: no such folder")
     calib_path = Path(calibration) if calibration is not None else src / "calibration.json"
     if not calib_path.is_file():
-        raise CtemError(f"{calib_path}: calibration file not found (pass --calibration FILE; schema calibration)")
+        raise CtemError(f"{calib_path}: calibration file not found (give one with calibration; schema calibration)")
     calib = read_calibration(calib_path)
     mocap_path = Path(mocap) if mocap is not None else src / "mocap.csv"
     pose_stamps, poses = read_pose_csv(mocap_path, rigid_body)

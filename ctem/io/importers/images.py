@@ -3,7 +3,7 @@
 ::
 
     SRC/images/NAME.(png|jpg|...)   colour images
-    SRC/labels/NAME.png             index masks of the same size (values through --class-map, 255 = unlabelled)
+    SRC/labels/NAME.png             index masks of the same size (values through ``class_map``, 255 = unlabelled)
 
 become ``trials/<trial>/images/<frame>.png`` (RGB) and ``trials/<trial>/annotations/<frame>.png`` plus the
 manifest ``import.json`` (source image, mask and crop of every frame). Frames are numbered in name order.
@@ -26,6 +26,7 @@ from ctem.io.importers.annotations import ClassMapping, decode_index_png
 from ctem.io.importers.destination import collection_classes, trial_destination, trial_id_from_name
 from ctem.io.importers.folder import IMAGE_SUFFIXES
 from ctem.io.importers.manifest import write_manifest
+from ctem.io.importers.params import ImportImagesParams, ImportReport
 from ctem.io.importers.rgbd import read_color_file
 from ctem.io.labels import write_label, write_rgb
 from ctem.io.layout import frame_name
@@ -47,38 +48,23 @@ def crop(arr: np.ndarray, x: int, y: int, w: int, h: int, fill: int) -> np.ndarr
     return out
 
 
-def parse_tile(text: str | None) -> tuple[int, int] | None:
-    """``"540x960"`` (height x width) -> (540, 960); None stays None."""
-    if text is None:
-        return None
-    try:
-        h, w = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise CtemError(f"--tile must be HEIGHTxWIDTH in pixels (e.g. 540x960), got {text!r}") from None
-    if h < 16 or w < 16:
-        raise CtemError(f"--tile must be at least 16x16, got {text!r}")
-    return h, w
-
-
 def import_images(
     src: Path | str,
     collection: Path | str,
     trial: str | None = None,
     *,
-    images_dir: str = "images",
-    masks_dir: str = "labels",
+    params: ImportImagesParams | None = None,
     class_map: Path | str | None = None,
-    tile: tuple[int, int] | None = None,
-    min_labelled: float = 0.0,
     classes: Path | str | None = None,
     overwrite: bool = False,
-) -> Path:
-    """Import an image set as an image-only trial (``trial`` defaults to the name of ``src``); returns its folder."""
+) -> ImportReport:
+    """Import an image set as an image-only trial (``trial`` defaults to the name of ``src``); ``class_map``: the
+    mapping of mask values to the collection's classes; ``classes``: the class map of a new collection."""
+    p = params if params is not None else ImportImagesParams()
+    images_dir, masks_dir, tile, min_labelled = p.images_dir, p.masks_dir, p.tile, p.min_labelled
     src = Path(src)
     if not src.is_dir():
         raise CtemError(f"{src}: no such folder")
-    if not 0.0 <= min_labelled < 1.0:
-        raise CtemError(f"--min-labelled must be in [0, 1), got {min_labelled}")
     trial = trial or trial_id_from_name(src.resolve().name)
     cmap = collection_classes(collection, classes)
     mapping = ClassMapping.read(class_map) if class_map is not None else None
@@ -86,7 +72,7 @@ def import_images(
         mapping.check(cmap, str(collection))
     folder = src / images_dir
     if not folder.is_dir():
-        raise CtemError(f"{folder}: no such folder (images of the set; --images-dir)")
+        raise CtemError(f"{folder}: no such folder (images of the set; images_dir)")
     images = sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and not p.name.startswith("."))
     if not images:
         raise CtemError(f"{folder}: no images")
@@ -137,4 +123,4 @@ def import_images(
         if class_map is not None:
             options["class_map"] = str(class_map)
         write_manifest(out, "images", "images", src, frames, options, dropped)
-    return Path(collection) / "trials" / trial
+    return ImportReport(trial, len(frames), len(dropped), Path(collection) / "trials" / trial)

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from ctem.errors import CtemError
-from ctem.io.importers.rgbd import normalise_quaternions
+from ctem.io.importers.rgbd import is_number, normalise_quaternions
 
 PLAIN_COLUMNS = ("stamp", "tx", "ty", "tz", "qx", "qy", "qz", "qw")
 LENGTH_UNITS = {"meters": 1.0, "metres": 1.0, "centimeters": 0.01, "millimeters": 0.001}
@@ -59,7 +59,7 @@ def read_plain(path: Path) -> tuple[np.ndarray, np.ndarray]:
         raise CtemError(f"{path}: no poses")
     n0, first = data[0]
     order = list(range(8))
-    if not _isnum(first[0]):
+    if not is_number(first[0]):
         names = [c.lower() for c in first]
         missing = [c for c in PLAIN_COLUMNS if c not in names]
         if missing:
@@ -75,7 +75,7 @@ def read_plain(path: Path) -> tuple[np.ndarray, np.ndarray]:
         try:
             out.append([float(r[k]) for k in order])
         except ValueError:
-            bad = next(k for k in order if not _isnum(r[k]))
+            bad = next(k for k in order if not is_number(r[k]))
             raise CtemError(f"{path}, line {n}: field {bad + 1} ({r[bad]!r}) is not a number") from None
         lines.append(n)
     if not out:
@@ -83,14 +83,6 @@ def read_plain(path: Path) -> tuple[np.ndarray, np.ndarray]:
     a = np.asarray(out)
     poses = normalise_quaternions(a[:, 1:], lambda i: f"{path}, line {lines[i]}")
     return _sorted(path, a[:, 0], poses, lines)
-
-
-def _isnum(s: str) -> bool:
-    try:
-        float(s)
-        return True
-    except ValueError:
-        return False
 
 
 def _sorted(path: Path, stamps: np.ndarray, poses: np.ndarray, lines: list[int]):
@@ -140,7 +132,7 @@ def read_motive(path: Path, rigid_body: str | None = None) -> tuple[np.ndarray, 
         raise CtemError(f"{path}: no rigid body with Rotation and Position columns (export rigid bodies)")
     if rigid_body is None:
         if len(bodies) > 1:
-            raise CtemError(f"{path}: several rigid bodies ({', '.join(bodies)}); choose one with --rigid-body")
+            raise CtemError(f"{path}: several rigid bodies ({', '.join(bodies)}); choose one with rigid_body")
         rigid_body = bodies[0]
     if rigid_body not in cols:
         raise CtemError(f"{path}: no rigid body named {rigid_body!r} (has {', '.join(bodies)})")
@@ -162,7 +154,7 @@ def read_motive(path: Path, rigid_body: str | None = None) -> tuple[np.ndarray, 
             t = float(r[1])
             v = [float(x) for x in vals]
         except (ValueError, IndexError):
-            bad = next((k for k in [1, *idx] if not _isnum(cell(r, k))), 1)
+            bad = next((k for k in [1, *idx] if not is_number(cell(r, k))), 1)
             raise CtemError(f"{path}, line {n}: column {bad + 1} ({cell(r, bad)!r}) is not a number") from None
         stamps.append(t)
         out.append([v[0] * scale, v[1] * scale, v[2] * scale, v[3], v[4], v[5], v[6]])

@@ -23,6 +23,7 @@ from ctem.errors import CtemError
 from ctem.io.importers.calibration import Calibration
 from ctem.io.importers.destination import trial_destination
 from ctem.io.importers.manifest import write_manifest
+from ctem.io.importers.params import ImportReport
 from ctem.io.recording import RecordingWriter
 
 MAX_POSE_GAP = 0.1  # s, as the recording reader's default
@@ -86,6 +87,15 @@ class RgbdSource:
     dropped: list[dict[str, str]] = field(default_factory=list)
 
 
+def is_number(text: str) -> bool:
+    """Whether ``text`` reads as a number (``float`` accepts it: also ``nan`` and ``inf``)."""
+    try:
+        float(text)
+        return True
+    except ValueError:
+        return False
+
+
 def check_increasing(stamps: np.ndarray, names: Sequence[str], where: str) -> None:
     """Raise CtemError naming the first frame whose stamp does not increase."""
     d = np.diff(stamps)
@@ -122,8 +132,8 @@ def normalise_quaternions(poses: np.ndarray, where: Callable[[int], str], tol: f
 
 
 def write_rgbd_trial(src: RgbdSource, collection: Path | str, trial: str, classes_file: Path | str | None = None,
-                     overwrite: bool = False) -> Path:
-    """Write ``src`` as trial ``trial`` of ``collection`` (created if absent); returns the trial folder."""
+                     overwrite: bool = False) -> ImportReport:
+    """Write ``src`` as trial ``trial`` of ``collection`` (created if absent)."""
     if len(src.pose_stamps) < 2:
         raise CtemError(f"{src.source}: at least two poses are needed, found {len(src.pose_stamps)}")
     order = np.argsort(src.pose_stamps, kind="stable")
@@ -144,7 +154,6 @@ def write_rgbd_trial(src: RgbdSource, collection: Path | str, trial: str, classe
         warn(f"{src.source}: {len(src.stamps) - len(keep)} of {len(src.stamps)} frames have no pose and are left out")
     source = json.dumps({"importer": src.format, "source": str(src.source)})
     frames_json = []
-    out_dir: Path
     with trial_destination(collection, trial, classes_file, overwrite) as out:
         writer: RecordingWriter | None = None
         try:
@@ -168,5 +177,4 @@ def write_rgbd_trial(src: RgbdSource, collection: Path | str, trial: str, classe
                 writer.abort()
             raise
         write_manifest(out, "rgbd", src.format, src.source, frames_json, src.options, dropped)
-        out_dir = Path(collection) / "trials" / trial
-    return out_dir
+    return ImportReport(trial, len(frames_json), len(dropped), Path(collection) / "trials" / trial)

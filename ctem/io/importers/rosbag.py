@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from ctem.errors import CtemError
+from ctem.io.importers import register_reader
 from ctem.io.importers.calibration import Calibration, read_calibration
 from ctem.io.importers.rgbd import RgbdSource, check_increasing, normalise_quaternions
 from ctem.io.importers.stamps import pair_colour_depth
@@ -101,6 +102,7 @@ def _open(path: Path):
     return reader
 
 
+@register_reader('rosbag')
 def read_rosbag(
     src: Path | str,
     calibration: Path | str | None = None,
@@ -134,14 +136,14 @@ def read_rosbag(
             colors[color_topic] = depths.pop(color_topic)
         if depth_topic is not None and depth_topic in colors:
             depths[depth_topic] = colors.pop(depth_topic)
-        ctopic = _pick(colors, color_topic, "colour image", "--color-topic", src)
-        dtopic = _pick(depths, depth_topic, "depth image", "--depth-topic", src)
+        ctopic = _pick(colors, color_topic, "colour image", "color_topic", src)
+        dtopic = _pick(depths, depth_topic, "depth image", "depth_topic", src)
         ptopic = _pick({c.topic: c.msgtype for c in reader.connections if c.msgtype == POSE}, pose_topic,
-                       "PoseStamped", "--pose-topic", src)
+                       "PoseStamped", "pose_topic", src)
         itopic = _pick({c.topic: c.msgtype for c in reader.connections if c.msgtype == CAMERA_INFO},
-                       camera_info_topic, "CameraInfo", "--camera-info-topic", src)
-        for topic, kind, opt in ((ctopic, "colour image", "--color-topic"), (dtopic, "depth image", "--depth-topic"),
-                                 (ptopic, "geometry_msgs/PoseStamped", "--pose-topic")):
+                       camera_info_topic, "CameraInfo", "camera_info_topic", src)
+        for topic, kind, opt in ((ctopic, "colour image", "color_topic"), (dtopic, "depth image", "depth_topic"),
+                                 (ptopic, "geometry_msgs/PoseStamped", "pose_topic")):
             if topic is None:
                 raise CtemError(f"{src}: no {kind} topic found (topics: "
                                 f"{', '.join(sorted({c.topic for c in reader.connections})) or 'none'}; {opt})")
@@ -167,11 +169,13 @@ def read_rosbag(
     elif info_msg is not None:
         K = np.asarray(getattr(info_msg, "k", None) if hasattr(info_msg, "k") else info_msg.K, np.float64).reshape(3, 3)
         if K[0, 0] <= 0:
-            raise CtemError(f"{src}: CameraInfo on {itopic} has no intrinsics (K all zero); pass --calibration")
+            raise CtemError(f"{src}: CameraInfo on {itopic} has no intrinsics (K all zero); give a calibration file "
+                            "(calibration)")
         calib = Calibration(K=K, depth_scale=1000.0, width=int(info_msg.width) or None,
                             height=int(info_msg.height) or None, where=f"{src}: {itopic}")
     else:
-        raise CtemError(f"{src}: no sensor_msgs/CameraInfo topic; pass --calibration FILE for the intrinsics")
+        raise CtemError(f"{src}: no sensor_msgs/CameraInfo topic; give a calibration file (calibration) for the "
+                        "intrinsics")
 
     c_st = np.asarray(stamps[ctopic])
     d_st = np.asarray(stamps[dtopic])

@@ -22,8 +22,10 @@ import numpy as np
 from ctem.errors import CtemError
 from ctem.geometry.rotation import continuous
 from ctem.geometry.se3 import make, to_quat_trans
+from ctem.io.importers import register_reader
 from ctem.io.importers.calibration import Calibration, read_calibration
-from ctem.io.importers.rgbd import RgbdSource, load_pair
+from ctem.io.importers.rgbd import RgbdSource, is_number, load_pair
+from ctem.stage import ParamError
 
 DEFAULT_K = np.array([[585.0, 0, 320.0], [0, 585.0, 240.0], [0, 0, 1.0]])
 FRAME = re.compile(r"^frame-(\d+)\.color\.[A-Za-z0-9]+$")
@@ -38,19 +40,11 @@ def _matrix(path: Path, shape: tuple[int, int]) -> np.ndarray:
     try:
         m = np.array([[float(v) for v in r] for r in rows])
     except ValueError:
-        bad = next(k for k, r in enumerate(rows, 1) if not all(_isfloat(v) for v in r))
+        bad = next(k for k, r in enumerate(rows, 1) if not all(is_number(v) for v in r))
         raise CtemError(f"{path}, line {bad}: not a number") from None
     if not np.all(np.isfinite(m)):
         raise CtemError(f"{path}: matrix has non-finite values")
     return m
-
-
-def _isfloat(v: str) -> bool:
-    try:
-        float(v)
-        return True
-    except ValueError:
-        return False
 
 
 def read_pose_txt(path: Path) -> np.ndarray:
@@ -64,13 +58,14 @@ def read_pose_txt(path: Path) -> np.ndarray:
     return make(U @ Vt, T[:3, 3])
 
 
+@register_reader('7scenes')
 def read_sevenscenes(src: Path | str, rate: float = 30.0, calibration: Path | str | None = None) -> RgbdSource:
     """Describe a 7-Scenes sequence folder (``seq-NN``) as an :class:`RgbdSource`."""
     src = Path(src)
     if not src.is_dir():
         raise CtemError(f"{src}: no such folder")
     if not rate > 0:
-        raise CtemError(f"--rate must be positive, got {rate}")
+        raise ParamError("rate", f"must be > 0, got {rate}")
     found = sorted((int(m.group(1)), p.name) for p in src.iterdir() if (m := FRAME.match(p.name)))
     if not found:
         raise CtemError(f"{src}: no frame-NNNNNN.color.* files (7-Scenes layout)")

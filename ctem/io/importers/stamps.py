@@ -79,7 +79,7 @@ def pair_colour_depth(
     dropped: list[dict[str, str]] = []
     if len(missing):
         if not skip_unmatched:
-            raise CtemError(f"{unmatched(int(missing[0]), len(missing))}; pass --skip-unmatched to leave them out")
+            raise CtemError(f"{unmatched(int(missing[0]), len(missing))}; set skip_unmatched to leave them out")
         dropped = [{"name": colour_name(int(k)), "reason": f"no depth within {max_dt} s"} for k in missing]
     keep = np.flatnonzero(match >= 0)
     keep = keep[np.argsort(np.asarray(c_st)[keep], kind="stable")]

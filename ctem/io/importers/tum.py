@@ -23,6 +23,7 @@ import numpy as np
 
 from ctem.console import warn
 from ctem.errors import CtemError
+from ctem.io.importers import register_reader
 from ctem.io.importers.calibration import Calibration, read_calibration
 from ctem.io.importers.rgbd import RgbdSource, check_increasing, load_pair, normalise_quaternions
 from ctem.io.importers.stamps import pair_colour_depth
@@ -88,11 +89,12 @@ def default_calibration(src: Path) -> Calibration:
     else:
         fx, fy, cx, cy = ROS_DEFAULT
         warn(f"{src}: no freiburg1/2/3 in the path; using the ROS default intrinsics (fx = fy = 525, "
-             "cx = 319.5, cy = 239.5); pass --calibration for others")
+             "cx = 319.5, cy = 239.5); give a calibration file (calibration) for others")
     K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
     return Calibration(K=K, depth_scale=DEPTH_SCALE, where=f"{src} (TUM intrinsics)")
 
 
+@register_reader('tum')
 def read_tum(src: Path | str, calibration: Path | str | None = None, max_dt: float = 0.02,
              skip_unmatched: bool = False) -> RgbdSource:
     """Describe a TUM RGB-D sequence folder as an :class:`RgbdSource`."""

@@ -1,0 +1,96 @@
+"""The parameters and the report of ``ctem import-rgbd`` (:class:`ImportRgbdParams`) and ``ctem import-images``
+(:class:`ImportImagesParams`). A light module: the command line reads its options here."""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ctem.stage import ParamError, Params, Report, not_in_json, param
+
+STAMP_UNITS = ("s", "ms", "us", "ns")
+
+# the fields of ImportRgbdParams that go to a format's reader (those it takes; None: the reader's default)
+READER_OPTIONS = ("calibration", "max_dt", "skip_unmatched", "rate", "mocap", "rigid_body", "color_dir", "depth_dir",
+                  "frames_csv", "stamp_unit", "color_topic", "depth_topic", "pose_topic", "camera_info_topic")
+
+
+@dataclass(frozen=True)
+class ImportRgbdParams(Params):
+    """``ctem import-rgbd``: the recording's format and the options of its reader (unset: the reader's default;
+    a set option the format's reader does not take is an error)."""
+
+    format: str = param(dataclasses.MISSING, "tum, 7scenes, folder or rosbag (see ctem.io.importers).")
+    calibration: Path | None = param(None, "Calibration JSON (schema calibration).", optional=True)
+    max_dt: float | None = param(None, "Colour-depth association tolerance, s (default 0.02).", gt=0, optional=True)
+    skip_unmatched: bool | None = param(None, "Leave out colour frames without depth.", optional=True)
+    rate: float | None = param(None, "7scenes: frame rate, Hz (default 30).", gt=0, optional=True)
+    mocap: Path | None = param(None, "folder: pose CSV (Motive or plain; default SRC/mocap.csv).", optional=True)
+    rigid_body: str | None = param(None, "folder: Motive rigid body name.", optional=True)
+    color_dir: str | None = param(None, "folder: colour image subfolder (default color).", optional=True)
+    depth_dir: str | None = param(None, "folder: depth image subfolder (default depth).", optional=True)
+    frames_csv: Path | None = param(None, "folder: stamp,color,depth CSV.", optional=True)
+    stamp_unit: str | None = param(None, "folder: unit of stamps in names (s, ms, us, ns).", choices=STAMP_UNITS,
+                                   optional=True)
+    color_topic: str | None = param(None, "rosbag: colour Image topic.", optional=True)
+    depth_topic: str | None = param(None, "rosbag: depth Image topic.", optional=True)
+    pose_topic: str | None = param(None, "rosbag: PoseStamped topic.", optional=True)
+    camera_info_topic: str | None = param(None, "rosbag: CameraInfo topic.", optional=True)
+
+    def cross_check(self) -> None:
+        from ctem.io.importers import reader, rgbd_formats
+
+        if self.format not in rgbd_formats():
+            raise ParamError("format", f"must be one of {', '.join(rgbd_formats())}, got {self.format!r}")
+        takes = set(inspect.signature(reader(self.format)).parameters) - {"src"}
+        for name in READER_OPTIONS:
+            if getattr(self, name) is not None and name not in takes:
+                raise ParamError(name, f"is not an option of format {self.format} (it takes "
+                                       f"{', '.join(n for n in READER_OPTIONS if n in takes)})")
+
+    def reader_options(self) -> dict[str, Any]:
+        """The options given (not None), as the reader's keyword arguments."""
+        return {k: getattr(self, k) for k in READER_OPTIONS if getattr(self, k) is not None}
+
+
+@dataclass(frozen=True)
+class ImportImagesParams(Params):
+    """``ctem import-images``: where the images and masks are, how they are cut, which crops are kept."""
+
+    images_dir: str = param("images", "Subfolder of the images.")
+    masks_dir: str = param("labels", "Subfolder of the index masks.")
+    tile: tuple[int, int] | None = param(None, "Cut images into HEIGHTxWIDTH crops (e.g. 540x960).", ge=16,
+                                         optional=True)
+    min_labelled: float = param(0.0, "Leave out crops labelled less than this.", ge=0, lt=1)
+
+    def cross_check(self) -> None:
+        if self.tile is not None and len(self.tile) != 2:
+            raise ParamError("tile", f"must be HEIGHTxWIDTH in pixels (e.g. 540x960), got {self.tile!r}")
+
+
+def parse_tile(text: str | None) -> tuple[int, int] | None:
+    """``"540x960"`` (height x width) -> (540, 960); None stays None."""
+    if text is None:
+        return None
+    try:
+        h, w = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise ParamError("tile", f"must be HEIGHTxWIDTH in pixels (e.g. 540x960), got {text!r}") from None
+    return h, w
+
+
+@dataclass
+class ImportReport(Report):
+    """What an importer wrote: the trial, its frames and how many source frames (or crops) it left out; the
+    trial's ``import.json`` lists them one by one."""
+
+    trial: str
+    frames: int
+    dropped: int
+    path: Path = not_in_json()
+
+
+__all__ = ["READER_OPTIONS", "STAMP_UNITS", "ImportImagesParams", "ImportReport", "ImportRgbdParams", "parse_tile"]
