@@ -17,6 +17,7 @@ from ctem.errors import CtemError
 from ctem.io.classes import default_ctem
 from ctem.io.importers import import_rgbd
 from ctem.io.importers.annotations import import_annotations
+from ctem.io.importers.params import ImportRgbdParams
 from ctem.io.labels import read_label
 from ctem.io.layout import Collection
 
@@ -28,7 +29,7 @@ SOIL, GRAVEL, ROCK, BACKGROUND = (C.id_of(n) for n in ("soil", "gravel", "rock",
 def coll(tmp_path):
     """A collection with a 7-Scenes trial of source frames 10, 11, 12 (trial frames 0, 1, 2)."""
     root = tmp_path / "coll"
-    import_rgbd(make_sevenscenes(tmp_path / "seq-01"), root, "k", "7scenes")
+    import_rgbd(make_sevenscenes(tmp_path / "seq-01"), root, "k", params=ImportRgbdParams(format="7scenes"))
     return root
 
 
@@ -189,7 +190,7 @@ def test_labelme_polygons_rectangles_circles_drawn_in_order(coll, tmp_path):
 
 def test_matching_by_stamp_and_unmatched_files(tmp_path):
     root = tmp_path / "coll"
-    import_rgbd(make_tum(tmp_path / "rgbd_dataset_freiburg2_x"), root, "t", "tum")
+    import_rgbd(make_tum(tmp_path / "rgbd_dataset_freiburg2_x"), root, "t", params=ImportRgbdParams(format="tum"))
     src = tmp_path / "png"
     lab = np.full((H, W), GRAVEL, np.uint8)
     _write_index(src / "100.201500.png", lab)  # 1.5 ms after frame 2
@@ -208,3 +209,36 @@ def test_matching_by_stamp_and_unmatched_files(tmp_path):
     with pytest.raises(CtemError, match="frame 2 is already annotated by"):
         import_annotations(src, root, "t", "png", match="stamp", max_dt=0.01, overwrite=True)
     assert Collection.open(root).trial("t").frames_in("annotations") == [3]
+
+
+def test_labelme_points_must_be_finite_and_in_the_image(coll, tmp_path):
+    src = tmp_path / "labelme"
+    src.mkdir()
+    cmap = _mapping(tmp_path / "m.json")
+    good = {"label": "sand", "points": [[1, 1], [10, 1], [5, 9]], "shape_type": "polygon"}
+    for bad, msg in (([[1, 1], [float("nan"), 2], [5, 9]], r"shapes\[1\]: field points\[1\] = \[nan, 2.0\] is not "
+                                                            "finite"),
+                     ([[1, 1], [10, 1], [5, H + 3]], rf"shapes\[1\]: field points\[2\] = \[5, {H + 3}\] lies outside "
+                                                     rf"the {W}x{H} image")):
+        shapes = [good, {"label": "sand", "points": bad, "shape_type": "polygon"}]
+        (src / "frame-000010.json").write_text(json.dumps({"shapes": shapes, "imageHeight": H, "imageWidth": W}))
+        with pytest.raises(CtemError, match=r"frame-000010\.json: " + msg):
+            import_annotations(src, coll, "k", "labelme", class_map=cmap)
+        assert not (coll / "trials" / "k" / "annotations").exists()
+    shapes = [good, {"label": "__ignore__", "points": [[3, 2], [6, 2], [5, 5]], "shape_type": "polygon"}]
+    (src / "frame-000010.json").write_text(json.dumps({"shapes": shapes, "imageHeight": H, "imageWidth": W}))
+    assert import_annotations(src, coll, "k", "labelme", class_map=cmap) == [0]
+    got = _ann(coll, 0)
+    assert got[2, 8] == SOIL and got[3, 5] == 255  # __ignore__ (labelme's "no class") drawn over the sand
+    prov = json.loads((coll / "trials" / "k" / "annotations" / "annotations.json").read_text())
+    assert prov["frames"][0]["tool"] == "labelme" and prov["frames"][0]["task_id"] is None
+
+
+def test_import_without_a_task_or_trial_and_bad_max_dt(coll, tmp_path, capsys):
+    src = tmp_path / "png"
+    _write_index(src / "000001.png", np.full((H, W), SOIL, np.uint8))
+    with pytest.raises(CtemError, match=r"png: no task\.json"):
+        import_annotations(src, coll)
+    assert main(["-q", "import-annotations", str(src), str(coll), "--trial", "k", "--match", "stamp",
+                 "--max-dt", "nan"]) == 1
+    assert "--max-dt must be a finite number > 0" in capsys.readouterr().err

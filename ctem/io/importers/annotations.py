@@ -20,11 +20,21 @@ Frames are matched by file name (``match="name"``): the stem of the annotated im
 frame's source colour image in the trial's ``import.json`` (also without a trailing ``.color``, ``_color``,
 ``-color``, ``_rgb`` or ``-rgb``), or else is the frame's 6-digit index; or by stamp (``match="stamp"``):
 the last number in the stem, nearest frame stamp within ``max_dt`` seconds.
+
+Tasks of ``ctem export-annotation`` (:mod:`ctem.io.exporters`) carry a ``task.json``: then the trial, the
+format and the frame of every file come from it (``fmt`` ``folder`` reads its ``masks/`` of index PNGs), and
+nothing is guessed. A task from another recording or class map, an altered ``task.json``, a file the task does
+not list, an image that is not the frame it names are refused. Its annotations are *added* to the trial's key
+frames (a frame that is already a key with other labels needs ``overwrite``), and
+``annotations/annotations.json`` (schema ``annotations``) records for every key frame where it came from
+(tool, task id, file, when, and the share of pixels changed from the pre-labels).
 """
 
 from __future__ import annotations
 
+import datetime
 import json
+import math
 import re
 import tempfile
 import zipfile
@@ -40,14 +50,18 @@ from ctem.console import track, warn
 from ctem.errors import CtemError
 from ctem.io.atomic import atomic_dir
 from ctem.io.classes import ClassMap
+from ctem.io.exporters.task import CVAT_BACKGROUND as CVAT_NO_LABEL
+from ctem.io.exporters.task import LABELME_IGNORE, TASK_NAME, Task, pixels_digest
 from ctem.io.importers.manifest import read_manifest
 from ctem.io.importers.stamps import stamp_from_name
 from ctem.io.labels import read_label, read_rgb, write_label
 from ctem.io.layout import Collection, Trial, frame_index, frame_name
-from ctem.io.schema import read_json
+from ctem.io.schema import read_json, write_json
 
 SCHEMA = "class_mapping"
-FORMATS = ("png", "cvat", "labelme")
+PROVENANCE_SCHEMA = "annotations"
+PROVENANCE_NAME = "annotations.json"
+FORMATS = ("png", "cvat", "labelme", "folder")
 MATCH = ("name", "stamp")
 _SUFFIX = re.compile(r"[._-](color|colour|rgb)$", re.IGNORECASE)
 CVAT_BACKGROUND = ("background", (0, 0, 0))
@@ -180,8 +194,10 @@ def decode_cvat_mask(path: Path, lut: dict[int, int], labelmap_path: Path) -> np
 
 
 def decode_labelme(path: Path, classes: ClassMap, mapping: ClassMapping | None,
-                   shape: tuple[int, int]) -> np.ndarray:
-    """A LabelMe JSON -> (H, W) uint8 label map of ``shape`` (unlabelled where no shape covers a pixel)."""
+                   shape: tuple[int, int], names: dict[str, int] | None = None) -> np.ndarray:
+    """A LabelMe JSON -> (H, W) uint8 label map of ``shape`` (unlabelled where no shape covers a pixel, or where
+    a later shape labelled ``__ignore__`` covers it); ``names`` (a task's: name -> class id) replaces the
+    class mapping. Points must be finite and lie in the image (one pixel of slack)."""
     try:
         obj = json.loads(path.read_text())
     except json.JSONDecodeError as e:
@@ -204,7 +220,21 @@ def decode_labelme(path: Path, classes: ClassMap, mapping: ClassMapping | None,
             pts = [(float(x), float(y)) for x, y in s["points"]]
         except (TypeError, ValueError):
             raise CtemError(f"{where}: field points must be a list of [x, y] numbers") from None
-        cid = _name_to_id(str(s["label"]), classes, mapping, where)
+        for n, (x, y) in enumerate(pts):
+            if not (math.isfinite(x) and math.isfinite(y)):
+                raise CtemError(f"{where}: field points[{n}] = [{x}, {y}] is not finite")
+            if not (-1.0 <= x <= W and -1.0 <= y <= H):
+                raise CtemError(f"{where}: field points[{n}] = [{x:g}, {y:g}] lies outside the {W}x{H} image "
+                                "(by more than a pixel)")
+        if str(s["label"]) == LABELME_IGNORE:
+            cid = classes.ignore_index
+        elif names is not None:
+            if str(s["label"]) not in names:
+                raise CtemError(f"{where}: class {s['label']!r} is not in the task's class map "
+                                f"({', '.join(names)})")
+            cid = names[str(s["label"])]
+        else:
+            cid = _name_to_id(str(s["label"]), classes, mapping, where)
         if kind == "polygon":
             if len(pts) < 3:
                 raise CtemError(f"{where}: a polygon needs at least 3 points, got {len(pts)}")
@@ -330,66 +360,246 @@ def decode_source(src: Path, fmt: str, classes: ClassMap,
         raise CtemError(f"unknown --format {fmt!r} (one of {', '.join(FORMATS)})")
 
 
+def _unpack(src: Path, unpacked: str) -> Path:
+    """The root folder of ``src`` (a folder, or a .zip unpacked into ``unpacked``)."""
+    if src.is_file() and src.suffix.lower() == ".zip":
+        try:
+            with zipfile.ZipFile(src) as z:
+                z.extractall(unpacked)
+        except zipfile.BadZipFile as e:
+            raise CtemError(f"{src}: not a readable zip file ({e})") from None
+        root = Path(unpacked)
+        inner = [p for p in root.iterdir() if p.is_dir()]
+        if not (root / "labelmap.txt").exists() and not (root / TASK_NAME).exists() and len(inner) == 1:
+            root = inner[0]
+        return root
+    if src.is_dir():
+        return src
+    raise CtemError(f"{src}: no such folder (or .zip)")
+
+
+def _shown(src: Path, root: Path, path: Path) -> str:
+    """How an error names ``path``: inside a zip as ``ZIP:member``."""
+    if src.is_dir():
+        return str(path)
+    return f"{src}:{path.relative_to(root).as_posix()}"
+
+
 def import_annotations(
     src: Path | str,
     collection: Path | str,
-    trial: str,
-    fmt: str = "png",
+    trial: str | None = None,
+    fmt: str | None = None,
     *,
     class_map: Path | str | None = None,
     match: str = "name",
     max_dt: float = 0.01,
     stamp_unit: str = "s",
     overwrite: bool = False,
+    task_file: Path | str | None = None,
 ) -> list[int]:
     """Import the annotations in ``src`` into ``trials/<trial>/annotations/``; returns the frames annotated.
 
-    ``src``: a folder (or, for cvat, a .zip export); ``fmt``: png, cvat or labelme; ``class_map``: a class-map
-    file (schema class_mapping); ``match``: name or stamp (``max_dt`` seconds, ``stamp_unit`` of the names).
-    The annotations folder is written whole and atomically; an existing one needs ``overwrite``.
+    ``src``: a folder (or, for cvat, a .zip export); ``fmt``: png, cvat, labelme or folder; ``class_map``: a
+    class-map file (schema class_mapping); ``match``: name or stamp (``max_dt`` seconds, ``stamp_unit`` of the
+    names). A task of ctem export-annotation (``task.json`` in ``src``, or ``task_file``) gives the trial, the
+    format and the frames itself, and its annotations join the trial's key frames; otherwise ``trial`` is
+    needed and the annotations folder is written whole (an existing one needs ``overwrite``). Either way the
+    folder is replaced atomically, with ``annotations.json`` (where each key frame came from).
     """
     if match not in MATCH:
         raise CtemError(f"unknown --match {match!r} (one of {', '.join(MATCH)})")
+    if fmt is not None and fmt not in FORMATS:
+        raise CtemError(f"unknown --format {fmt!r} (one of {', '.join(FORMATS)})")
+    if isinstance(max_dt, bool) or not (math.isfinite(max_dt) and max_dt > 0):
+        from ctem.stage import ParamError
+
+        raise ParamError("max_dt", f"must be a finite number > 0 (seconds), got {max_dt}")
     src = Path(src)
     coll = Collection.open(collection)
+    with tempfile.TemporaryDirectory(prefix="ctem-annotations-") as unpacked:
+        root = _unpack(src, unpacked)
+        if task_file is not None:
+            task = Task.read(Path(task_file))
+        elif (root / TASK_NAME).is_file():
+            task = Task.read(root / TASK_NAME, _shown(src, root, root / TASK_NAME))
+        elif trial is None:
+            raise CtemError(f"{src}: no {TASK_NAME} (a task of ctem export-annotation carries one; put it back "
+                            "beside the annotations, or name the trial and how files match frames)")
+        else:
+            task = None
+        if task is not None:
+            if class_map is not None:
+                raise CtemError(f"{task.path}: a task's class map is its own; drop --class-map")
+            if trial is not None and trial != task.trial:
+                raise CtemError(f"{task.path}: the task is of trial {task.trial!r}, not {trial!r}")
+            if fmt is not None and fmt != task.format and not (fmt == "png" and task.format == "folder"):
+                raise CtemError(f"{task.path}: the task was exported as {task.format}, not {fmt}")
+            return _import_task(src, root, coll, task, overwrite)
+        return _import_plain(src, root, coll, trial, fmt or "png", class_map, match, max_dt, stamp_unit, overwrite)
+
+
+def _import_plain(src: Path, root: Path, coll: Collection, trial: str, fmt: str, class_map: Path | str | None,
+                  match: str, max_dt: float, stamp_unit: str, overwrite: bool) -> list[int]:
     t = coll.trial(trial)
     classes = coll.classes
     mapping = ClassMapping.read(class_map) if class_map is not None else None
     if mapping is not None:
         mapping.check(classes, str(coll.root))
     frames = TrialFrames.of(t)
-    with tempfile.TemporaryDirectory(prefix="ctem-annotations-") as unpacked:
-        if src.is_file() and src.suffix.lower() == ".zip":
-            try:
-                with zipfile.ZipFile(src) as z:
-                    z.extractall(unpacked)
-            except zipfile.BadZipFile as e:
-                raise CtemError(f"{src}: not a readable zip file ({e})") from None
-            root = Path(unpacked)
-            inner = [p for p in root.iterdir() if p.is_dir()]
-            if not (root / "labelmap.txt").exists() and len(inner) == 1:
-                root = inner[0]
-        elif src.is_dir():
-            root = src
-        else:
-            raise CtemError(f"{src}: no such folder (or .zip)")
-        items = list(decode_source(root, fmt, classes, mapping))
-        seen: dict[int, Path] = {}
-        with atomic_dir(t.folder("annotations"), overwrite) as out:
-            for path, stem, decode in track(items, f"annotations {trial}"):
-                k = frames.match(stem, match, max_dt, stamp_unit, str(path))
-                if k in seen:
-                    raise CtemError(f"{path}: frame {k} is already annotated by {seen[k]}")
-                seen[k] = path
-                shape = frames.shape(k)
-                label = decode(shape)
-                if label.shape != shape:
-                    raise CtemError(f"{path}: mask is {label.shape[1]}x{label.shape[0]} (WxH) but frame {k} is "
-                                    f"{shape[1]}x{shape[0]}")
-                classes.check_labels(label, str(path))
-                write_label(out / f"{frame_name(k)}.png", label)
-            if t.image_only and len(seen) != frames.count:
-                missing = sorted(set(range(frames.count)) - set(seen))
-                raise CtemError(f"{src}: trial {trial} is an image-only trial, where every frame is labelled; the "
-                                f"import lacks {len(missing)} of its {frames.count} frames (first: {missing[0]})")
+    if fmt == "folder":
+        root, fmt = root / "masks", "png"
+    items = list(decode_source(root, fmt, classes, mapping))
+    seen: dict[int, Path] = {}
+    with atomic_dir(t.folder("annotations"), overwrite) as out:
+        for path, stem, decode in track(items, f"annotations {trial}"):
+            k = frames.match(stem, match, max_dt, stamp_unit, str(path))
+            if k in seen:
+                raise CtemError(f"{path}: frame {k} is already annotated by {seen[k]}")
+            seen[k] = path
+            shape = frames.shape(k)
+            label = decode(shape)
+            if label.shape != shape:
+                raise CtemError(f"{path}: mask is {label.shape[1]}x{label.shape[0]} (WxH) but frame {k} is "
+                                f"{shape[1]}x{shape[0]}")
+            classes.check_labels(label, str(path))
+            write_label(out / f"{frame_name(k)}.png", label)
+        if t.image_only and len(seen) != frames.count:
+            missing = sorted(set(range(frames.count)) - set(seen))
+            raise CtemError(f"{src}: trial {trial} is an image-only trial, where every frame is labelled; the "
+                            f"import lacks {len(missing)} of its {frames.count} frames (first: {missing[0]})")
+        now = _now()
+        entries = {k: {"frame": k, "tool": fmt, "task_id": None, "file": p.name, "imported": now, "changed": None}
+                   for k, p in seen.items()}
+        write_json(out / PROVENANCE_NAME, _provenance(trial, entries), PROVENANCE_SCHEMA)
     return sorted(seen)
+
+
+# --- tasks of ctem export-annotation -------------------------------------------------------------------------
+
+def _now() -> str:
+    return datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
+def _provenance(trial: str, entries: dict[int, dict[str, Any]]) -> dict[str, Any]:
+    frames = [entries[k] for k in sorted(entries)]
+    by_tool: dict[str, int] = {}
+    for e in frames:
+        by_tool[e["tool"] or "unknown"] = by_tool.get(e["tool"] or "unknown", 0) + 1
+    return {"version": 1, "trial": trial, "key_frames": len(frames),
+            "by_person": sum(1 for e in frames if e["tool"] is not None), "by_tool": by_tool, "frames": frames}
+
+
+def read_provenance(trial: Trial) -> dict[int, dict[str, Any]]:
+    """{frame: provenance entry} of a trial's key frames; frames without an entry get tool None (made before
+    provenance was kept: ctem synth's key frames, files copied in)."""
+    path = trial.folder("annotations") / PROVENANCE_NAME
+    known = {}
+    if path.is_file():
+        known = {int(e["frame"]): e for e in read_json(path, PROVENANCE_SCHEMA)["frames"]}
+    return {k: known.get(k, {"frame": k, "tool": None, "task_id": None, "file": None, "imported": None,
+                             "changed": None}) for k in trial.frames_in("annotations")}
+
+
+def _task_items(root: Path, task: Task, classes: ClassMap, where: Any) -> list[tuple[Path, dict[str, Any], Any]]:
+    """(file, task entry, decoder(shape) -> label) for every annotation the task brings back."""
+    files = task.files
+    fmt = task.format
+    if fmt == "cvat":
+        lm_path = root / "labelmap.txt"
+        labelmap = read_labelmap(lm_path)
+        names = task.export_names()
+        lut = {}
+        for rgb, name in labelmap.items():
+            if name == CVAT_NO_LABEL:
+                cid = classes.ignore_index
+            elif name in names:
+                cid = names[name]
+            else:
+                raise CtemError(f"{where(lm_path)}: label {name!r} is not in the task's class map "
+                                f"({', '.join(names)}; {CVAT_NO_LABEL} = no label)")
+            lut[(rgb[0] << 16) | (rgb[1] << 8) | rgb[2]] = cid
+        folder = root / "SegmentationClass"
+        paths = sorted(p for p in folder.rglob("*.png")) if folder.is_dir() else []
+        decode = lambda p: (lambda shape: decode_cvat_mask(p, lut, Path(where(lm_path))))  # noqa: E731
+    elif fmt == "labelme":
+        names = {c["name"]: int(c["id"]) for c in task.obj["classes"]}
+        paths = sorted(p for p in root.rglob("*.json") if p.name != TASK_NAME and not p.name.startswith("."))
+        decode = lambda p: (lambda shape: decode_labelme(p, classes, None, shape, names))  # noqa: E731
+    else:
+        folder = root / "masks"
+        paths = sorted(p for p in folder.rglob("*.png")) if folder.is_dir() else []
+        decode = lambda p: (lambda shape: decode_index_png(p, classes, None))  # noqa: E731
+    if not paths:
+        raise CtemError(f"{where(root)}: no annotations of the task's {fmt} layout (e.g. "
+                        f"{task.obj['files'][0]['annotation']})")
+    out = []
+    for p in paths:
+        entry = files.get(_stem(p))
+        if entry is None:
+            raise CtemError(f"{where(p)}: not a file of task {task.task_id} ({task.path} lists "
+                            f"{', '.join(sorted(files))}); a frame of another task or recording?")
+        out.append((p, entry, decode(p)))
+    return out
+
+
+def _import_task(src: Path, root: Path, coll: Collection, task: Task, overwrite: bool) -> list[int]:
+    from ctem.io.recording import Recording
+
+    def where(p: Path) -> str:
+        return _shown(src, root, p) if p.is_relative_to(root) else str(p)
+
+    t = coll.trial(task.trial)
+    classes = coll.classes
+    if not t.recording_path.is_file():
+        raise CtemError(f"{task.path}: trial {t.id} of {coll.root} has no recording.h5")
+    items = _task_items(root, task, classes, where)
+    labels: dict[int, tuple[np.ndarray, Path, dict[str, Any]]] = {}
+    with Recording(t.recording_path) as rec:
+        task.check_collection(classes, rec, t.dir)
+        for path, entry, decode in track(items, f"annotations {t.id}"):
+            k = int(entry["frame"])
+            if k in labels:
+                raise CtemError(f"{where(path)}: frame {k} is already annotated by {where(labels[k][1])}")
+            if abs(float(rec.stamps[k]) - float(entry["stamp"])) > 1e-9:
+                raise CtemError(f"{task.path}: frame {k}: field stamp {entry['stamp']} is not the recording's "
+                                f"{float(rec.stamps[k])}")
+            if pixels_digest(rec.color(k)) != entry["image_digest"]:
+                raise CtemError(f"{task.path}: frame {k}: the exported image is not frame {k} of {rec.path}")
+            image = root / entry["image"]
+            if image.is_file() and pixels_digest(read_rgb(image)) != entry["image_digest"]:
+                raise CtemError(f"{where(image)}: not the image of frame {k} that the task exported (pixels "
+                                "differ: an image of another frame or recording?)")
+            label = decode(rec.shape)
+            if label.shape != rec.shape:
+                raise CtemError(f"{where(path)}: mask is {label.shape[1]}x{label.shape[0]} (WxH) but frame {k} is "
+                                f"{rec.shape[1]}x{rec.shape[0]}")
+            classes.check_labels(label, where(path))
+            labels[k] = (label, path, entry)
+    existing = read_provenance(t)
+    entries = dict(existing)
+    now = _now()
+    for k, (label, path, entry) in sorted(labels.items()):
+        if k in existing and not overwrite:
+            old = read_label(t.frame_path("annotations", k))
+            if not np.array_equal(old, label):
+                raise CtemError(f"{where(path)}: frame {k} is already a key frame "
+                                f"({t.frame_path('annotations', k)}) with other labels; pass --overwrite to "
+                                "replace it")
+        changed = None
+        prop = t.frame_path("labels", k)
+        if entry.get("prelabel_digest") and prop.is_file():
+            pre = read_label(prop)
+            if pixels_digest(pre) == entry["prelabel_digest"]:
+                changed = round(float(np.mean(pre != label)), 6)
+        entries[k] = {"frame": k, "tool": task.format, "task_id": task.task_id,
+                      "file": path.relative_to(root).as_posix(), "imported": now, "changed": changed}
+    folder = t.folder("annotations")
+    with atomic_dir(folder, overwrite=True) as out:
+        for k in existing:
+            if k not in labels:
+                (out / f"{frame_name(k)}.png").write_bytes(t.frame_path("annotations", k).read_bytes())
+        for k, (label, _, _) in labels.items():
+            write_label(out / f"{frame_name(k)}.png", label)
+        write_json(out / PROVENANCE_NAME, _provenance(t.id, entries), PROVENANCE_SCHEMA)
+    return sorted(labels)
