@@ -2,6 +2,10 @@
 
 Progress bars are off under ``--quiet`` and in CI (``CI`` set in the environment); informational messages and
 tables are off under ``--quiet`` (or ``CTEM_QUIET`` set); warnings and errors always show.
+
+Everything is printed literally: the console parses no Rich markup and no emoji codes, so a path, trial id or
+value with ``[`` or ``:`` in it shows as it is (in messages, tables and progress descriptions alike). Colour is
+given as a style (``info(text, style="bold")``), never inside the text.
 """
 
 from __future__ import annotations
@@ -19,10 +23,11 @@ from rich.progress import (
     TimeElapsedColumn,
     TimeRemainingColumn,
 )
+from rich.text import Text
 
 T = TypeVar("T")
 
-console = Console(stderr=True, highlight=False)
+console = Console(stderr=True, highlight=False, markup=False, emoji=False)
 _QUIET_DEFAULT = bool(os.environ.get("CTEM_QUIET"))
 _quiet = _QUIET_DEFAULT
 
@@ -42,21 +47,31 @@ def is_quiet() -> bool:
     return _quiet
 
 
-def info(message: str) -> None:
-    """Print an informational line unless quiet."""
+def info(message: str, style: str | None = None) -> None:
+    """Print an informational line unless quiet (literally; ``style`` colours it)."""
     if not _quiet:
-        console.print(message)
+        console.print(Text(message, style=style or ""), soft_wrap=True)
+
+
+def labelled(label: str, style: str, message: str) -> Text:
+    """``label`` in ``style``, then ``message``, both literal."""
+    return Text.assemble((label, style), " ", message)
 
 
 def warn(message: str) -> None:
     """Print a warning; warnings show even when quiet."""
-    console.print(f"[yellow]warning:[/yellow] {message}")
+    console.print(labelled("warning:", "yellow", message), soft_wrap=True)
+
+
+def error(message: str) -> None:
+    """Print an error line (``error: ...``); errors always show."""
+    console.print(labelled("error:", "red", message), soft_wrap=True)
 
 
 def make_progress(*extra_columns) -> Progress:
     """A rich progress bar (disabled when quiet). Use as a context manager."""
     return Progress(
-        TextColumn("[bold]{task.description}"),
+        TextColumn("{task.description}", style="bold", markup=False),
         BarColumn(),
         MofNCompleteColumn(),
         TimeElapsedColumn(),

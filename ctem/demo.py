@@ -1,6 +1,8 @@
 """``ctem demo``: a small synthetic yard through every stage of ctem, with pictures and a summary.
 
-The whole demo folder is written atomically: it appears complete, or not at all.
+The whole demo folder is written atomically: it appears complete, or not at all. :func:`run_demo` returns a
+:class:`DemoReport` (every stage with its time, where it wrote and the stage's own report) and hands each stage
+to ``on_stage`` as it finishes, so that the command line can render it at once.
 """
 
 from __future__ import annotations
@@ -9,10 +11,11 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from ctem.console import console, info, is_quiet
+from ctem.console import info
 from ctem.io.atomic import atomic_dir
 from ctem.io.layout import Collection, frame_name
 from ctem.io.recording import Recording
@@ -24,9 +27,25 @@ DEMO_PARTIAL_TRIAL = "trial_003"
 
 
 @dataclass
+class DemoStage:
+    """One finished stage of the demo."""
+
+    key: str  #: which stage: synth, propagate, review, partial, splits, benchmark, properties, report, picture
+    name: str  #: what it did, in words
+    seconds: float
+    where: Path  #: its output (in the final demo folder)
+    result: Any = None  #: the stage's own report (SplitsReport, BenchmarkReport, ...), None for pictures
+
+
+@dataclass
 class DemoReport:
     out: Path
-    stages: list[tuple[str, float, str]] = field(default_factory=list)  # (stage, seconds, where)
+    stages: list[DemoStage] = field(default_factory=list)
+
+    @property
+    def page(self) -> Path:
+        """The HTML report of everything (``ctem report``)."""
+        return self.out / "report" / "index.html"
 
 
 def overview_picture(collection: Path, out_png: Path, frames_per_trial: int = 3, trials: int = 2) -> Path:
@@ -68,40 +87,59 @@ def overview_picture(collection: Path, out_png: Path, frames_per_trial: int = 3,
     return out_png
 
 
-def _stage(report: DemoReport, name: str, where: str, fn: Callable[[], object]) -> None:
-    """Run one stage; ``where`` is its output, relative to the demo folder."""
-    info(f"[bold cyan]demo:[/bold cyan] {name}")
-    t0 = time.perf_counter()
-    fn()
-    report.stages.append((name, time.perf_counter() - t0, str(report.out / where)))
-
-
-def run_demo(out: Path | str = "ctem-demo", overwrite: bool = False, seed: int = 0) -> DemoReport:
-    """Run every stage on a small synthetic yard into ``out``; returns where everything went."""
-    from ctem.labels.partial import make_partial_collection
-    from ctem.labels.partial_figure import partial_figure_from_collection, pick_figure_frames
-    from ctem.labels.propagate import propagate_collection
-    from ctem.labels.propagate_overlay import save_propagation_overlay
+def run_demo(out: Path | str = "ctem-demo", *, seed: int = 0, overwrite: bool = False,
+             on_stage: Callable[[DemoStage], None] | None = None) -> DemoReport:
+    """Run every stage on a small synthetic yard into ``out``; returns where everything went and what each stage
+    reported (``on_stage`` gets each stage as it finishes)."""
+    from ctem.labels.partial import (
+        PartialParams,
+        make_partial_collection,
+        partial_figure_from_collection,
+        pick_figure_frames,
+    )
+    from ctem.labels.propagation import PropagationParams, propagate_collection, save_propagation_overlay
     from ctem.properties.demo import demo_properties
     from ctem.seg.benchmark import run_demo_benchmark
-    from ctem.splits import build_splits
-    from ctem.synth.generate import synth_collection
+    from ctem.splits import SplitParams, build_splits
+    from ctem.stage import check_value
+    from ctem.synth.generate import SynthParams, synth_collection
 
+    check_value("seed", seed, {"ge": 0})
     out = Path(out)
     report = DemoReport(out)
+
+    def _stage(name: str, where: str, fn: Callable[[], object], key: str = "picture") -> None:
+        """Run one stage; ``where`` is its output, relative to the demo folder."""
+        info(f"demo: {name}", style="bold cyan")
+        t0 = time.perf_counter()
+        result = fn()
+        stage = DemoStage(key, name, time.perf_counter() - t0, report.out / where, result)
+        report.stages.append(stage)
+        if on_stage is not None:
+            on_stage(stage)
+
     with atomic_dir(out, overwrite) as tmp:
         col = tmp / "collection"
         h, w = DEMO_SIZE
-        _stage(report, f"synth: {DEMO_TRIALS} trials x {DEMO_FRAMES} frames at {w}x{h}", "collection",
-               lambda: synth_collection(col, DEMO_TRIALS, DEMO_FRAMES, h, w, seed=seed))
-        _stage(report, "overview picture (colour, depth, labels)", "overview.png",
+        _stage(f"synth: {DEMO_TRIALS} trials x {DEMO_FRAMES} frames at {w}x{h}", "collection",
+               lambda: synth_collection(col, params=SynthParams(DEMO_TRIALS, DEMO_FRAMES, h, w, seed)), "synth")
+        _stage("overview picture (colour, depth, labels)", "overview.png",
                lambda: overview_picture(col, tmp / "overview.png"))
-        _stage(report, "propagate-labels from the key frames (every 10th)", "collection/trials/*/labels",
-               lambda: propagate_collection(col, workers=2))
-        _stage(report, "propagation overlay picture", "propagation.png",
+        _stage("propagate-labels from the key frames (every 10th)", "collection/trials/*/labels",
+               lambda: propagate_collection(col, params=PropagationParams(workers=2)), "propagate")
+
+        def review_round_stage():  # the annotation loop, once, with the ground truth as the annotator
+            from ctem.labels.review import review_round
+
+            return review_round(col, tmp / "review", top=2)
+
+        _stage("review round: export the review queue, correct it from ground truth, propagate again",
+               "review", review_round_stage, "review")
+        _stage("propagation overlay picture", "propagation.png",
                lambda: save_propagation_overlay(col, "trial_000", out_png=tmp / "propagation.png"))
-        _stage(report, "make-partial from the propagated labels", "collection/trials/*/partial",
-               lambda: make_partial_collection(col, source="labels", per_class=True, seed=seed))
+        _stage("make-partial from the propagated labels", "collection/trials/*/partial",
+               lambda: make_partial_collection(col, params=PartialParams(source="labels", per_class=True, seed=seed)),
+               "partial")
 
         def partial_picture():
             frames = pick_figure_frames(col, DEMO_PARTIAL_TRIAL, 3)
@@ -109,28 +147,22 @@ def run_demo(out: Path | str = "ctem-demo", overwrite: bool = False, seed: int =
                 images = {i: rec.color(i) for i in frames}
             partial_figure_from_collection(col, DEMO_PARTIAL_TRIAL, images, tmp / "partial.png")
 
-        _stage(report, "partial-label picture (like the paper's Fig. 7)", "partial.png", partial_picture)
-        _stage(report, f"build-splits by trial ({DEMO_PARTIAL_TRIAL} partially labelled, train only)", "dataset",
-               lambda: build_splits(col, tmp / "dataset", partial_trials=[DEMO_PARTIAL_TRIAL], seed=seed))
-        _stage(report, "benchmark-models (toy budget: DABNet-Lite, 135x240, 6 epochs)", "benchmark",
+        _stage("partial-label picture (like the paper's Fig. 7)", "partial.png", partial_picture)
+        _stage(f"build-splits by trial ({DEMO_PARTIAL_TRIAL} partially labelled, train only)", "dataset",
+               lambda: build_splits(col, tmp / "dataset",
+                                    params=SplitParams(partial_trials=(DEMO_PARTIAL_TRIAL,), seed=seed)), "splits")
+        _stage("benchmark-models (toy budget: DABNet-Lite, 135x240, 6 epochs)", "benchmark",
                lambda: run_demo_benchmark(tmp / "dataset", tmp / "benchmark", models=("dabnet-lite",), epochs=6,
-                                          size=(135, 240), seed=seed))
-        _stage(report, "terrain properties: fit per class, dense maps, routes", "properties",
+                                          size=(135, 240), seed=seed), "benchmark")
+        _stage("terrain properties: fit per class, dense maps, routes", "properties",
                lambda: demo_properties(col, tmp / "benchmark" / "runs" / "dabnet-lite" / "checkpoint.pt",
-                                       tmp / "properties"))
-    _summary(report)
+                                       tmp / "properties"), "properties")
+
+        def html_report():
+            from ctem.report import ReportParams, run_report
+
+            return run_report([col, tmp / "dataset", tmp / "benchmark", tmp / "properties"], tmp / "report",
+                              params=ReportParams())
+
+        _stage("report: one offline HTML page of all of it", "report/index.html", html_report, "report")
     return report
-
-
-def _summary(report: DemoReport) -> None:
-    if is_quiet():
-        return
-    from rich.table import Table
-
-    table = Table(title=f"ctem demo: everything is in {report.out}")
-    table.add_column("stage")
-    table.add_column("seconds", justify="right")
-    table.add_column("where")
-    for name, seconds, where in report.stages:
-        table.add_row(name, f"{seconds:.1f}", where)
-    console.print(table)

@@ -5,7 +5,7 @@ A stage (propagate-labels, make-partial, build-splits, ...) is
 * a **parameters** dataclass, subclass of :class:`Params`, whose fields are declared with :func:`param`: each
   field owns its default, its check (range, finiteness, choices) and its one-line documentation, defined once.
   The instance checks itself when it is made, so a library caller and the command line get the same errors,
-  naming the parameter (:class:`ParamError`); cross-field checks go in :meth:`Params.validate`;
+  naming the parameter (:class:`ParamError`); cross-field checks go in :meth:`Params.cross_check`;
 * one **library function** that takes the parameters (keyword-only) and returns a **report**, a subclass of
   :class:`Report`: the data that the stage's JSON file holds, with nothing printed;
 * a **command** in ``ctem/cli/`` whose options are built from the parameters' fields
@@ -74,6 +74,13 @@ def param(
     return dataclasses.field(default=default, metadata=meta)
 
 
+def same_as(params: type, name: str) -> Any:
+    """A field declared like field ``name`` of another parameters class: the same default, checks and documentation
+    (for a stage that shares parameters with another, as key-frame planning does with propagation)."""
+    f = field_of(params, name)
+    return dataclasses.field(default=f.default, metadata=f.metadata)
+
+
 def _fmt(v: float) -> str:
     return f"{v:g}"
 
@@ -108,15 +115,19 @@ def check_value(name: str, value: Any, meta: dict[str, Any]) -> None:
 
 @dataclasses.dataclass(frozen=True)
 class Params:
-    """Base of every stage's parameters: checks each field on construction, then :meth:`validate`."""
+    """Base of every stage's parameters: on construction, lists become tuples (the instance is frozen and
+    hashable), each field is checked, then :meth:`cross_check` runs."""
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, list):
+                object.__setattr__(self, f.name, tuple(value))
             if f.metadata:
                 check_value(f.name, getattr(self, f.name), dict(f.metadata))
-        self.validate()
+        self.cross_check()
 
-    def validate(self) -> None:
+    def cross_check(self) -> None:
         """Cross-field checks of a subclass (raise :class:`ParamError`); fields are already checked."""
 
     @classmethod
@@ -179,4 +190,4 @@ def not_in_json(default: Any = dataclasses.MISSING, default_factory: Any = datac
     return dataclasses.field(default=default, metadata={"json": False})
 
 
-__all__ = ["ParamError", "Params", "Report", "check_value", "not_in_json", "param", "to_json"]
+__all__ = ["ParamError", "Params", "Report", "check_value", "not_in_json", "param", "same_as", "to_json"]

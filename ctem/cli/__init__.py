@@ -6,16 +6,16 @@ from __future__ import annotations
 import importlib
 import sys
 
-from rich.markup import escape
-
 from ctem.cli.app import app
 from ctem.cli.options import flag
-from ctem.console import console
+from ctem.console import error
 from ctem.errors import CtemError
+from ctem.io.atomic import os_error_message
 from ctem.stage import ParamError
 
 # command modules register themselves on import, one per stage, in the pipeline's order (as --help lists them)
-STAGES = ("synth", "imports", "labels_propagate", "labels_partial", "splits", "seg", "properties", "demo")
+STAGES = ("synth", "imports", "labels_propagate", "labels_partial", "annotation", "splits", "seg", "properties",
+          "report", "demo")
 for _stage in STAGES:
     importlib.import_module(f"ctem.cli.{_stage}")
 
@@ -23,17 +23,21 @@ __all__ = ["app", "main"]
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Console-script entry point: run the app, turn a CtemError into one red line and exit code 1."""
+    """Console-script entry point: run the app; a CtemError (a ParamError shown as its option) or an OSError
+    becomes one red line and exit code 1."""
     try:
         app(args=argv, standalone_mode=False)
     except ParamError as e:  # the parameter as the option that set it
-        console.print(f"[red]error:[/red] {escape(e.render(flag(e.param)))}", soft_wrap=True)
+        error(e.render(flag(e.param)))
         return 1
     except CtemError as e:
-        console.print(f"[red]error:[/red] {escape(str(e))}", soft_wrap=True)
+        error(str(e))
+        return 1
+    except OSError as e:  # a file system that refuses (full, read-only, a file in the way) outside the writers
+        error(os_error_message(e))
         return 1
     except KeyboardInterrupt:
-        console.print("[red]interrupted[/red]")
+        error("interrupted")
         return 130
     except SystemExit as e:  # typer/click exit codes
         return int(e.code or 0)

@@ -1,12 +1,52 @@
-"""``ctem demo``: the whole pipeline on a small synthetic yard."""
+"""``ctem demo``: the whole pipeline on a small synthetic yard, each stage's table as it finishes."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import typer
+from rich.table import Table
 
 from ctem.cli.app import app
+from ctem.console import console, info, is_quiet
+
+
+def show_stage(stage) -> None:
+    """Render a finished stage of the demo (a :class:`ctem.demo.DemoStage`) as its own command would."""
+    from ctem.cli.labels_partial import show_partial
+    from ctem.cli.labels_propagate import show_propagation
+    from ctem.cli.properties import show_properties, show_routes
+    from ctem.cli.seg import show_benchmark
+    from ctem.cli.splits import show_splits_report
+
+    r = stage.result
+    if stage.key == "propagate":
+        show_propagation(r)
+    elif stage.key == "review":
+        info(f"review round: corrected {sum(len(f) for f in r.corrected.values())} frames of the review queue, "
+             f"accuracy x coverage {r.before:.4f} -> {r.after:.4f} ({r.gain:+.4f})", style="bold")
+    elif stage.key == "partial":
+        show_partial(r)
+    elif stage.key == "splits":
+        show_splits_report(r)
+    elif stage.key == "benchmark":
+        show_benchmark(r)
+    elif stage.key == "properties":
+        show_properties(r["properties"])
+        show_routes(r["routes"])
+
+
+def show_summary(report) -> None:
+    """Every stage with its time and where it wrote, then the HTML report's path, last."""
+    if not is_quiet():
+        table = Table(title=f"ctem demo: everything is in {report.out}")
+        table.add_column("stage")
+        table.add_column("seconds", justify="right")
+        table.add_column("where")
+        for s in report.stages:
+            table.add_row(s.name, f"{s.seconds:.1f}", str(s.where))
+        console.print(table)
+    typer.echo(str(report.page))
 
 
 @app.command("demo")
@@ -18,4 +58,4 @@ def demo(
     """Run every stage of ctem on a small synthetic yard (a few minutes on 2 cores)."""
     from ctem.demo import run_demo
 
-    run_demo(out, overwrite=overwrite, seed=seed)
+    show_summary(run_demo(out, seed=seed, overwrite=overwrite, on_stage=show_stage))

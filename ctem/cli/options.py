@@ -32,7 +32,10 @@ def option(params: type[Params], name: str, *aliases: str, default: Any = _UNSET
         value = list(value) if value else None
     if value is dataclasses.MISSING:
         value = ...
-    return typer.Option(value, flag(name), *aliases, help=help if help is not None else params.doc(name), **kwargs)
+    names = flag(name)
+    if value is True:  # a switch that is on by default: --x/--no-x
+        names = f"{names}/--no-{name.replace('_', '-')}"
+    return typer.Option(value, names, *aliases, help=help if help is not None else params.doc(name), **kwargs)
 
 
 def build(params: type[Params], **values: Any) -> Any:
