@@ -59,9 +59,11 @@ def work(tmp_path_factory) -> dict[str, Path]:
                 "--seed", "3", "--key-every", "4").returncode == 0
     r = ctem("-q", "build-splits", coll, base / "ds", "--label-source", "ground_truth", "--ratios", "0.34,0.33,0.33")
     assert r.returncode == 0, r.stderr
+    r = ctem("-q", "fit-properties", coll, base / "props")
+    assert r.returncode == 0, r.stderr
     blocker = base / "afile"
     blocker.write_text("not a folder")
-    return {"base": base, "coll": coll, "ds": base / "ds", "file": blocker}
+    return {"base": base, "coll": coll, "ds": base / "ds", "props": base / "props", "file": blocker}
 
 
 # (case id, arguments with {coll} {ds} {file} {out} placeholders, what the one line must name)
@@ -87,15 +89,15 @@ CASES = [
     ("make-partial-seed-negative", ["make-partial", "{coll}", "--seed", "-1"], ["--seed", "-1"]),
     ("train-unknown-model", ["train", "{ds}", "{out}/run", "--model", "nosuch"], ["nosuch"]),
     ("predict-model-is-json", ["predict-properties", "{ds}", "{out}/maps", "--model", "{ds}/splits.json",
-                               "--properties", "{ds}/splits.json"], ["splits.json", "not a ctem checkpoint"]),
+                               "--properties", "{props}/properties.json"], ["splits.json", "not a ctem checkpoint"]),
     ("evaluate-routes-out-exists", ["evaluate-routes", "{coll}", "--model", "{ds}/splits.json", "--properties",
-                                    "{ds}/splits.json", "--out", "{ds}"], ["already exists"]),
+                                    "{props}/properties.json", "--out", "{ds}"], ["{ds}", "already exists"]),
 ]
 
 
 @pytest.mark.parametrize("case,args,needles", CASES, ids=[c[0] for c in CASES])
 def test_bad_input_is_one_line(work, tmp_path, case, args, needles):
-    subst = {"coll": str(work["coll"]), "ds": str(work["ds"]), "file": str(work["file"]), "out": str(tmp_path)}
+    subst = {k: str(work[k]) for k in ("coll", "ds", "props", "file")} | {"out": str(tmp_path)}
     before = {k: digest(work[k]) for k in ("coll", "ds")}
     r = ctem(*(a.format(**subst) for a in args))
     assert_one_line_failure(r, *(n.format(**subst) for n in needles))
@@ -194,9 +196,9 @@ def test_stale_temporary_outputs_are_cleaned_by_the_next_run(work, tmp_path):
     assert "interrupted run" in r.stderr and stale.name in r.stderr
 
 
-def _mount(kind: str, target: Path) -> None:
+def _mount(kind: str, target: Path, size: str = "1m") -> None:
     if kind == "tmpfs":
-        subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "none", str(target)], check=True)
+        subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "none", str(target)], check=True)
     else:
         src = target.parent / (target.name + "-src")
         src.mkdir()
@@ -222,23 +224,25 @@ def _can_mount() -> str | None:
 
 MOUNT_SKIP = _can_mount()
 
+# (case, arguments, tmpfs size: small enough that the output cannot fit, large enough that writing starts)
 DISK_CASES = [
-    ("synth", ["synth", "{out}/s", "--trials", "1", "--frames", "6", "--height", "270", "--width", "480"]),
-    ("build-splits", ["build-splits", "{coll}", "{out}/ds", "--label-source", "ground_truth"]),
-    ("import-rgbd", ["import-rgbd", "{real}", "{out}/c", "--trial", "t", "--format", "7scenes"]),
+    ("synth", ["synth", "{out}/s", "--trials", "1", "--frames", "6", "--height", "270", "--width", "480"], "1m"),
+    ("build-splits", ["build-splits", "{coll}", "{out}/ds", "--label-source", "ground_truth", "--pack", "all"],
+     "96k"),
+    ("import-rgbd", ["import-rgbd", "{real}", "{out}/c", "--trial", "t", "--format", "7scenes"], "1m"),
 ]
 
 
 @pytest.mark.skipif(MOUNT_SKIP is not None, reason=str(MOUNT_SKIP))
 @pytest.mark.parametrize("kind", ["tmpfs", "readonly"])
-@pytest.mark.parametrize("case,args", DISK_CASES, ids=[c[0] for c in DISK_CASES])
-def test_full_or_read_only_disk(work, tmp_path, kind, case, args):
+@pytest.mark.parametrize("case,args,size", DISK_CASES, ids=[c[0] for c in DISK_CASES])
+def test_full_or_read_only_disk(work, tmp_path, kind, case, args, size):
     real = Path(__file__).resolve().parents[2] / "shared" / "data" / "7scenes-redkitchen"
     if "{real}" in " ".join(args) and not real.is_dir():
         pytest.skip(f"real data absent: {real}")
     target = tmp_path / "mnt"
     target.mkdir()
-    _mount(kind, target)
+    _mount(kind, target, size)
     try:
         before = digest(work["coll"])
         r = ctem(*(a.format(coll=work["coll"], out=target, real=real) for a in args))

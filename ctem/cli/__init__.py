@@ -4,6 +4,7 @@ each command parses options and calls one library function."""
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 
 from ctem.cli.app import app
@@ -11,6 +12,7 @@ from ctem.cli.options import flag
 from ctem.console import error
 from ctem.errors import CtemError
 from ctem.io.atomic import os_error_message
+from ctem.io.hdf5 import abandoned_files
 from ctem.stage import ParamError
 
 # command modules register themselves on import, one per stage, in the pipeline's order (as --help lists them)
@@ -19,7 +21,7 @@ STAGES = ("synth", "imports", "labels_propagate", "labels_partial", "annotation"
 for _stage in STAGES:
     importlib.import_module(f"ctem.cli.{_stage}")
 
-__all__ = ["app", "main"]
+__all__ = ["app", "main", "run"]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -52,5 +54,16 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def run() -> None:
+    """The ``ctem`` command: :func:`main`, then the exit. Where an HDF5 file was abandoned after its disk failed
+    (:mod:`ctem.io.hdf5`), the process ends without the library's shutdown, which would crash on it."""
+    code = main()
+    if abandoned_files():
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()

@@ -46,10 +46,10 @@ def os_error_message(e: OSError, path: Path | str | None = None) -> str:
     messages are reduced to the system's words)."""
     text = str(e).strip()
     m = re.search(r"error message = '([^']+)'", text)  # HDF5: "... errno = 28, error message = 'No space ...'"
-    if e.strerror:
-        reason = e.strerror
-    elif m:
+    if m:
         reason = m.group(1)
+    elif e.strerror:
+        reason = e.strerror
     elif e.errno:
         reason = os.strerror(e.errno)
     else:

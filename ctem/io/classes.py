@@ -131,7 +131,12 @@ class ClassMap:
 
     @classmethod
     def load(cls, path: Path | str) -> ClassMap:
-        return cls.from_json(read_json(path, SCHEMA))
+        """The class map of the file ``path`` (schema ``classes``); errors name the file."""
+        data = read_json(path, SCHEMA)
+        try:
+            return cls.from_json(data)
+        except CtemError as e:
+            raise CtemError(f"{path}: {str(e).removeprefix('class map: ')}") from None
 
 
 def _props(n_mu: float, n_sigma: float, phi_mu: float, phi_sigma: float, drivable: bool) -> dict[str, Any]:

@@ -136,3 +136,28 @@ class Collection:
     def trials(self, ids: list[str] | None = None) -> list[Trial]:
         """The named trials (all when ``ids`` is empty or None)."""
         return [self.trial(i) for i in (ids or self.trial_ids())]
+
+    def recorded_trials(self, ids: list[str] | None = None, *, stage: str = "this command") -> list[Trial]:
+        """The named trials, or every trial with a recording, for a stage that needs depth and poses.
+
+        Image-only trials (``ctem import-images``) are skipped with a one-line notice each; naming one is an
+        error, and so is a collection without any recorded trial.
+        """
+        from ctem.console import info
+
+        if ids:
+            chosen = self.trials(list(ids))
+            for t in chosen:
+                if t.image_only:
+                    raise CtemError(f"{t.dir}: trial {t.id} is image-only (no recording.h5: no depth or poses); "
+                                    f"{stage} needs a recorded trial")
+            return chosen
+        chosen = []
+        for t in self.trials():
+            if t.image_only:
+                info(f"{t.dir}: trial {t.id} is image-only (no recording): skipped by {stage}")
+            else:
+                chosen.append(t)
+        if not chosen:
+            raise CtemError(f"{self.root}: no trial with a recording (recording.h5)")
+        return chosen

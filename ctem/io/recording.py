@@ -33,6 +33,7 @@ from ctem.errors import CtemError
 from ctem.geometry.camera import PinholeCamera
 from ctem.geometry.trajectory import PoseTrajectory, camera_poses
 from ctem.io.atomic import check_overwrite, temp_sibling
+from ctem.io.hdf5 import abandon, flush_then_close
 from ctem.io.schema import validate
 
 SCHEMA = "recording"
@@ -160,7 +161,7 @@ class RecordingWriter:
         if exc_type is None:
             self.close()
         else:
-            self.abort()
+            self.abort(exc)
 
     def add_frame(self, color: np.ndarray, depth: np.ndarray, stamp: float) -> None:
         """Append one frame: (H, W, 3) uint8 RGB, (H, W) uint16 depth, camera stamp in seconds."""
@@ -207,14 +208,18 @@ class RecordingWriter:
                 from ctem.io.wheels import write_wheels
 
                 write_wheels(self._f, self._wheels)
-            self._f.close()
+            flush_then_close(self._f, self._tmp)
             os.replace(self._tmp, self.path)
-        except BaseException:
-            self.abort()
+        except BaseException as e:
+            self.abort(e)
             raise
 
-    def abort(self) -> None:
-        """Discard everything written so far."""
+    def abort(self, error: BaseException | None = None) -> None:
+        """Discard everything written so far; ``error`` is what went wrong. Where it is the disk's (an
+        ``OSError``, or HDF5's ``RuntimeError``), the file is abandoned, not closed (:mod:`ctem.io.hdf5`)."""
+        if isinstance(error, (OSError, RuntimeError)):
+            abandon(self._f, self._tmp)
+            return
         try:
             self._f.close()
         except Exception:  # noqa: BLE001 - already closed or broken
@@ -274,7 +279,10 @@ class Recording:
             clock_offset=float(cam["clock_offset"]),
         )
         _check_transform(self.info.T_body_camera, f"{self.path}: /camera attribute T_body_camera")
-        self.camera = self.info.camera
+        try:
+            self.camera = self.info.camera
+        except CtemError as e:  # "camera: K must be ...": name the file and the attribute
+            raise CtemError(f"{self.path}: /camera attribute {str(e).removeprefix('camera: ')}") from None
         H, W = self.info.height, self.info.width
         color, depth = self._dataset("camera/color"), self._dataset("camera/depth")
         self.stamps = np.asarray(self._dataset("camera/stamp")[()], np.float64)

@@ -249,7 +249,7 @@ def plan_keyframes(
     ``trials/<t>/keyframe_plan.json`` unless ``write`` is false."""
     params = params or KeyframePlanParams()
     coll = Collection.open(root)
-    chosen = coll.trials(list(trials) if trials else None)
+    chosen = coll.recorded_trials(list(trials) if trials else None, stage="plan-keyframes")
     if write:
         for trial in chosen:
             check_overwrite(trial.dir / PLAN_NAME, overwrite)

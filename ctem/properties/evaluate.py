@@ -27,7 +27,7 @@ import numpy as np
 
 from ctem.console import info, track, warn
 from ctem.errors import CtemError
-from ctem.io.atomic import atomic_dir
+from ctem.io.atomic import atomic_dir, check_overwrite
 from ctem.io.classes import ClassMap
 from ctem.io.csvfile import write_csv
 from ctem.io.labels import read_label
@@ -169,6 +169,8 @@ def evaluate_routes(
 ) -> RouteReport:
     """Score predicted route properties (see module doc); writes ``out`` if given."""
     p = params if params is not None else RouteParams()
+    if out is not None:
+        check_overwrite(Path(out), overwrite)  # before the work, not after it
     coll = Collection.open(collection)
     classes = coll.classes
     table = load_properties(properties, classes)
@@ -179,7 +181,7 @@ def evaluate_routes(
               "pairs": 0, "pairs_without_oracle_label": 0}
     pairs = _Pairs()
     plots = {}
-    for trial in coll.trials(trials):
+    for trial in coll.recorded_trials(trials, stage="evaluate-routes"):
         te = _usable_estimates(trial, classes, p.insitu, counts)
         if te is not None:
             plots[trial.id] = _score_trial(trial, te, model, p, pairs, counts)

@@ -182,7 +182,7 @@ def _estimate_trials(
     results: list[TrialEstimates] = []
     no_wheels: list[str] = []
     no_labels: list[str] = []
-    for trial in track(coll.trials(trials), "in-situ estimates"):
+    for trial in track(coll.recorded_trials(trials, stage="fit-properties"), "in-situ estimates"):
         if p.label_source == AUTO and not any(trial.frames_in(k) for k in LABEL_SOURCES):
             no_labels.append(trial.id)
             warn(f"{trial.dir}: no label maps ({', '.join(k + '/' for k in LABEL_SOURCES)}); trial skipped")

@@ -23,6 +23,7 @@ from ctem.console import info, track
 from ctem.errors import CtemError
 from ctem.io.atomic import atomic_dir
 from ctem.io.classes import ClassMap
+from ctem.io.hdf5 import h5_writer
 from ctem.io.labels import read_rgb
 from ctem.io.layout import Collection, frame_name
 from ctem.io.recording import Recording
@@ -52,7 +53,7 @@ def _source_items(source: Path, trials: list[str] | None, splits: list[str] | No
     if (source / "trials").is_dir():
         coll = Collection.open(source)
         items: list[tuple[str, Callable[[], np.ndarray]]] = []
-        for trial in coll.trials(trials):
+        for trial in coll.recorded_trials(trials, stage="predict-properties"):
             with Recording(trial.recording_path) as rec:
                 n = rec.num_frames
             for k in range(0, n, every):
@@ -128,7 +129,7 @@ def predict_properties(
     sums = dict.fromkeys(MAP_NAMES, 0.0)
     pixels = 0
     with atomic_dir(out, overwrite) as tmp:
-        with h5py.File(tmp / MAPS_FILE, "w") as f:
+        with h5_writer(tmp / MAPS_FILE) as f:
             f.attrs["checkpoint"] = str(checkpoint)
             f.attrs["properties"] = str(properties)
             f.attrs["classes"] = classes.names

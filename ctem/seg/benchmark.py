@@ -163,8 +163,8 @@ class _Runner:
         pictures: bool = True,
     ) -> dict[str, Any]:
         cfg = self.config
-        info(f"[bold]run {name}[/bold]: {model} {options or ''} batch {batch_size}, {cfg.epochs} epoch(s) at "
-             f"{self.size[0]}x{self.size[1]} on {cfg.device}")
+        info(f"run {name}: {model} {options or ''} batch {batch_size}, {cfg.epochs} epoch(s) at "
+             f"{self.size[0]}x{self.size[1]} on {cfg.device}", style="bold")
         tc = TrainConfig(
             model=model,
             options=options,

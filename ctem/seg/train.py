@@ -92,8 +92,11 @@ def load_checkpoint(path: Path | str, device: str = "cpu") -> tuple[nn.Module, d
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except FileNotFoundError:
         raise CtemError(f"{path}: checkpoint not found") from None
-    except Exception as e:
-        raise CtemError(f"{path}: not a readable checkpoint ({type(e).__name__}: {e})") from None
+    except IsADirectoryError:
+        raise CtemError(f"{path}: a folder, not a ctem checkpoint (checkpoint.pt of ctem train)") from None
+    except Exception:  # torch's multi-line unpickling message would only confuse: say what the file is not
+        raise CtemError(f"{path}: not a ctem checkpoint (checkpoint.pt of ctem train); it could not be read "
+                        "as one") from None
     if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
         raise CtemError(f"{path}: not a ctem segmentation checkpoint (field format)")
     config = _config_from_json(ckpt["config"])

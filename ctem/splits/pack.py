@@ -24,6 +24,7 @@ import numpy as np
 
 from ctem.errors import CtemError
 from ctem.io.atomic import atomic_file
+from ctem.io.hdf5 import h5_writer
 from ctem.io.schema import dumps, validate
 
 SCHEMA = "pack"
@@ -50,7 +51,7 @@ def write_pack(
     meta = {"format": FORMAT, "version": 1, "split": split, "num_samples": len(stems), "height": int(h),
             "width": int(w), "ignore_index": int(ignore_index), "classes": list(classes)}
     validate(meta, SCHEMA, str(path))
-    with atomic_file(path) as tmp, h5py.File(tmp, "w", track_order=True) as f:
+    with atomic_file(path) as tmp, h5_writer(tmp, track_order=True) as f:
         f.attrs["meta"] = dumps(meta)
         di = f.create_dataset("image", (len(stems), h, w, 3), np.uint8, chunks=(1, h, w, 3), **_COMPRESSION)
         da = f.create_dataset("annotation", (len(stems), h, w), np.uint8, chunks=(1, h, w), **_COMPRESSION)

@@ -172,9 +172,9 @@ def write_rgbd_trial(src: RgbdSource, collection: Path | str, trial: str, classe
             assert writer is not None
             writer.set_mocap(ps, poses)
             writer.close()
-        except BaseException:
+        except BaseException as e:
             if writer is not None:
-                writer.abort()
+                writer.abort(e)
             raise
         write_manifest(out, "rgbd", src.format, src.source, frames_json, src.options, dropped)
     return ImportReport(trial, len(frames_json), len(dropped), Path(collection) / "trials" / trial)

@@ -128,11 +128,7 @@ def estimate_clock_offsets(
     """Estimate (and with ``store``, store) the clock offset of the named trials (all trials with a recording
     when None); warn where the motion hardly constrains an offset or its peak is at the window's edge."""
     coll = Collection.open(collection)
-    chosen = coll.trials(trials)
-    if not trials:
-        chosen = [t for t in chosen if t.recording_path.is_file()]
-        if not chosen:
-            raise CtemError(f"{coll.root}: no trial with a recording")
+    chosen = coll.recorded_trials(trials, stage="estimate-clock-offset")
     results = [estimate_trial_clock_offset(coll.root, t.id, params=params, store=store) for t in chosen]
     for r in results:
         e = r.estimate

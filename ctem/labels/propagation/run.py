@@ -247,7 +247,7 @@ def propagate_collection(
     coll = Collection.open(root)
     classes = coll.classes
     prepared: list[tuple[Trial, TrialPlan, TrialPropagationReport]] = []
-    for trial in coll.trials(list(trials) if trials else None):
+    for trial in coll.recorded_trials(list(trials) if trials else None, stage="propagate-labels"):
         for name in OUTPUTS:
             check_overwrite(trial.dir / name, overwrite)
         prepared.append((trial, *_prepare(trial, params, classes, str(coll.classes_path))))
