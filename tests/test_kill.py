@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 from test_failures import ENV, digest, leftovers
 
-SMALL = ["--trials", "2", "--frames", "8", "--height", "90", "--width", "160", "--seed", "5", "--key-every", "4"]
+SMALL = ["--trials", "3", "--frames", "8", "--height", "90", "--width", "160", "--seed", "5", "--key-every", "4"]
 
 
 def run(*args) -> float:
@@ -68,7 +68,7 @@ def reference(tmp_path_factory) -> dict[str, object]:
     shutil.copytree(coll, new)
     t_prop = run("propagate-labels", new)
     t_part = run("make-partial", new, "--source", "ground_truth")
-    t_splits = run("build-splits", new, base / "ds", "--label-source", "ground_truth", "--ratios", "0.5,0.25,0.25")
+    t_splits = run("build-splits", new, base / "ds", "--label-source", "ground_truth", "--ratios", "0.34,0.33,0.33")
     return {"base": base, "coll": coll, "old": old, "new": new, "ds": base / "ds",
             "times": {"synth": t_synth, "propagate": t_prop, "partial": t_part, "splits": t_splits}}
 
@@ -124,7 +124,7 @@ def test_kill_make_partial_then_rerun_needs_no_overwrite(reference, tmp_path):
 @pytest.mark.parametrize("fraction", FRACTIONS)
 def test_kill_build_splits(reference, tmp_path, fraction):
     out = tmp_path / "ds"
-    args = ["build-splits", reference["new"], out, "--label-source", "ground_truth", "--ratios", "0.5,0.25,0.25"]
+    args = ["build-splits", reference["new"], out, "--label-source", "ground_truth", "--ratios", "0.34,0.33,0.33"]
     if killed(args, fraction * reference["times"]["splits"]) is None:
         assert not out.exists() or digest(out) == digest(reference["ds"])
     run(*args, "--overwrite")
