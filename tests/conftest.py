@@ -36,9 +36,9 @@ def real_data(name: str) -> Path:
     return path
 
 
-@pytest.fixture(scope="session", autouse=True)
+@pytest.fixture(autouse=True)
 def one_torch_thread():
-    """Tests run torch on one thread (the suite runs several processes on 2 cores); restored afterwards."""
+    """Each test runs torch on one thread (the suite runs several processes on 2 cores), restored afterwards."""
     try:
         import torch
     except ImportError:  # pragma: no cover

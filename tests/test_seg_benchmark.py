@@ -23,16 +23,6 @@ from ctem.seg.models import build
 from ctem.seg.profile import complexity_gmac
 from ctem.stage import ParamError
 
-
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    """Torch on one thread in each test (the tests share two cores), restored afterwards."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 FAST = dict(epochs=1, batch_size=4, workers=0, threads=1, profile_size=(32, 48), profile_threads=1,
             fps_warmup=1, fps_repeats=2, fresh_process=False)
 

@@ -28,15 +28,6 @@ REFERENCE = {
 MODELS = list(REFERENCE)
 
 
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    """Torch on one thread in each test (the tests share two cores), restored afterwards."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 @functools.cache
 def _model(name: str) -> nn.Module:
     torch.manual_seed(0)

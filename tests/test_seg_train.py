@@ -21,16 +21,6 @@ from ctem.seg.metrics import evaluate, scores
 from ctem.seg.train import TrainConfig, load_checkpoint, train
 from ctem.stage import ParamError
 
-
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    """Torch on one thread in each test (the tests share two cores), restored afterwards."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 FAST = dict(batch_size=4, workers=0, threads=1, size=(32, 48))
 
 

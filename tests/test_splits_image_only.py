@@ -28,16 +28,6 @@ from ctem.seg.metrics import evaluate
 from ctem.seg.train import TrainConfig, train
 from ctem.splits import SplitParams, build_splits, validate_dataset
 
-
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    """Torch on one thread in each test (the tests share two cores), restored afterwards."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 C = default_ctem()
 MARS = Path(__file__).resolve().parents[2] / "shared" / "data" / "marsscapes-sample"
 MARS_MAP = {
