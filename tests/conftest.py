@@ -66,11 +66,15 @@ def synth_yard(out: Path, *args: str) -> Path:
     return out
 
 
+SMALL_YARD = ("--trials", "3", "--frames", "12", "--height", "90", "--width", "160", "--seed", "3", "--key-every", "4")
+"""The shared yard: a trial per split for build-splits, a key every 4th frame."""
+
+
 @pytest.fixture(scope="session")
 def small_yard(tmp_path_factory) -> Path:
-    """2 trials x 12 frames at 90x160 (key every 4), made once per test run. Read only: copy it to change it."""
-    return synth_yard(tmp_path_factory.mktemp("small_yard") / "coll", "--trials", "2", "--frames", "12",
-                      "--height", "90", "--width", "160", "--seed", "11", "--key-every", "4")
+    """``ctem synth`` with :data:`SMALL_YARD` (3 trials x 12 frames at 90x160), made once per test run. Read only:
+    tests that change it work on a copy (``shutil.copytree``)."""
+    return synth_yard(tmp_path_factory.mktemp("small_yard") / "coll", *SMALL_YARD)
 
 
 def run_ctem(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:

@@ -8,6 +8,7 @@ fitting properties would take minutes).
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -93,14 +94,14 @@ def routes_json() -> dict:
             "counts": {"frames": 12, "pairs": 321}, "network": block(0.0912, 0.0634), "oracle": block(0.0301, 0.05)}
 
 
-def make_inputs(tmp_path_factory) -> dict[str, Path]:
-    """The report's inputs (made once per session): ``collection``, ``dataset``, ``benchmark``, ``properties``."""
+def make_inputs(tmp_path_factory, yard: Path) -> dict[str, Path]:
+    """The report's inputs (made once per session from a copy of ``yard``, the session's ``small_yard``):
+    ``collection``, ``dataset``, ``benchmark``, ``properties``."""
     if "inputs" in _CACHE:
         return _CACHE["inputs"]
     root = tmp_path_factory.mktemp("report_inputs")
     coll, ds = root / "yard", root / "dataset"
-    _run("synth", str(coll), "--trials", str(TRIALS), "--frames", str(FRAMES), "--height", str(H), "--width", str(W),
-         "--key-every", str(KEY_EVERY), "--seed", "3")
+    shutil.copytree(yard, coll)
     _run("propagate-labels", str(coll))
     _run("make-partial", str(coll))
     _run("build-splits", str(coll), str(ds))

@@ -51,12 +51,10 @@ def leftovers(folder: Path) -> list[Path]:
 
 
 @pytest.fixture(scope="module")
-def work(tmp_path_factory) -> dict[str, Path]:
-    """A 3-trial yard (labels propagated, partial labels of one trial) and a dataset built from it."""
+def work(tmp_path_factory, small_yard) -> dict[str, Path]:
+    """The session's 3-trial yard (read only), a dataset and a property fit made from it."""
     base = tmp_path_factory.mktemp("failures")
-    coll = base / "coll"
-    assert ctem("-q", "synth", coll, "--trials", "3", "--frames", "8", "--height", "90", "--width", "160",
-                "--seed", "3", "--key-every", "4").returncode == 0
+    coll = small_yard
     r = ctem("-q", "build-splits", coll, base / "ds", "--label-source", "ground_truth", "--ratios", "0.34,0.33,0.33")
     assert r.returncode == 0, r.stderr
     r = ctem("-q", "fit-properties", coll, base / "props")

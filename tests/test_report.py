@@ -24,8 +24,8 @@ from ctem.stage import ParamError
 
 
 @pytest.fixture(scope="module")
-def inputs(tmp_path_factory):
-    return make_inputs(tmp_path_factory)
+def inputs(tmp_path_factory, small_yard):
+    return make_inputs(tmp_path_factory, small_yard)
 
 
 @pytest.fixture(scope="module")

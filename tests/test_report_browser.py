@@ -60,8 +60,8 @@ def driver(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def report(tmp_path_factory):
-    inputs = make_inputs(tmp_path_factory)
+def report(tmp_path_factory, small_yard):
+    inputs = make_inputs(tmp_path_factory, small_yard)
     out = tmp_path_factory.mktemp("browser") / "report"
     result = run_report([inputs["collection"], inputs["dataset"], inputs["benchmark"], inputs["properties"]], out,
                         params=ReportParams(workers=2))
