@@ -123,7 +123,7 @@ def test_only_the_key_frames_in_use_are_loaded_once_each(coll, monkeypatch):
 
     real_frame = run.propagate_frame
 
-    def watching(depth, pose, target, keys, camera, params):
+    def watching(depth, pose, target, keys, camera, params, **kwargs):
         alive.append(len(keys))
         return real_frame(depth, pose, target, keys, camera, params)
 

@@ -40,11 +40,12 @@ def make_partial(
     per_class: bool = option(PartialParams, "per_class"),
     confidence_threshold: float = option(PartialParams, "confidence_threshold"),
     seed: int = option(PartialParams, "seed"),
+    cluster: str | None = option(PartialParams, "cluster"),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace existing partial/ folders and partial.json."),
 ) -> None:
     """Write trials/<t>/partial/<frame>.png (255 = unlabelled) and trials/<t>/partial.json."""
     params = build(PartialParams, source=source, coverage=_coverage(coverage), margin=margin, shapes=_shapes(shapes),
-                   per_class=per_class, confidence_threshold=confidence_threshold, seed=seed)
+                   per_class=per_class, confidence_threshold=confidence_threshold, seed=seed, cluster=cluster)
     show_partial(make_partial_collection(collection, params=params, trials=trial or None, overwrite=overwrite))
 
 

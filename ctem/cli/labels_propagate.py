@@ -23,8 +23,11 @@ def propagate_labels(
     depth_tol: float = option(PropagationParams, "depth_tol"),
     fill: str = option(PropagationParams, "fill"),
     workers: int = option(PropagationParams, "workers", "-j"),
+    cluster: str | None = option(PropagationParams, "cluster"),
     time_offset: str = option(PropagationParams, "time_offset"),
-    pose_smoothing: float = option(PropagationParams, "pose_smoothing"),
+    pose_smoothing: str = option(PropagationParams, "pose_smoothing"),
+    residual_align: bool = option(PropagationParams, "residual_align"),
+    reject_mixed: bool = option(PropagationParams, "reject_mixed"),
     overwrite: bool = typer.Option(False, "--overwrite",
                                    help="Replace existing labels/, confidence/ and propagation.json."),
 ) -> None:
@@ -32,7 +35,8 @@ def propagate_labels(
     from ctem.labels.propagation import propagate_collection
 
     params = build(PropagationParams, window=window, max_keys=max_keys, depth_tol=depth_tol, fill=fill,
-                   workers=workers, time_offset=time_offset, pose_smoothing=pose_smoothing)
+                   workers=workers, cluster=cluster, time_offset=time_offset, pose_smoothing=pose_smoothing,
+                   residual_align=residual_align, reject_mixed=reject_mixed)
     show_propagation(propagate_collection(collection, params=params, trials=trial or None, overwrite=overwrite))
 
 
@@ -62,7 +66,9 @@ def plan_keyframes(
     stride: int = option(KeyframePlanParams, "stride"),
     compare_every: int = option(KeyframePlanParams, "compare_every"),
     time_offset: str = option(KeyframePlanParams, "time_offset"),
-    pose_smoothing: float = option(KeyframePlanParams, "pose_smoothing"),
+    pose_smoothing: str = option(KeyframePlanParams, "pose_smoothing"),
+    workers: int = option(KeyframePlanParams, "workers", "-j"),
+    cluster: str | None = option(KeyframePlanParams, "cluster"),
     no_write: bool = typer.Option(False, "--no-write", help="Print only; do not write keyframe_plan.json."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing keyframe_plan.json."),
 ) -> None:
@@ -71,7 +77,7 @@ def plan_keyframes(
 
     params = build(KeyframePlanParams, coverage=coverage, window=window, max_keys=max_keys, depth_tol=depth_tol,
                    stride=stride, compare_every=compare_every, time_offset=time_offset,
-                   pose_smoothing=pose_smoothing)
+                   pose_smoothing=pose_smoothing, workers=workers, cluster=cluster)
     plans = plan(collection, params=params, trials=trial or None, write=not no_write, overwrite=overwrite).plans
     for p in plans:  # the result, on stdout even when quiet
         typer.echo(f"{p.trial}: annotate frames {' '.join(str(k) for k in p.key_frames)}")

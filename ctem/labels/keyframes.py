@@ -21,17 +21,18 @@ from typing import Any
 import numpy as np
 
 from ctem import __version__
-from ctem.console import track
+from ctem.console import is_quiet, set_quiet, track
 from ctem.errors import CtemError
 from ctem.geometry.camera import PinholeCamera
-from ctem.io.atomic import check_overwrite
+from ctem.io.atomic import check_overwrite, check_overwrite_appeared
 from ctem.io.layout import Collection, Trial
 from ctem.io.recording import Recording
 from ctem.io.schema import write_json
 from ctem.labels.propagation.keys import fill_holes, hole_radius, select_keys
-from ctem.labels.propagation.params import PropagationParams, time_offset_value
-from ctem.labels.propagation.run import resolve_time_offset, trial_poses
+from ctem.labels.propagation.params import PropagationParams, pose_smoothing_value, time_offset_value
+from ctem.labels.propagation.run import resolve_pose_smoothing, resolve_time_offset, trial_poses
 from ctem.labels.propagation.warp import project_to_key, visibility
+from ctem.parallel import Task, run_tasks
 from ctem.stage import Params, Report, param, same_as
 
 SCHEMA = "keyframe_plan"
@@ -52,10 +53,13 @@ class KeyframePlanParams(Params):
                                ge=1, optional=True)
     compare_every: int = param(10, "Compare with a key every N frames.", ge=1)
     time_offset: float | str | None = same_as(PropagationParams, "time_offset")
-    pose_smoothing: float = same_as(PropagationParams, "pose_smoothing")
+    pose_smoothing: float | str = same_as(PropagationParams, "pose_smoothing")
+    workers: int = param(1, "Processes (one trial each).", ge=1, record=False)
+    cluster: str | None = same_as(PropagationParams, "cluster")
 
     def cross_check(self) -> None:
         object.__setattr__(self, "time_offset", time_offset_value("time_offset", self.time_offset))
+        object.__setattr__(self, "pose_smoothing", pose_smoothing_value("pose_smoothing", self.pose_smoothing))
 
     def propagation(self) -> PropagationParams:
         """The propagation whose coverage the plan predicts."""
@@ -204,7 +208,8 @@ def every_nth(num_frames: int, every: int) -> list[int]:
 def _plan_trial(trial: Trial, params: KeyframePlanParams) -> KeyframePlan:
     with Recording(trial.recording_path) as rec:
         offset, source = resolve_time_offset(rec, params.time_offset)
-        poses = trial_poses(trial, rec, offset, params.pose_smoothing)
+        smoothing = resolve_pose_smoothing(rec, params.pose_smoothing, offset)[0]
+        poses = trial_poses(trial, rec, offset, smoothing)
         H, W = rec.shape
         s = sample_stride(H, W) if params.stride is None else int(params.stride)
         try:
@@ -222,7 +227,7 @@ def _plan_trial(trial: Trial, params: KeyframePlanParams) -> KeyframePlan:
         ctem_version=__version__,
         parameters={"coverage": goal, "window": params.window, "max_keys": params.max_keys,
                     "depth_tol": params.depth_tol, "stride": s, "time_offset": offset,
-                    "time_offset_source": source, "pose_smoothing": float(params.pose_smoothing)},
+                    "time_offset_source": source, "pose_smoothing": float(smoothing)},
         num_frames=model.num_frames,
         key_frames=keys,
         predicted={"min_coverage": round(float(cov.min()), 6), "mean_coverage": round(float(cov.mean()), 6)},
@@ -235,6 +240,21 @@ def _plan_trial(trial: Trial, params: KeyframePlanParams) -> KeyframePlan:
             "frames_below_goal": int(np.count_nonzero(base < goal)),
         },
     )
+
+
+def _last_frame(trial: Trial) -> int:
+    with Recording(trial.recording_path) as rec:
+        return rec.num_frames - 1
+
+
+def _plan_task(trial: Trial, params: KeyframePlanParams) -> KeyframePlan:
+    """A task: the plan of one trial, without progress bars (the caller shows one for all trials)."""
+    was = is_quiet()
+    set_quiet(True)
+    try:
+        return _plan_trial(trial, params)
+    finally:
+        set_quiet(was)
 
 
 def plan_keyframes(
@@ -253,12 +273,16 @@ def plan_keyframes(
     if write:
         for trial in chosen:
             check_overwrite(trial.dir / PLAN_NAME, overwrite)
-    plans = []
-    for trial in chosen:
-        plan = _plan_trial(trial, params)
-        if write:
+    # every trial is planned (in this process, local processes or on a Dask cluster) before any plan is written
+    tasks = [Task(f"trial {t.id}, frames 0-{_last_frame(t)}", (t, params)) for t in chosen]
+    plans = list(run_tasks(_plan_task, tasks, workers=params.workers, cluster=params.cluster,
+                           description="plan key frames", shared=[coll.root] if chosen else ()))
+    if write:
+        if not overwrite:  # a plan written meanwhile by another command is not replaced
+            for trial in chosen:
+                check_overwrite_appeared(trial.dir / PLAN_NAME)
+        for plan, trial in zip(plans, chosen, strict=True):
             write_json(trial.dir / PLAN_NAME, plan.to_json(), SCHEMA)
-        plans.append(plan)
     return KeyframePlanReport(plans)
 
 

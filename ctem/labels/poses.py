@@ -9,6 +9,13 @@ smooth accelerations; over 49 samples (0.2 s at 120 Hz either side) it divides w
 (on the synthetic yard at 540x960: boundary errors 0.42 % with plain interpolation, 0.20 % at 0.1 s, 0.15 % at
 0.2 s, 0.12 % with the true poses).
 ``half_window = 0`` (or fewer than 5 samples in the window) gives the plain interpolated pose.
+
+The half-window can be chosen by the data (:func:`choose_half_window`, ``pose_smoothing="auto"``): each
+candidate in ``HALF_WINDOWS`` predicts every pose sample from the others (leave-one-out cross-validation:
+the local quadratic fit without the sample, or for 0 the interpolation of its two neighbours), and the
+smallest half-window whose mean squared prediction error is within ``CV_SLACK`` of the best wins. Jittery
+120 Hz mocap of a smoothly driving rover is best predicted by a wide fit (the noise averages out); frame-rate
+camera poses from tracking, nearly noise-free but with hand-held motion, by plain interpolation.
 """
 
 from __future__ import annotations
@@ -19,6 +26,15 @@ from scipy.spatial.transform import Rotation
 from ctem.io.recording import Recording
 
 MIN_SAMPLES = 5
+HALF_WINDOWS = (0.0, 0.05, 0.1, 0.15, 0.2, 0.3)
+"""Half-windows (s) that ``pose_smoothing="auto"`` chooses from."""
+CV_SLACK = 0.02
+"""The smallest half-window whose cross-validation error is within this share of the best one is chosen."""
+LEVER = 2.0
+"""Metres that turn a rotation error (rad) into a translation-like error in the cross-validation (a point at
+about this distance moves by angle x LEVER: the rover's camera sees the ground 1-3 m away)."""
+CV_SAMPLES = 400
+"""Pose samples (evenly spread over the frames' time span) that the cross-validation predicts."""
 
 
 def smoothed_camera_poses(
@@ -55,3 +71,49 @@ def smoothed_camera_poses(
         T_wb[:3, 3] = coef[0, :3]
         out[j] = T_wb @ T_bc
     return out
+
+
+def _loo_errors(stamps: np.ndarray, trans: np.ndarray, rots: Rotation, sel: np.ndarray, half_window: float) -> float:
+    """Mean squared leave-one-out error (m^2, rotation as LEVER x angle) of predicting the samples ``sel`` from
+    their neighbours by the half-window's estimator (see :func:`choose_half_window`)."""
+    total = 0.0
+    n = len(stamps)
+    for i in sel:
+        t = stamps[i]
+        lo = int(np.searchsorted(stamps, t - half_window, side="left")) if half_window > 0 else i
+        hi = int(np.searchsorted(stamps, t + half_window, side="right")) if half_window > 0 else i + 1
+        idx = np.r_[lo:i, i + 1:hi]
+        if len(idx) < MIN_SAMPLES:  # the plain interpolation of the two neighbours
+            if i == 0 or i == n - 1:
+                continue
+            idx = np.array([i - 1, i + 1])
+            a = (t - stamps[i - 1]) / (stamps[i + 1] - stamps[i - 1])
+            pt = (1 - a) * trans[i - 1] + a * trans[i + 1]
+            d = (rots[i].inv() * rots[idx]).as_rotvec()
+            pr = (1 - a) * d[0] + a * d[1]
+        else:
+            dt = stamps[idx] - t
+            A = np.stack([np.ones_like(dt), dt, dt * dt], axis=1)
+            d = (rots[i].inv() * rots[idx]).as_rotvec()
+            coef, *_ = np.linalg.lstsq(A, np.concatenate([trans[idx], d], axis=1), rcond=None)
+            pt, pr = coef[0, :3], coef[0, 3:]
+        total += float(np.sum((pt - trans[i]) ** 2) + LEVER**2 * np.sum(pr**2))
+    return total / max(1, len(sel))
+
+
+def choose_half_window(recording: Recording, clock_offset: float | None = None) -> tuple[float, dict[str, float]]:
+    """The half-window (s) that best predicts the recording's pose stream (leave-one-out over the samples in
+    the frames' time span, see the module doc), and the cross-validation RMS error (mm) of each candidate."""
+    offset = recording.info.clock_offset if clock_offset is None else float(clock_offset)
+    stamps = np.asarray(recording.mocap_stamps, np.float64)
+    trans = recording.mocap_poses[:, :3].astype(np.float64)
+    rots = Rotation.from_quat(recording.mocap_poses[:, 3:7])
+    t_frames = recording.stamps + offset
+    span = np.flatnonzero((stamps >= t_frames.min()) & (stamps <= t_frames.max()))
+    if len(span) < 3:
+        span = np.arange(len(stamps))
+    sel = span[np.unique(np.linspace(0, len(span) - 1, min(CV_SAMPLES, len(span))).round().astype(int))]
+    errors = {h: _loo_errors(stamps, trans, rots, sel, h) for h in HALF_WINDOWS}
+    best = min(errors.values())
+    chosen = min(h for h, e in errors.items() if e <= best * (1 + CV_SLACK))
+    return float(chosen), {f"{h:g}": round(float(np.sqrt(e)) * 1000.0, 4) for h, e in errors.items()}

@@ -2,17 +2,15 @@
 
 from __future__ import annotations
 
-import contextlib
 import json
-import multiprocessing as mp
-import os
-import queue as queue_module
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ctem.console import make_progress
+from ctem.errors import CtemError
 from ctem.geometry.camera import PinholeCamera
 from ctem.geometry.se3 import make
 from ctem.io.atomic import atomic_dir
@@ -20,6 +18,7 @@ from ctem.io.classes import ClassMap, default_ctem
 from ctem.io.labels import write_label
 from ctem.io.layout import frame_name
 from ctem.io.recording import CameraInfo, RecordingWriter
+from ctem.parallel import Task, resolve_cluster, run_tasks
 from ctem.synth import sensors
 from ctem.synth.params import SynthParams, SynthReport
 from ctem.synth.path import RoverPath
@@ -56,6 +55,7 @@ class SynthTrial:
     times: np.ndarray  # true capture times (s)
     clock_offset: float
     classes: ClassMap
+    sensor: sensors.RealisticSensor | None = None  # None: the ideal sensor
 
 
 def trial_id(index: int) -> str:
@@ -64,9 +64,12 @@ def trial_id(index: int) -> str:
 
 
 def make_trial(
-    seed: int, index: int, frames: int, height: int, width: int, classes: ClassMap, clock_offset: float = 0.0
+    seed: int, index: int, frames: int, height: int, width: int, classes: ClassMap, clock_offset: float = 0.0,
+    sensor: str = "ideal",
 ) -> SynthTrial:
-    """Draw trial ``index`` of a yard seeded with ``seed`` (independent of how many trials are made)."""
+    """Draw trial ``index`` of a yard seeded with ``seed`` (independent of how many trials are made);
+    ``sensor="realistic"`` draws the realistic sensor's errors from a stream of their own (the yard, the path
+    and the ideal measurements stay the same)."""
     rng = np.random.default_rng([seed, index])
     times = sensors.camera_times(frames, rng)
     duration = max(float(times[-1]), 1.0)
@@ -82,7 +85,9 @@ def make_trial(
     yard = Yard(rng, classes, avoid=path.xy[:: max(1, len(path.xy) // 400)], view_points=ahead)
     path.height_at = yard.height_at
     camera = BASE_CAMERA.scaled(width, height)
-    return SynthTrial(trial_id(index), yard, path, camera, T_bc, times, clock_offset, classes)
+    real = (sensors.RealisticSensor.draw(np.random.default_rng([seed, index, 4]), camera.fx)
+            if sensor == "realistic" else None)
+    return SynthTrial(trial_id(index), yard, path, camera, T_bc, times, clock_offset, classes, real)
 
 
 def render_frame(trial: SynthTrial, k: int, seed: int, index: int):
@@ -93,20 +98,34 @@ def render_frame(trial: SynthTrial, k: int, seed: int, index: int):
     rng = np.random.default_rng([seed, index, 1, k])
     T_wc = trial.path.pose(trial.times[k : k + 1])[0] @ trial.T_body_camera
     r = trial.yard.render(trial.camera, T_wc)
-    depth = sensors.measure_depth(r.depth, r.incidence, rng)
+    if trial.sensor is None:
+        depth = sensors.measure_depth(r.depth, r.incidence, rng)
+        color = sensors.measure_color(r.color, rng)
+        return color, depth, r.label
+    s = trial.sensor
+    # the depth camera: beside the colour camera, exposed exposure_skew later (the rover has moved on)
+    T_wd = trial.path.pose(trial.times[k : k + 1] + s.exposure_skew)[0] @ trial.T_body_camera @ s.T_color_depth
+    z, incidence = sensors.depth_view(trial.yard, trial.camera, T_wd)
+    z, _ = sensors.mix_edges(z, np.random.default_rng([seed, index, 5, k]))
+    raw = sensors.measure_depth(z, incidence, rng)
     color = sensors.measure_color(r.color, rng)
-    return color, depth, r.label
+    return color, sensors.register_depth(raw, trial.camera, s.T_color_depth_believed), r.label
 
 
 def write_trial(trial: SynthTrial, trial_dir: Path, seed: int, index: int, key_every: int, tick=None) -> None:
     """Render and write one trial: recording.h5, ground_truth/ and annotations/ PNGs; ``tick()`` per frame."""
+    T_bc = trial.T_body_camera if trial.sensor is None else trial.T_body_camera @ trial.sensor.T_body_camera_error
     info = CameraInfo(K=trial.camera.K, width=trial.camera.width, height=trial.camera.height,
-                      depth_scale=sensors.DEPTH_SCALE, T_body_camera=trial.T_body_camera, clock_offset=0.0)
+                      depth_scale=sensors.DEPTH_SCALE, T_body_camera=T_bc, clock_offset=0.0)
     t0 = float(trial.times[0]) - 0.5
     t1 = float(trial.times[-1]) + 0.5
     m_stamps, m_poses = sensors.mocap_samples(trial.path.pose, t0, t1, np.random.default_rng([seed, index, 2]))
-    source = json.dumps({"generator": "ctem synth", "seed": seed, "trial_index": index,
-                         "true_clock_offset": trial.clock_offset})
+    meta = {"generator": "ctem synth", "seed": seed, "trial_index": index, "true_clock_offset": trial.clock_offset}
+    if trial.sensor is not None:  # the ideal sensor's recordings stay as they were
+        s = trial.sensor
+        meta.update(sensor="realistic", depth_baseline=round(float(s.T_color_depth[0, 3]), 6),
+                    exposure_skew=round(s.exposure_skew, 6), true_T_body_camera=trial.T_body_camera.tolist())
+    source = json.dumps(meta)
     with RecordingWriter(trial_dir / "recording.h5", trial.trial_id, info, source=source, yard_seed=seed) as w:
         w.set_mocap(m_stamps, m_poses)
         # wheel force/torque/encoder logs at 100 Hz (mocap clock), from the terramechanics forward model
@@ -123,30 +142,21 @@ def write_trial(trial: SynthTrial, trial_dir: Path, seed: int, index: int, key_e
                 tick()
 
 
-@contextlib.contextmanager
-def _single_openmp_thread():
-    """Processes started inside get ``OMP_NUM_THREADS=1``.
+def _trial_job(seed: int, index: int, frames: int, height: int, width: int, clock_offset: float, key_every: int,
+               trials_dir: str, sensor: str = "ideal") -> str:
+    """A task (in a worker process or on a Dask worker): make and write one whole trial into ``trials_dir`` (the
+    caller's build folder, on a file system the workers share; everything follows from the seed and the index)."""
+    trials = Path(trials_dir)
 
-    The renderer's OpenMP threads spin while waiting: with one thread a process renders a 540x960 frame in
-    0.22 s instead of 0.25 s, on 0.27 instead of 0.43 CPU-seconds, so two processes really run side by side.
-    The limit must be in the environment before the library starts, hence for new processes only.
-    """
-    old = os.environ.get("OMP_NUM_THREADS")
-    os.environ["OMP_NUM_THREADS"] = "1"
-    try:
-        yield
-    finally:
-        if old is None:
-            del os.environ["OMP_NUM_THREADS"]
-        else:
-            os.environ["OMP_NUM_THREADS"] = old
+    def still_wanted() -> None:  # the run failed and removed its build folder meanwhile: write nothing more
+        if not trials.is_dir():
+            raise CtemError(f"{trials}: the build folder is gone (the run was stopped)")
 
-
-def _trial_job(args: tuple) -> str:
-    """Worker process: make and write one whole trial (everything follows from the seed and the index)."""
-    seed, index, frames, height, width, clock_offset, key_every, trials_dir, queue = args
-    trial = make_trial(seed, index, frames, height, width, default_ctem(), clock_offset)
-    write_trial(trial, Path(trials_dir) / trial.trial_id, seed, index, key_every, tick=lambda: queue.put(1))
+    still_wanted()
+    # a retry (Dask reschedules the task of a worker that died) starts afresh: the dead attempt's files go
+    shutil.rmtree(trials / trial_id(index), ignore_errors=True)
+    trial = make_trial(seed, index, frames, height, width, default_ctem(), clock_offset, sensor)
+    write_trial(trial, trials / trial.trial_id, seed, index, key_every, tick=still_wanted)
     return trial.trial_id
 
 
@@ -155,47 +165,35 @@ def synth_collection(out: Path | str, *, params: SynthParams | None = None, over
 
     ``params.clock_offset`` (s) shifts the camera clock against mocap (mocap = camera + offset); the recording
     stores offset 0, as a real rig would before calibration, and the true value in its ``source`` attribute.
+    Whole trials are the tasks: in this process, in ``params.workers`` local processes or on the Dask cluster
+    ``params.cluster`` (:func:`ctem.parallel.run_tasks`); the bytes do not depend on where they ran.
     """
     p = params if params is not None else SynthParams()
     out = Path(out)
     classes = default_ctem()
     workers = p.resolved_workers()
+    cluster = resolve_cluster(p.cluster)
     trial_ids = [trial_id(i) for i in range(p.trials)]
-    with atomic_dir(out, overwrite) as tmp, make_progress() as progress:
+    with atomic_dir(out, overwrite) as tmp:
         classes.save(tmp / "classes.json")
         (tmp / "trials").mkdir()
-        task = progress.add_task("synth", total=p.trials * p.frames)
-        if workers <= 0:
-            for i in range(p.trials):
-                trial = make_trial(p.seed, i, p.frames, p.height, p.width, classes, p.clock_offset)
-                progress.update(task, description=f"synth {trial.trial_id}")
-                write_trial(trial, tmp / "trials" / trial.trial_id, p.seed, i, p.key_every,
-                            tick=lambda: progress.advance(task))
+        if cluster is None and workers <= 0:
+            with make_progress() as progress:
+                task = progress.add_task("synth", total=p.trials * p.frames)
+                for i in range(p.trials):
+                    trial = make_trial(p.seed, i, p.frames, p.height, p.width, classes, p.clock_offset, p.sensor)
+                    progress.update(task, description=f"synth {trial.trial_id}")
+                    write_trial(trial, tmp / "trials" / trial.trial_id, p.seed, i, p.key_every,
+                                tick=lambda: progress.advance(task))
         else:
-            _write_in_workers(p, workers, tmp / "trials", lambda: progress.advance(task))
+            tasks = [Task(f"trial {trial_id(i)}, frames 0-{p.frames - 1}",
+                          (p.seed, i, p.frames, p.height, p.width, p.clock_offset, p.key_every, str(tmp / "trials"),
+                           p.sensor),
+                          weight=p.frames) for i in range(p.trials)]
+            for _ in run_tasks(_trial_job, tasks, workers=max(1, workers), cluster=cluster, description="synth",
+                               shared=[tmp]):
+                pass
     return SynthReport(out, trial_ids, p.frames, p.height, p.width)
-
-
-def _write_in_workers(p: SynthParams, workers: int, trials_dir: Path, tick) -> None:
-    """Whole trials in worker processes, each building its own yard once; ``tick()`` per frame written."""
-    ctx = mp.get_context("spawn")
-    with ctx.Manager() as manager:
-        with _single_openmp_thread():
-            pool = ctx.Pool(workers)  # the workers start now, with the limit in their environment
-        with pool:
-            queue = manager.Queue()
-            jobs = [(p.seed, i, p.frames, p.height, p.width, p.clock_offset, p.key_every, str(trials_dir), queue)
-                    for i in range(p.trials)]
-            result = pool.map_async(_trial_job, jobs, chunksize=1)
-            done = 0
-            while done < p.trials * p.frames:
-                try:
-                    done += queue.get(timeout=0.5)
-                    tick()
-                except queue_module.Empty:
-                    if result.ready():
-                        break
-            result.get()  # re-raises a worker's error
 
 
 __all__ = ["SynthParams", "SynthReport", "SynthTrial", "make_trial", "render_frame", "synth_collection",

@@ -23,11 +23,16 @@ class SynthParams(Params):
     width: int = param(960, "Image width in pixels.", ge=16)
     seed: int = param(0, "Random seed: same seed, same bytes.", ge=0)
     key_every: int = param(10, "Write an annotation (key frame) every N frames.", ge=1)
+    sensor: str = param("ideal", "realistic (depth camera beside the colour camera, registration error, mixed "
+                        "pixels, exposure skew, calibration error) or ideal (exact registration).",
+                        choices=("realistic", "ideal"))
     clock_offset: float = param(0.0, "Camera clock lag behind mocap, seconds (within +-0.5).", ge=-MAX_CLOCK_OFFSET,
                                 le=MAX_CLOCK_OFFSET)
     workers: int | None = param(None, "Processes rendering whole trials in parallel (0: in this process; "
                                 "default: one per core for big jobs, else 0); the bytes do not depend on it.",
                                 ge=0, optional=True, record=False)
+    cluster: str | None = param(None, "Dask scheduler address (or local:N for a local cluster); default: "
+                                "$CTEM_CLUSTER, else this machine's processes.", optional=True, record=False)
 
     def resolved_workers(self) -> int:
         """Worker processes to use: ``workers``, or by default some only where their start (about 2 s) pays."""

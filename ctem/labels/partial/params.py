@@ -27,6 +27,8 @@ class PartialParams(Params):
     per_class: bool = param(False, "Every class in a frame's definitive areas gets at least one shape.")
     confidence_threshold: float = param(0.9, "Minimum confidence of a definitive pixel (source labels).", ge=0, le=1)
     seed: int = param(0, "Random seed (same seed, same output).", ge=0)
+    cluster: str | None = param(None, "Dask scheduler address (or local:N for a local cluster); default: "
+                                "$CTEM_CLUSTER, else this machine's processes.", optional=True, record=False)
 
     def cross_check(self) -> None:
         if not isinstance(self.coverage, tuple) or len(self.coverage) != 2:

@@ -3,8 +3,10 @@ frames and ``partial.json`` written together (built aside, then renamed), and th
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
+import shutil
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -12,9 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from ctem.console import info, track, warn
+from ctem.console import info, warn
 from ctem.errors import CtemError
-from ctem.io.atomic import atomic_dir, atomic_file, check_overwrite
+from ctem.io.atomic import check_overwrite, os_error_message, swap_entries
 from ctem.io.classes import ClassMap
 from ctem.io.labels import read_label, write_label
 from ctem.io.layout import Collection, Trial, frame_name
@@ -23,6 +25,7 @@ from ctem.labels.partial.definitive import largest_margin
 from ctem.labels.partial.mask import frame_rng, make_partial_mask
 from ctem.labels.partial.params import PartialParams
 from ctem.labels.shapes import KINDS
+from ctem.parallel import Task, run_tasks
 from ctem.stage import Report, not_in_json
 
 SCHEMA = "partial"
@@ -31,6 +34,10 @@ CONFIDENT_SOURCE = "labels"
 """The one label source with a confidence folder (propagated labels)."""
 WARN_FRAMES = 5
 """Console warnings about empty frames per trial before they are summarised."""
+OUTPUTS = ("partial", REPORT_NAME)
+"""A trial's outputs, swapped in together."""
+BUILD_TAG = "partial"
+"""The build folder inside the trial: ``.partial.tmp-PID-RANDOM``."""
 
 
 # --- statistics -----------------------------------------------------------------------------------------------
@@ -164,22 +171,33 @@ def _report_params(params: PartialParams) -> dict[str, Any]:
     }
 
 
-def partial_trial(trial: Trial, classes: ClassMap, params: PartialParams, overwrite: bool) -> TrialPartialReport:
-    """Write the partial labels and ``partial.json`` of one trial (both appear at once); return its report."""
+def _write_trial(trial: Trial, classes: ClassMap, params: PartialParams, build: str,
+                 ) -> tuple[TrialPartialReport | None, list[str], str | None]:
+    """A task (in this process or on a Dask worker): cut every frame of ``params.source`` of ``trial`` into a
+    partial label, written with ``partial.json`` into the caller's build folder ``build`` (``partial/<frame>.png``,
+    ``partial.json``). Returns (the report or None, the warnings to show, why the trial produced nothing or
+    None): a trial that cannot be produced is not an error of the run (the others are still written)."""
     source = params.source
+    build_dir = Path(build)
     frames = trial.frames_in(source)
     json_path = trial.dir / REPORT_NAME
     records: list[dict[str, Any]] = []
+    warnings: list[str] = []
     warned = 0
-    with atomic_file(json_path, overwrite=overwrite) as json_tmp, atomic_dir(trial.folder("partial"), overwrite) as tmp:
-        for i in track(frames, f"partial labels {trial.id}"):
+    # a retry (Dask reschedules the task of a worker that died) starts afresh: the dead attempt's files go
+    shutil.rmtree(build_dir / "partial", ignore_errors=True)
+    (build_dir / REPORT_NAME).unlink(missing_ok=True)
+    try:
+        for i in frames:
             label, confidence = _read_frame(trial, source, i, classes)
             mask, rep = make_partial_mask(label, confidence, classes, frame_rng(params.seed, trial.id, i), params)
             if "warning" in rep:
                 warned += 1
                 if warned <= WARN_FRAMES:
-                    warn(f"trial {trial.id} frame {frame_name(i)}: {rep['warning']}")
-            write_label(tmp / f"{frame_name(i)}.png", mask)
+                    warnings.append(f"trial {trial.id} frame {frame_name(i)}: {rep['warning']}")
+            if not build_dir.is_dir():  # the run failed elsewhere and removed its build folder: write nothing more
+                raise CtemError(f"{build_dir}: the build folder is gone (the run was stopped)")
+            write_label(build_dir / "partial" / f"{frame_name(i)}.png", mask)
             records.append({"frame": i, **rep})
         if warned == len(frames):
             sizes = []
@@ -193,14 +211,44 @@ def partial_trial(trial: Trial, classes: ClassMap, params: PartialParams, overwr
                 + f" (the largest margin any frame allows is {max(sizes)} px); nothing written for this trial"
             )
         if warned > WARN_FRAMES:
-            warn(f"trial {trial.id}: {warned} of {len(frames)} frames have no definitive area (empty partial labels)")
+            warnings.append(f"trial {trial.id}: {warned} of {len(frames)} frames have no definitive area (empty "
+                            f"partial labels)")
         report = TrialPartialReport(1, trial.id, source, classes.ignore_index, _report_params(params),
                                     summarise(records, classes), shape_statistics(records), records,
                                     str(trial.folder("partial")))
         obj = json.loads(dumps(report.to_json()))
         validate(obj, SCHEMA, str(json_path))
-        json_tmp.write_text(dumps(obj))
+        (build_dir / REPORT_NAME).write_text(dumps(obj))
+    except CtemError as e:
+        msg = str(e)
+        return None, warnings, msg if msg.startswith(f"trial {trial.id}") else f"trial {trial.id}: {msg}"
+    except OSError as e:
+        return None, warnings, f"trial {trial.id}: {os_error_message(e, trial.folder('partial'))}"
+    return report, warnings, None
+
+
+def _abort(stack: contextlib.ExitStack, reason: str) -> None:
+    """Leave a trial's :func:`swap_entries` as on an error: its build folder removed, its outputs as they were."""
+    try:
+        raise CtemError(reason)
+    except CtemError as e:
+        stack.__exit__(type(e), e, e.__traceback__)
+
+
+def partial_trial(trial: Trial, classes: ClassMap, params: PartialParams, overwrite: bool) -> TrialPartialReport:
+    """Write the partial labels and ``partial.json`` of one trial (both appear at once); return its report."""
+    with swap_entries(trial.dir, OUTPUTS, overwrite, BUILD_TAG) as build:
+        report, warnings, failure = _write_trial(trial, classes, params, str(build))
+        for w in warnings:
+            warn(w)
+        if failure is not None:
+            raise CtemError(failure)
     return report
+
+
+def _frame_span(trial: Trial, source: str) -> str:
+    frames = trial.frames_in(source)
+    return f"{frames[0]}-{frames[-1]}" if frames else "none"
 
 
 def make_partial_collection(
@@ -248,12 +296,34 @@ def make_partial_collection(
         check_overwrite(t.dir / REPORT_NAME, overwrite)
 
     done: list[TrialPartialReport] = []
-    for t in todo:
+    # one task per trial (in this process or on a Dask cluster), written into a build folder inside the trial;
+    # the trials that succeeded are swapped in once every task has finished, the others are left as they were
+    stacks: list[contextlib.ExitStack] = []
+    try:
+        builds = []
+        for t in todo:
+            stack = contextlib.ExitStack()
+            builds.append(stack.enter_context(swap_entries(t.dir, OUTPUTS, overwrite, BUILD_TAG)))
+            stacks.append(stack)
+        tasks = [Task(f"trial {t.id}, frames {_frame_span(t, source)}", (t, classes, params, str(b)),
+                      weight=max(1, len(t.frames_in(source)))) for t, b in zip(todo, builds, strict=True)]
+        results = list(run_tasks(_write_trial, tasks, cluster=params.cluster, description="partial labels",
+                                 shared=builds))
+    except BaseException:
+        for stack in stacks:
+            _abort(stack, "stopped")
+        raise
+    for t, stack, (rep, warnings, failure) in zip(todo, stacks, results, strict=True):
+        for w in warnings:
+            warn(w)
+        if failure is not None:
+            failures.append(failure)
+            _abort(stack, failure)
+            continue
         try:
-            rep = partial_trial(t, classes, params, overwrite)
+            stack.close()  # swap the trial's outputs in
         except CtemError as e:
-            msg = str(e)
-            failures.append(msg if msg.startswith(f"trial {t.id}") else f"trial {t.id}: {msg}")
+            failures.append(str(e) if str(e).startswith(f"trial {t.id}") else f"trial {t.id}: {e}")
             continue
         s = rep.summary
         info(f"trial {t.id}: {s['frames']} partial labels, mean coverage {100 * s['coverage']['mean']:.1f} %, "

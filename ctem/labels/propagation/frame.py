@@ -13,6 +13,14 @@ from ctem.geometry.camera import PinholeCamera
 from ctem.labels.propagation.fuse import confidence_bytes, fuse_votes, key_priority
 from ctem.labels.propagation.keys import KeyFrame
 from ctem.labels.propagation.params import PropagationParams
+from ctem.labels.propagation.residual import (
+    HOLE_VOTE_FACTOR,
+    fill_depth,
+    gather_votes,
+    mixed_pixels,
+    residual_flow,
+    to_gray,
+)
 from ctem.labels.propagation.splat import splat_keys
 from ctem.labels.propagation.warp import warp_votes
 
@@ -61,12 +69,16 @@ class FrameResult:
 
 def propagate_frame(
     depth: np.ndarray, T_world_target: np.ndarray, target: int, keys: Sequence[KeyFrame], camera: PinholeCamera,
-    params: PropagationParams,
+    params: PropagationParams, target_color: np.ndarray | None = None,
 ) -> FrameResult:
     """Labels of one target frame from its key frames.
 
     depth: (H, W) float32 target z-depth (0 = invalid); T_world_target (4, 4); keys: the selected key frames
-    (a key frame itself: ``[its KeyFrame]``, returned unchanged; none: everything unknown).
+    (a key frame itself: ``[its KeyFrame]``, returned unchanged; none: everything unknown). ``target_color``
+    (H, W, 3) RGB and keys built with their colour: residual alignment (``params.residual_align``,
+    :mod:`ctem.labels.propagation.residual`). With ``params.reject_mixed``, mixed pixels of the target (a local
+    depth range beyond ``MIXED_RANGE`` times the tolerance) get no label; ``fill="flow"`` labels pixels without
+    depth.
     """
     H, W = camera.height, camera.width
     valid = depth > 0
@@ -77,7 +89,12 @@ def propagate_frame(
     label = np.full((H, W), 255, np.uint8)
     conf = np.zeros((H, W), np.uint8)
     contested_n = 0
-    if keys:
+    mixed = mixed_pixels(depth, params.depth_tol) if params.reject_mixed else np.zeros_like(valid)
+    usable = valid & ~mixed
+    residual = (params.residual_align and target_color is not None and bool(keys)
+                and all(k.gray is not None for k in keys))
+    flow_fill = params.fill == "flow" and residual  # needs the images
+    if keys and not residual and not flow_fill:  # the geometric warp alone, block by block (in cache)
         T_key_target = [np.linalg.inv(k.T_world_camera) @ T_world_target for k in keys]
         u = np.arange(W, dtype=np.float32)[None, :]
         for r0 in range(0, H, BLOCK_ROWS):
@@ -90,13 +107,21 @@ def propagate_frame(
                 labs.append(lab)
                 ws.append(w)
             lab, c, contested = fuse_votes(labs, ws, [key_priority(target - k.index) for k in keys])
-            invalid = ~valid[r0:r1]
+            invalid = ~usable[r0:r1]
             lab[invalid] = 255
             c[invalid] = 0.0
             label[r0:r1] = lab
             conf[r0:r1] = confidence_bytes(c)
             contested_n += int(np.count_nonzero(contested)) - int(np.count_nonzero(contested & invalid))
+    elif keys:
+        lab, c, contested = _aligned_votes(depth, usable, mixed, T_world_target, target, keys, camera, params,
+                                           target_color if residual else None)
+        label[:] = lab
+        conf[:] = confidence_bytes(c)
+        contested_n = int(np.count_nonzero(contested & usable))
     filled_n = 0
+    if flow_fill and keys:
+        filled_n = int(np.count_nonzero(~valid & (label != 255)))
     if params.fill == "splat" and keys:
         s_lab, s_conf = splat_keys(keys, target, T_world_target, camera, ~valid.ravel())
         hit = s_lab != 255
@@ -104,6 +129,38 @@ def propagate_frame(
         conf.ravel()[hit] = confidence_bytes(s_conf[hit])
         filled_n = int(np.count_nonzero(hit))
     return FrameResult.measure(label, conf, valid, contested_n, filled_n, [k.index for k in keys])
+
+
+def _aligned_votes(
+    depth: np.ndarray, usable: np.ndarray, mixed: np.ndarray, T_world_target: np.ndarray, target: int,
+    keys: Sequence[KeyFrame], camera: PinholeCamera, params: PropagationParams, target_color: np.ndarray | None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Whole-frame votes of every key, warped with the target's depth (holes filled where ``fill="flow"``),
+    each moved by its residual alignment (``target_color`` given), then fused. Mixed pixels get none."""
+    H, W = camera.height, camera.width
+    flow_fill = params.fill == "flow" and target_color is not None
+    clean = np.where(usable, depth, np.float32(0.0)).astype(np.float32)
+    warp_depth = fill_depth(clean) if flow_fill else clean
+    hole = ~usable & ~mixed & (warp_depth > 0)  # pixels voting with a filled depth
+    gray = to_gray(target_color) if target_color is not None else None
+    u = np.arange(W, dtype=np.float32)[None, :]
+    v = np.arange(H, dtype=np.float32)[:, None]
+    labs, ws = [], []
+    for key in keys:
+        T = np.linalg.inv(key.T_world_camera) @ T_world_target
+        lab = np.empty((H, W), np.uint8)
+        w = np.empty((H, W), np.float32)
+        for r0 in range(0, H, BLOCK_ROWS):
+            r1 = min(H, r0 + BLOCK_ROWS)
+            lab[r0:r1], w[r0:r1] = warp_votes(warp_depth[r0:r1], u, v[r0:r1], camera, T, key, target - key.index,
+                                              params.depth_tol)
+        if gray is not None:
+            flow, ok = residual_flow(gray, key.gray, warp_depth, camera, T)
+            lab, w, _ = gather_votes(lab, w, flow, ok, clean, usable, params.depth_tol)
+        w = np.where(usable, w, np.where(hole, w * np.float32(HOLE_VOTE_FACTOR), np.float32(0.0)))
+        labs.append(lab)
+        ws.append(w.astype(np.float32))
+    return fuse_votes(labs, ws, [key_priority(target - k.index) for k in keys])
 
 
 __all__ = ["BLOCK_ROWS", "FrameResult", "propagate_frame"]

@@ -84,17 +84,30 @@ class KeyFrame:
     depth: np.ndarray
     flags: np.ndarray
     T_world_camera: np.ndarray
+    gray: np.ndarray | None = None
+    """(H, W) uint8 grey image of the key (for residual alignment), or None."""
 
     @classmethod
-    def build(cls, index: int, label: np.ndarray, depth: np.ndarray, T_world_camera: np.ndarray) -> KeyFrame:
+    def build(cls, index: int, label: np.ndarray, depth: np.ndarray, T_world_camera: np.ndarray,
+              color: np.ndarray | None = None, depth_tol: float | None = None) -> KeyFrame:
+        """The key prepared for lookups; ``color`` (H, W, 3) RGB keeps its grey image for residual alignment;
+        ``depth_tol`` given: its mixed pixels (:func:`ctem.labels.propagation.residual.mixed_pixels`) lose
+        their depth and stay without (a target pixel landing there gets no vote from this key)."""
+        from ctem.labels.propagation.residual import mixed_pixels, to_gray
+
         depth = np.ascontiguousarray(depth, np.float32)
+        mixed = mixed_pixels(depth, depth_tol) if depth_tol is not None else None
+        if mixed is not None:
+            depth = np.where(mixed, np.float32(0.0), depth)
         filled = fill_holes(depth, hole_radius(depth.shape[1]))
+        if mixed is not None:
+            filled[mixed] = 0.0
         flags = np.zeros(label.shape, np.uint8)
         flags[label_edges(label)] |= FLAG_EDGE
         flags[(depth <= 0) & (filled > 0)] |= FLAG_FILLED
         flags[label == 255] |= FLAG_UNLABELLED
         return cls(index, label, label.ravel().copy(), filled.ravel(), flags.ravel(),
-                   np.asarray(T_world_camera, np.float64))
+                   np.asarray(T_world_camera, np.float64), None if color is None else to_gray(color))
 
 
 __all__ = ["FLAG_EDGE", "FLAG_FILLED", "FLAG_UNLABELLED", "HOLE_RADIUS", "HOLE_SUPPORT", "KeyFrame", "fill_holes",

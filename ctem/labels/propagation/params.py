@@ -8,7 +8,7 @@ from typing import Any
 
 from ctem.stage import ParamError, Params, param
 
-FILLS = ("none", "splat")
+FILLS = ("flow", "none", "splat")
 AUTO = "auto"
 """``time_offset="auto"``: estimate the clock offset first (:mod:`ctem.labels.clock`), without storing it."""
 
@@ -32,6 +32,27 @@ def time_offset_value(name: str, value: Any) -> float | str | None:
     return float(value)
 
 
+def pose_smoothing_value(name: str, value: Any) -> float | str:
+    """A half-window in [0, 1] s (or its text) or ``"auto"`` (any case); raise :class:`ParamError`."""
+    if isinstance(value, str):
+        text = value.strip()
+        if text.lower() == AUTO:
+            return AUTO
+        try:
+            value = float(text)
+        except ValueError:
+            raise ParamError(name, f"must be seconds (a number) or {AUTO}, got {text!r}") from None
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ParamError(name, f"must be seconds (a number) or {AUTO}, got {value!r}")
+    if not math.isfinite(value):
+        raise ParamError(name, f"must be a finite number, got {value}")
+    if value < 0:
+        raise ParamError(name, f"must be >= 0, got {value:g}")
+    if value > 1:
+        raise ParamError(name, f"must be <= 1, got {value:g}")
+    return float(value)
+
+
 @dataclass(frozen=True)
 class PropagationParams(Params):
     """How ``ctem propagate-labels`` labels every frame from the key frames (see :mod:`ctem.labels.propagation`)."""
@@ -39,16 +60,25 @@ class PropagationParams(Params):
     window: int = param(20, "Use key frames at most this many frames away.", ge=1)
     max_keys: int = param(2, "Key frames fused per target (nearest before and after first).", ge=1)
     depth_tol: float = param(0.03, "Relative depth tolerance of the visibility test.", gt=0, lt=1)
-    fill: str = param("none", "none, or splat: fill pixels without depth by splatting key points.", choices=FILLS)
+    fill: str = param("none", "Pixels without depth: flow (from their residual-corrected correspondence, at lower "
+                      "confidence), splat (by splatting key points) or none (unknown).", choices=FILLS)
     time_offset: float | str | None = param(
         None, "Clock offset for the poses, seconds (mocap = camera + offset), or auto (estimate it first, as "
         "ctem estimate-clock-offset); default: the recording's.", optional=True)
-    pose_smoothing: float = param(
-        0.2, "Half-window (s) of the fit that denoises the mocap at each frame; 0 = plain interpolation.", ge=0, le=1)
+    pose_smoothing: float | str = param(
+        0.2, "Half-window (s) of the fit that denoises the mocap at each frame, 0 = plain interpolation, or auto "
+        "(chosen from the pose stream by cross-validation).", ge=0, le=1)
+    residual_align: bool = param(False, "Correct each correspondence by the small residual motion (DIS flow) "
+                                 "between the warped key image and the target image.")
+    reject_mixed: bool = param(False, "Give no label to mixed ('flying') pixels between two surfaces, and use none "
+                               "of a key's (a local depth range beyond MIXED_RANGE times the depth tolerance).")
     workers: int = param(1, "Processes (frames are split into chunks).", ge=1, record=False)
+    cluster: str | None = param(None, "Dask scheduler address (or local:N for a local cluster); default: "
+                                "$CTEM_CLUSTER, else this machine's processes.", optional=True, record=False)
 
     def cross_check(self) -> None:
         object.__setattr__(self, "time_offset", time_offset_value("time_offset", self.time_offset))
+        object.__setattr__(self, "pose_smoothing", pose_smoothing_value("pose_smoothing", self.pose_smoothing))
 
 
-__all__ = ["AUTO", "FILLS", "PropagationParams", "time_offset_value"]
+__all__ = ["AUTO", "FILLS", "PropagationParams", "pose_smoothing_value", "time_offset_value"]

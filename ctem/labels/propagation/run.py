@@ -6,10 +6,8 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import multiprocessing
 import time
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -17,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from ctem import __version__
-from ctem.console import make_progress, warn
+from ctem.console import warn
 from ctem.errors import CtemError
 from ctem.io.atomic import check_overwrite, swap_entries
 from ctem.io.classes import ClassMap
@@ -25,10 +23,11 @@ from ctem.io.labels import read_label, write_confidence, write_label
 from ctem.io.layout import Collection, Trial, frame_name
 from ctem.io.recording import Recording
 from ctem.io.schema import read_json, write_json
-from ctem.labels.poses import smoothed_camera_poses
+from ctem.labels.poses import choose_half_window, smoothed_camera_poses
 from ctem.labels.propagation.frame import propagate_frame
 from ctem.labels.propagation.keys import KeyFrame, select_keys
 from ctem.labels.propagation.params import AUTO, PropagationParams, time_offset_value
+from ctem.parallel import Task, resolve_cluster, run_tasks
 from ctem.stage import Report, not_in_json
 
 SCHEMA = "propagation"
@@ -57,10 +56,21 @@ def resolve_time_offset(recording: Recording, value: float | str | None) -> tupl
     return float(value), "option"
 
 
-def trial_poses(trial: Trial, rec: Recording, time_offset: float, pose_smoothing: float) -> np.ndarray:
-    """(N, 4, 4) camera poses of every frame (mocap denoised over +-pose_smoothing s); errors name the trial."""
+def resolve_pose_smoothing(rec: Recording, value: float | str, time_offset: float) -> tuple[float, str]:
+    """The half-window (s) to denoise ``rec``'s poses with, and where it came from: ``"option"`` (a number) or
+    ``"auto"`` (chosen from the pose stream, :func:`ctem.labels.poses.choose_half_window`)."""
+    if value == AUTO:
+        return choose_half_window(rec, clock_offset=time_offset)[0], "auto"
+    return float(value), "option"
+
+
+def trial_poses(trial: Trial, rec: Recording, time_offset: float, pose_smoothing: float | str) -> np.ndarray:
+    """(N, 4, 4) camera poses of every frame (mocap denoised over +-pose_smoothing s, or the half-window chosen
+    by the data for ``"auto"``); errors name the trial."""
     try:
-        return smoothed_camera_poses(rec, clock_offset=time_offset, half_window=pose_smoothing)
+        if pose_smoothing == AUTO:
+            pose_smoothing = resolve_pose_smoothing(rec, pose_smoothing, time_offset)[0]
+        return smoothed_camera_poses(rec, clock_offset=time_offset, half_window=float(pose_smoothing))
     except CtemError as e:
         raise CtemError(f"trial {trial.id}: {e}") from None
 
@@ -95,7 +105,16 @@ def load_key(plan: TrialPlan, rec: Recording, classes: ClassMap, k: int) -> KeyF
     if not np.any(depth > 0):
         raise CtemError(f"{_where(plan, k)} (key frame): {rec.path}: /camera/depth[{k}] has no valid pixel "
                         f"(missing depth frame?)")
-    return KeyFrame.build(k, label, depth, plan.poses[k])
+    color = _read_color(plan, rec, k) if plan.params.residual_align else None
+    return KeyFrame.build(k, label, depth, plan.poses[k], color=color,
+                          depth_tol=plan.params.depth_tol if plan.params.reject_mixed else None)
+
+
+def _read_color(plan: TrialPlan, rec: Recording, i: int) -> np.ndarray:
+    try:
+        return rec.color(i)
+    except CtemError as e:
+        raise CtemError(f"{_where(plan, i)}: {e}") from None
 
 
 def _read_target_depth(plan: TrialPlan, rec: Recording, i: int) -> np.ndarray:
@@ -128,7 +147,11 @@ def propagate_frames(plan: TrialPlan, frames: Sequence[int]) -> list[dict[str, A
                 if k not in cache:
                     cache[k] = load_key(plan, rec, classes, k)
             depth = _read_target_depth(plan, rec, i)
-            res = propagate_frame(depth, plan.poses[i], i, [cache[k] for k in chosen], rec.camera, plan.params)
+            if not build.is_dir():  # the run failed elsewhere and removed its build folder: write nothing more
+                raise CtemError(f"{_where(plan, i)}: {build}: the build folder is gone (the run was stopped)")
+            color = _read_color(plan, rec, i) if plan.params.residual_align and i not in key_set else None
+            res = propagate_frame(depth, plan.poses[i], i, [cache[k] for k in chosen], rec.camera, plan.params,
+                                  target_color=color)
             write_label(build / "labels" / f"{frame_name(i)}.png", res.label)
             write_confidence(build / "confidence" / f"{frame_name(i)}.png", res.confidence, CONFIDENCE_PNG_LEVEL)
             out.append(res.stats(i, i in key_set))
@@ -206,10 +229,16 @@ def _chunks(n: int, parts: int) -> list[range]:
     return [range(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True) if b > a]
 
 
-def _pool(workers: int) -> ProcessPoolExecutor:
-    # spawned, not forked: a child forked after the parent's thread pools (OpenMP, OpenCV) have run can hang;
-    # recordings are opened inside the workers, never inherited
-    return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+CLUSTER_CHUNK_FRAMES = 40
+"""Frames per task on a Dask cluster (whose size this process does not know): enough to amortise loading the
+key frames, small enough to spread a trial over many workers."""
+
+
+def _chunk_count(num_frames: int, workers: int, cluster: Any) -> int:
+    """How many chunks a trial's frames are split into (the bytes do not depend on it)."""
+    if cluster is not None:
+        return max(1, -(-num_frames // CLUSTER_CHUNK_FRAMES))
+    return workers * 2 if workers > 1 else 1
 
 
 def _prepare(trial: Trial, params: PropagationParams, classes: ClassMap,
@@ -218,11 +247,13 @@ def _prepare(trial: Trial, params: PropagationParams, classes: ClassMap,
     with Recording(trial.recording_path) as rec:
         keys = check_annotations(trial, rec, classes)
         offset, source = resolve_time_offset(rec, params.time_offset)
-        poses = trial_poses(trial, rec, offset, params.pose_smoothing)
+        smoothing, smoothing_source = resolve_pose_smoothing(rec, params.pose_smoothing, offset)
+        poses = trial_poses(trial, rec, offset, smoothing)
         n = rec.num_frames
     parameters = {"window": params.window, "max_keys": params.max_keys, "depth_tol": params.depth_tol,
                   "fill": params.fill, "time_offset": offset, "time_offset_source": source,
-                  "pose_smoothing": params.pose_smoothing}
+                  "pose_smoothing": smoothing, "pose_smoothing_source": smoothing_source,
+                  "residual_align": params.residual_align, "reject_mixed": params.reject_mixed}
     report = TrialPropagationReport(1, trial.id, __version__, parameters, keys, n)
     plan = TrialPlan(trial.id, str(trial.dir), str(trial.recording_path), "", tuple(keys), poses, params, classes_path)
     return plan, report
@@ -259,25 +290,27 @@ def propagate_collection(
             (build / "labels").mkdir()
             (build / "confidence").mkdir()
             builds.append(dataclasses.replace(plan, build_dir=str(build)))
+        cluster = resolve_cluster(params.cluster)
         jobs = [(b, ch) for b, (_, _, r) in zip(builds, prepared, strict=True)
-                for ch in _chunks(r.num_frames, workers * 2 if workers > 1 else 1)]
-        total = sum(len(ch) for _, ch in jobs)
+                for ch in _chunks(r.num_frames, _chunk_count(r.num_frames, workers, cluster))]
         stats: dict[str, list[dict[str, Any]]] = {b.trial_id: [] for b in builds}
         seconds: dict[str, float] = {b.trial_id: 0.0 for b in builds}
-        with contextlib.ExitStack() as pool_stack:
-            futures = []
-            if workers > 1:
-                # every job is submitted (and every worker forked) before the progress bar's thread starts
-                pool = pool_stack.enter_context(_pool(workers))
-                futures = [pool.submit(propagate_frames, b, list(ch)) for b, ch in jobs]
-                pool_stack.callback(lambda: [f.cancel() for f in futures])  # on error: drop the jobs not started
-            with make_progress() as progress:
-                task = progress.add_task("propagate labels", total=total)
-                for j, (b, ch) in enumerate(jobs):
-                    t0 = time.perf_counter()
-                    stats[b.trial_id] += futures[j].result() if futures else propagate_frames(b, list(ch))
-                    seconds[b.trial_id] += time.perf_counter() - t0
-                    progress.advance(task, len(ch))
+        # spawned local processes or Dask workers (never forked: see ctem.parallel); recordings are opened
+        # inside the tasks, never inherited; the tasks write into the build folders, renamed at the end
+        tasks = [Task(f"trial {b.trial_id}, frames {ch.start}-{ch.stop - 1}", (b, list(ch)), weight=len(ch))
+                 for b, ch in jobs]
+        t0 = time.perf_counter()
+        for (b, _ch), result in zip(jobs, run_tasks(propagate_frames, tasks, workers=workers, cluster=cluster,
+                                                    description="propagate labels",
+                                                    shared=[b.build_dir for b in builds]), strict=True):
+            stats[b.trial_id] += result
+            t1 = time.perf_counter()
+            seconds[b.trial_id] += t1 - t0
+            t0 = t1
+        for b in builds:  # temporaries of attempts that died (a worker killed; Dask ran the chunk again)
+            for folder in ("labels", "confidence"):
+                for stale in Path(b.build_dir, folder).glob(".*"):
+                    stale.unlink(missing_ok=True)
         reports = []
         for b, (trial, _, report) in zip(builds, prepared, strict=True):
             report.frames = sorted(stats[b.trial_id], key=lambda f: f["frame"])
@@ -295,4 +328,4 @@ def propagate_collection(
 
 __all__ = ["CONFIDENCE_PNG_LEVEL", "OUTPUTS", "REPORT_NAME", "SCHEMA", "PropagationReport", "TrialPlan",
            "TrialPropagationReport", "check_annotations", "load_key", "propagate_collection", "propagate_frames",
-           "read_report", "resolve_time_offset", "summarise", "trial_poses"]
+           "read_report", "resolve_pose_smoothing", "resolve_time_offset", "summarise", "trial_poses"]
