@@ -118,3 +118,63 @@ def test_edge_cases():
         candidate_pairs(thumbs, group, threshold=0.0)
     with pytest.raises(ValueError, match="groups"):
         candidate_pairs(thumbs, group[:5])
+
+
+def test_a_crowd_of_near_copies_hides_no_pair():
+    """One view in 80 trials (more than NEIGHBOURS near-copies): every one of its 80 * 79 / 2 pairs is found."""
+    rng = np.random.default_rng(5)
+    base = _texture(rng)
+    images = [base * rng.uniform(0.98, 1.02) + rng.normal(0, 0.005, base.shape) for _ in range(80)]
+    images += [_texture(rng) for _ in range(200)]
+    rgb = [np.repeat((np.clip(im, 0, 1) * 255).round().astype(np.uint8)[..., None], 3, axis=2) for im in images]
+    thumbs = np.stack([thumbnail(x) for x in rgb])
+    group = np.r_[np.arange(80), np.arange(200) % 80]
+    truth = all_pairs(similarity_matrix(thumbs, thumbs), group, THRESHOLD)
+    assert len(truth) >= 0.9 * 80 * 79 / 2
+    found = set(map(tuple, near_duplicate_pairs(thumbs, group, threshold=THRESHOLD)[0].tolist()))
+    assert found == truth
+
+
+def _drop_all_pairs(plans, threshold):
+    """The all-pairs reference of drop_cross_trial (the code it replaced): each trial against every kept frame
+    of the earlier ones."""
+    dropped, kept = {}, []
+    for p in sorted(plans, key=lambda p: (p.kind == "partial", p.trial.id)):
+        th = np.stack(p.selection.thumbs)
+        drop = set()
+        if kept:
+            sim = similarity_matrix(th, np.stack(kept))
+            drop = {f for f, row in zip(p.selection.kept, sim, strict=True) if np.any(row > threshold)}
+        kept += [t for f, t in zip(p.selection.kept, th, strict=True) if f not in drop]
+        dropped[p.trial.id] = drop
+    return dropped
+
+
+def test_drop_cross_trial_matches_all_pairs(planted):
+    from types import SimpleNamespace
+
+    from ctem.splits.plan import drop_cross_trial
+
+    thumbs, group, truth, _ = planted
+    plans = []
+    for g in np.unique(group):
+        idx = np.flatnonzero(group == g)
+        sel = SimpleNamespace(kept=[int(i) for i in idx], thumbs=list(thumbs[idx].astype(np.float32)))
+        kind = "partial" if g in (2, 7) else "full"  # partial trials come last whatever their ids
+        plans.append(SimpleNamespace(trial=SimpleNamespace(id=f"t{9 - g}"), kind=kind, selection=sel,
+                                     dropped_cross=set()))
+    drop_cross_trial(plans, THRESHOLD)
+    want = _drop_all_pairs(plans, THRESHOLD)
+    assert sum(map(len, want.values())) >= 50
+    assert {p.trial.id: p.dropped_cross for p in plans} == want
+
+
+def test_projection_of_few_or_equal_descriptors():
+    from ctem.splits.candidates import project
+
+    thumbs, group = make_set(5, 2, seed=4)
+    assert project(descriptors(thumbs)).shape[0] == 5  # 5 rows span at most 4 axes
+    same = np.repeat(thumbs[:1], 6, axis=0)
+    assert project(descriptors(same)).shape == (6, 1)
+    pairs, sim = near_duplicate_pairs(same, np.arange(6) % 3, threshold=THRESHOLD)
+    assert len(pairs) == 12 and np.allclose(sim, 1.0)  # 15 pairs, 3 of them within a group

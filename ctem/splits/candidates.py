@@ -13,18 +13,23 @@ thumbnail (mean ``mu``, variance ``var``, centred pixels ``c``) it holds
 
 all divided by sqrt(blocks). So the squared distance of two descriptors is about the mean over blocks of
 ``(1 - l) + (1 - cs)``, which is about ``1 - SSIM``: on yard frames and their noisy, brightened and shifted copies
-the full-resolution ratio lies in [0.84, 1.0] (``tools/bench_duplicates.py``). The descriptors are projected on
+the full-resolution ratio lies in [0.84, 1.0] (``tools/bench_splits.py``). The descriptors are projected on
 their first :data:`DIMS` principal axes and put in a k-d tree (:class:`scipy.spatial.cKDTree`); each thumbnail
 proposes its :data:`NEIGHBOURS` nearest others in the projection that are closer than
 ``r = sqrt(MARGIN * (1 - threshold))`` (an orthogonal projection never lengthens a distance, so a pair within r
 stays within r); a proposal of two different groups (trials) whose whole descriptors are within r is a
 candidate, and the exact test keeps the candidates above ``threshold``. A true pair is missed only where the
-descriptor distance exceeds ``r`` (not seen: the ratio is <= 1.0 and MARGIN is 1.5) or where more than
-NEIGHBOURS other thumbnails lie nearer to both in the projection (a crowd of near-copies); the recall measured
-against all pairs is in ``tests/test_candidates.py`` and ``tools/bench_duplicates.py``.
+descriptor distance exceeds ``r`` (not seen: the ratio is <= 1.0 and MARGIN is 1.5) or where NEIGHBOURS
+thumbnails nearer in the projection are none of them within ``r`` in the whole descriptor while the true partner
+lies further out (not seen either). A crowd of near-copies (one view in many trials) does not hide pairs: a
+thumbnail whose farthest proposal is still within ``r`` in the whole descriptor asks again for twice as many
+neighbours, until its farthest is not (a crowd of m near-copies costs the m^2 pairs it holds, which are true
+pairs). The recall measured against all pairs is in ``tests/test_candidates.py`` and ``tools/bench_splits.py``.
 
-Cost: n log n for the tree and its queries, at most n NEIGHBOURS proposals, and the exact test on the candidates
-(about as many as the true pairs). Same input, same output.
+Cost: n log n for the tree and its queries, about n NEIGHBOURS proposals (more only inside crowds of
+near-copies), and the exact test on the candidates (about as many as the true pairs). Memory: linear in n (the
+descriptors, 3.3 KB a thumbnail, their 16-d projection and the proposals; the thumbnails themselves are only
+read, and may be any sequence). Same input, same output.
 """
 
 from __future__ import annotations
@@ -77,8 +82,9 @@ def _orthonormal(y: np.ndarray) -> np.ndarray:
 
 
 def project(desc: np.ndarray, dims: int = DIMS) -> np.ndarray:
-    """(n, d) descriptors -> (n, min(dims, d, n)) float64 coordinates on their first principal axes (fitted on at
-    most :data:`PCA_SAMPLE` evenly spaced rows; axes signed so that their largest component is positive)."""
+    """(n, d) descriptors -> (n, k) float64 coordinates on their first k <= min(dims, d, n) principal axes (fitted
+    on at most :data:`PCA_SAMPLE` evenly spaced rows; axes signed so that their largest component is positive;
+    fewer axes where the sample spans fewer dimensions, one when it spans none)."""
     n, d = desc.shape
     k = max(1, min(dims, d, n))
     if n == 0:
@@ -94,8 +100,12 @@ def project(desc: np.ndarray, dims: int = DIMS) -> np.ndarray:
     basis = np.random.default_rng(0).standard_normal((d, min(d, k + 8)))
     for _ in range(8):
         basis = _orthonormal(cov @ basis)
+        if basis.shape[1] == 0:  # all descriptors alike: any axis will do
+            basis = np.eye(d, 1)
+            break
     vals, small = np.linalg.eigh(basis.T @ cov @ basis)
     axes = (basis @ small)[:, np.argsort(vals)[::-1][:k]]
+    k = axes.shape[1]  # the sample may span fewer than k dimensions (a few thumbnails)
     axes *= np.sign(axes[np.abs(axes).argmax(axis=0), np.arange(k)])
     out = np.empty((n, k))
     for i in range(0, n, _CHUNK):
@@ -112,17 +122,47 @@ def _check(thumbs, groups, threshold: float) -> np.ndarray:
     return groups
 
 
-def _neighbours(points: np.ndarray, radius: float, k: int) -> np.ndarray:
-    """(m, 2) sorted unique pairs i < j: each point with its ``k`` nearest others closer than ``radius``."""
+def _within(desc: np.ndarray, pairs: np.ndarray, r2: float) -> np.ndarray:
+    """(m,) whether each index pair's whole descriptors are within squared distance ``r2`` (chunked)."""
+    keep = np.zeros(len(pairs), bool)
+    for a in range(0, len(pairs), _CHUNK * 16):
+        d = desc[pairs[a:a + _CHUNK * 16, 0]] - desc[pairs[a:a + _CHUNK * 16, 1]]
+        keep[a:a + len(d)] = np.einsum("ij,ij->i", d, d) <= r2
+    return keep
+
+
+def _neighbours(points: np.ndarray, desc: np.ndarray, groups: np.ndarray, r2: float, k: int) -> np.ndarray:
+    """(m, 2) sorted unique pairs i < j of different groups within squared distance ``r2`` in the whole
+    descriptor ``desc``, among each point's ``k`` nearest others closer than ``sqrt(r2)`` in the projection
+    ``points``; a point whose farthest proposal is within ``r2`` in the whole descriptor too (a crowd of
+    near-copies) is asked again with twice the neighbours, until its farthest is not. Queried in chunks of rows,
+    so the transient proposals stay a few MB whatever n."""
     n = len(points)
-    kk = min(k + 1, n)  # + 1: the point itself
-    dist, idx = cKDTree(points).query(points, k=kk, distance_upper_bound=radius)
-    idx = idx.reshape(n, kk)
-    own = np.broadcast_to(np.arange(n)[:, None], idx.shape)
-    ok = (idx < n) & (idx != own)
-    pairs = np.stack([own[ok], idx[ok]], axis=1).astype(np.int64)
+    tree = cKDTree(points)
+    radius = float(np.sqrt(r2))
+    parts = []
+    for start in range(0, n, _CHUNK * 4):
+        rows = np.arange(start, min(n, start + _CHUNK * 4))
+        kk = min(k + 1, n)  # + 1: the point itself
+        while len(rows):
+            _, idx = tree.query(points[rows], k=kk, distance_upper_bound=radius)
+            idx = idx.reshape(len(rows), kk)
+            own = np.broadcast_to(rows[:, None], idx.shape)
+            ok = (idx < n) & (idx != own)
+            pairs = np.stack([own[ok], idx[ok]], axis=1).astype(np.int64)
+            pairs = pairs[groups[pairs[:, 0]] != groups[pairs[:, 1]]]
+            parts.append(pairs[_within(desc, pairs, r2)])
+            if kk >= n:
+                break
+            last = idx[:, -1]
+            full = np.flatnonzero(last < n)
+            crowded = np.zeros(len(rows), bool)
+            crowded[full] = _within(desc, np.stack([rows[full], last[full]], axis=1), r2)
+            rows = rows[crowded]
+            kk = min(2 * kk, n)
+    pairs = np.concatenate(parts) if parts else np.zeros((0, 2), np.int64)
     pairs.sort(axis=1)
-    return np.unique(pairs, axis=0)
+    return np.unique(pairs, axis=0)  # sorted by first, then second index
 
 
 def candidate_pairs(thumbs: Sequence[np.ndarray] | np.ndarray, groups: Sequence | np.ndarray, *,
@@ -139,16 +179,8 @@ def candidate_pairs(thumbs: Sequence[np.ndarray] | np.ndarray, groups: Sequence 
     if len(thumbs) < 2 or threshold >= 1.0:
         return np.zeros((0, 2), np.int64)
     desc = descriptors(thumbs)
-    r2 = margin * (1.0 - threshold)
-    pairs = _neighbours(project(desc, dims), float(np.sqrt(r2)), neighbours)
-    pairs = pairs[groups[pairs[:, 0]] != groups[pairs[:, 1]]]
-    keep = np.zeros(len(pairs), bool)
-    for a in range(0, len(pairs), _CHUNK * 16):  # the whole descriptor's distance: still never above 1 - SSIM
-        d = desc[pairs[a:a + _CHUNK * 16, 0]] - desc[pairs[a:a + _CHUNK * 16, 1]]
-        keep[a:a + len(d)] = np.einsum("ij,ij->i", d, d) <= r2
-    pairs = pairs[keep]
-    pairs.sort(axis=1)
-    return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+    # the whole descriptor's distance: still never above 1 - SSIM
+    return _neighbours(project(desc, dims), desc, groups, margin * (1.0 - threshold), neighbours)
 
 
 def exact_similarity(thumbs: Sequence[np.ndarray] | np.ndarray, pairs: np.ndarray) -> np.ndarray:

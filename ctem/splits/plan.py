@@ -11,7 +11,8 @@ Per trial (:func:`plan_trial`):
 
 Across trials (:func:`drop_cross_trial`): a kept frame that is a near-duplicate (block SSIM above
 ``max_similarity``) of a kept frame of another trial is dropped (the later trial loses it; full trials come
-before partial ones), so that no near-duplicate pair can straddle two splits.
+before partial ones), so that no near-duplicate pair can straddle two splits. The pairs come from a candidate
+search (:mod:`ctem.splits.candidates`), never from all pairs.
 """
 
 from __future__ import annotations
@@ -28,8 +29,9 @@ from ctem.io.classes import ClassMap
 from ctem.io.labels import read_label, read_rgb
 from ctem.io.layout import IMAGE_FOLDER, Trial, frame_name
 from ctem.io.recording import Recording
+from ctem.splits.candidates import near_duplicate_pairs
 from ctem.splits.select import Selection, select_frames
-from ctem.splits.similarity import similarity_matrix, thumbnail
+from ctem.splits.similarity import thumbnail
 
 if TYPE_CHECKING:
     from ctem.splits.build import SplitParams
@@ -107,6 +109,12 @@ def trial_colors(trial: Trial) -> Iterator[Recording | ImageFrames]:
             yield rec
 
 
+def _thumb(rgb: np.ndarray) -> np.ndarray:
+    """The (48, 64) thumbnail kept for a frame, as float32: exactly its values (computed in float32), half the
+    memory of float64 (12 KB a kept frame; the block SSIM computes in float32 either way)."""
+    return thumbnail(rgb).astype(np.float32)
+
+
 def _partial_candidates(trial: Trial) -> list[int]:
     candidates = trial.frames_in("partial")
     if not candidates:
@@ -147,7 +155,7 @@ def plan_trial(trial: Trial, kind: str, classes: ClassMap, params: SplitParams) 
             raise CtemError(f"{trial.frame_path(ann_folder, beyond[0])}: frame {beyond[0]} of trial {trial.id} is "
                             f"not in its recording (frames 0..{n - 1})")
         poses = rec.camera_poses(np.asarray(candidates, int))
-        sel = select_frames(candidates, poses, lambda f: thumbnail(rec.color(f)), params.min_translation,
+        sel = select_frames(candidates, poses, lambda f: _thumb(rec.color(f)), params.min_translation,
                             params.min_rotation, params.max_similarity)
         shape = rec.shape
     return _count_kept(trial, kind, n, candidates, sel, ann_folder, label_source, {f: shape for f in sel.kept},
@@ -176,7 +184,7 @@ def _plan_image_trial(trial: Trial, kind: str, classes: ClassMap, params: SplitP
     def thumb(f: int) -> np.ndarray:
         rgb = src.color(f)
         shapes[f] = rgb.shape[:2]
-        return thumbnail(rgb)
+        return _thumb(rgb)
 
     sel = select_frames(candidates, None, thumb, 0.0, 0.0, params.max_similarity)
     shapes = {f: shapes[f] for f in sel.kept}
@@ -204,16 +212,33 @@ def _count_kept(trial: Trial, kind: str, n: int, candidates: list[int], sel: Sel
 def drop_cross_trial(plans: list[TrialPlan], max_similarity: float) -> None:
     """Drop kept frames that are near-duplicates (block SSIM > ``max_similarity``) of a kept frame of an earlier
     trial, full trials before partial ones (by id within each), so no near-duplicate pair can end up in two
-    splits and none is counted twice."""
-    kept: list[np.ndarray] = []
-    for p in sorted(plans, key=lambda p: (p.kind == "partial", p.trial.id)):
-        thumbs = np.stack(p.selection.thumbs)
-        if kept:
-            sim = similarity_matrix(thumbs, np.stack(kept))
-            for f, row in zip(p.selection.kept, sim, strict=True):
-                if np.any(row > max_similarity):
-                    p.dropped_cross.add(f)
-        kept += [t for f, t in zip(p.selection.kept, thumbs, strict=True) if f not in p.dropped_cross]
+    splits and none is counted twice.
+
+    The pairs come from the candidate search of :mod:`ctem.splits.candidates` (a nearest-neighbour index on
+    small descriptors proposes, the exact block SSIM decides), not from all pairs: n log n, not n^2. Then, trial
+    after trial in that order, a frame is dropped when it has such a pair with a frame of an earlier trial that
+    was not dropped itself: where the search finds every pair that all pairs would, the result is theirs.
+    Memory: linear in the kept frames (their thumbnails, already held by the plans, and 3.3 KB of descriptor
+    each); nothing of size n^2.
+    """
+    order = sorted(plans, key=lambda p: (p.kind == "partial", p.trial.id))
+    thumbs = [t for p in order for t in p.selection.thumbs]  # references, not a copy
+    groups = np.repeat(np.arange(len(order)), [len(p.selection.thumbs) for p in order])
+    frames = [f for p in order for f in p.selection.kept]
+    if len(frames) != len(thumbs):
+        raise ValueError(f"selections hold {len(thumbs)} thumbnails for {len(frames)} kept frames")
+    pairs, _ = near_duplicate_pairs(thumbs, groups, threshold=max_similarity)
+    # pairs i < j, so j belongs to the later trial: j is dropped if some earlier i is not
+    pairs = pairs[np.argsort(pairs[:, 1], kind="stable")]
+    later = pairs[:, 1]
+    starts = np.flatnonzero(np.r_[True, later[1:] != later[:-1]]) if len(pairs) else np.zeros(0, np.int64)
+    ends = np.r_[starts[1:], len(pairs)] if len(pairs) else starts
+    dropped = np.zeros(len(frames), bool)
+    for a, b in zip(starts.tolist(), ends.tolist(), strict=True):  # j rising: every i < j is settled
+        j = int(later[a])
+        if not dropped[pairs[a:b, 0]].all():
+            dropped[j] = True
+            order[groups[j]].dropped_cross.add(frames[j])
 
 
 def pack_size_conflict(plans: list[TrialPlan], split: str) -> str | None:

@@ -11,7 +11,8 @@
   is missing from ``splits.json``;
 * ``stats.json`` agrees with the labels (images, labelled pixels, pixels and proportions per class);
 * no near-duplicate pair (block SSIM above ``parameters.max_similarity`` of ``splits.json``, 0.95 when
-  absent) crosses splits;
+  absent) crosses splits (found by the candidate search of :mod:`ctem.splits.candidates`, decided by the exact
+  block SSIM; memory linear in the samples: a 12 KB thumbnail and a 3.3 KB descriptor each);
 * a pack (``pack/<split>.h5``) holds the split's samples in order with the same pixels.
 """
 
@@ -29,7 +30,8 @@ from ctem.io.classes import ClassMap
 from ctem.io.labels import read_label, read_rgb
 from ctem.io.schema import read_json
 from ctem.splits.assign import SPLITS
-from ctem.splits.similarity import similarity_matrix, thumbnail
+from ctem.splits.candidates import near_duplicate_pairs
+from ctem.splits.similarity import thumbnail
 
 DEFAULT_MAX_SIMILARITY = 0.95
 FOLDERS = ("img_dir", "ann_dir", "ann_full_dir", "ann_partial_dir")
@@ -151,7 +153,7 @@ def _check(root: Path, classes: ClassMap | None, splits: dict[str, Any], stats: 
             problems.add(f"{e} ({where}, field image)")
             counts_ok = False
             continue
-        thumbs[split].append((s["stem"], thumbnail(img)))
+        thumbs[split].append((s["stem"], thumbnail(img).astype(np.float32)))  # exact: computed in float32
         shape = img.shape[:2]
         labels = {}
         for key in ("annotation", "full_annotation", "partial_annotation"):
@@ -212,14 +214,17 @@ def _check_duplicates(root: Path, splits: dict[str, Any], thumbs: dict[str, list
         problems.add(f"{root / 'splits.json'}: field parameters/max_similarity {threshold!r} is not in (0, 1]; "
                      f"checked near-duplicates at {DEFAULT_MAX_SIMILARITY}")
         threshold = DEFAULT_MAX_SIMILARITY
-    found = []
-    for a, b in (("train", "val"), ("train", "test"), ("val", "test")):
-        if not thumbs[a] or not thumbs[b]:
-            continue
-        sim = similarity_matrix(np.stack([t for _, t in thumbs[a]]), np.stack([t for _, t in thumbs[b]]))
-        for i, j in zip(*np.nonzero(sim > threshold), strict=True):
-            found.append((float(sim[i, j]), a, thumbs[a][i][0], b, thumbs[b][j][0]))
-    found.sort(key=lambda x: -x[0])
+    # the candidate search proposes, the exact block SSIM decides (n log n, not all pairs of two splits)
+    order = [s for s in SPLITS if thumbs[s]]
+    flat = [t for s in order for _, t in thumbs[s]]
+    split_of = np.repeat(np.arange(len(order)), [len(thumbs[s]) for s in order])
+    local = np.concatenate([np.arange(len(thumbs[s])) for s in order]) if order else np.zeros(0, int)
+    pairs, sims = near_duplicate_pairs(flat, split_of, threshold=threshold)
+    # listed as all pairs of (train, val), (train, test), (val, test) list them: by similarity, then split pair,
+    # then row, then column
+    keyed = sorted((-v, int(split_of[i]), int(split_of[j]), int(local[i]), int(local[j]))
+                   for (i, j), v in zip(pairs.tolist(), sims.tolist(), strict=True))
+    found = [(-v, order[a], thumbs[order[a]][i][0], order[b], thumbs[order[b]][j][0]) for v, a, b, i, j in keyed]
     for sim, a, sa, b, sb in found[:MAX_LISTED_PAIRS]:
         problems.add(f"{root}: near-duplicate pair across splits: {a}/{sa} and {b}/{sb} (similarity {sim:.3f} > "
                      f"{threshold:g})")
