@@ -62,12 +62,13 @@ def predict_properties_cmd(
     every: int = option(PredictParams, "every"),
     pictures: int = option(PredictParams, "pictures"),
     device: str = option(PredictParams, "device"),
+    cluster: str | None = option(PredictParams, "cluster"),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists."),
 ) -> None:
     """Dense mean and std maps of N and phi from the network's class probabilities (eq. 7-9, corrected)."""
     from ctem.properties.predict import predict_properties
 
-    params = PredictParams(every=every, pictures=pictures, device=device)
+    params = PredictParams(every=every, pictures=pictures, device=device, cluster=cluster)
     predict_properties(source, model, properties, out, params=params, trials=trial or None, splits=split or None,
                        overwrite=overwrite)
 

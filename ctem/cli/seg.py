@@ -156,6 +156,7 @@ def benchmark_cmd(
     profile_size: str = option(BenchmarkConfig, "profile_size", default=_PROFILE_SIZE,
                                help="Size HxW for FLOPs and FPS."),
     fps_repeats: int = option(BenchmarkConfig, "fps_repeats"),
+    cluster: str | None = option(BenchmarkConfig, "cluster"),
     no_augment: bool = typer.Option(False, "--no-augment"),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists."),
 ) -> None:
@@ -168,7 +169,7 @@ def benchmark_cmd(
         study=study, epochs=epochs, size=_size(size), device=device, batch_size=batch_size, seed=seed,
         workers=workers, threads=threads, augment=not no_augment, ratio_images=ratio_images,
         ratios=_floats(ratios, "ratios"), profile_size=_size(profile_size, "profile_size"),  # type: ignore[arg-type]
-        fps_repeats=fps_repeats,
+        fps_repeats=fps_repeats, cluster=cluster,
     )
     report = benchmark_models(dataset, out, config=config, overwrite=overwrite)
     if not is_quiet():

@@ -55,6 +55,8 @@ class PredictParams(Params):
     every: int = param(1, "Predict every N-th image or frame.", ge=1)
     pictures: int = param(8, "Fig. 13 pictures for up to this many images.", ge=0)
     device: str = param("cpu", "cpu, cuda or auto.", record=False)
+    cluster: str | None = param(None, "Dask scheduler address (or local:N for a local cluster); default: "
+                                "$CTEM_CLUSTER, else this machine's processes.", optional=True, record=False)
 
 
 @dataclass(frozen=True)

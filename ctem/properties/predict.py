@@ -8,11 +8,16 @@ trials' recordings). Output folder ``OUT``:
   ``N_mean``, ``N_std``, ``phi_mean``, ``phi_std`` (deg) and ``class`` (uint8 arg-max class); root attributes
   name the checkpoint, the properties file and the definitions;
 * ``pictures/<name>.png``: Fig. 13-style panels for up to ``pictures`` images, evenly spaced.
+
+With ``params.cluster`` (or ``CTEM_CLUSTER``) the images go to a Dask cluster in chunks of
+:data:`CLUSTER_CHUNK_IMAGES`, one task each; a worker reads its own images (the items are paths and frame
+indices) and writes its maps to a file of its own in the temporary output, copied into ``maps.h5`` in order by
+this process: the files are those of a local run.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,6 +32,7 @@ from ctem.io.hdf5 import h5_writer
 from ctem.io.labels import read_rgb
 from ctem.io.layout import Collection, frame_name
 from ctem.io.recording import Recording
+from ctem.parallel import Task, resolve_cluster, run_tasks
 from ctem.properties.mixture import mixture
 from ctem.properties.network import class_probabilities, load_network
 from ctem.properties.params import PredictParams
@@ -38,6 +44,10 @@ MAPS_FILE = "maps.h5"
 PICTURES = "pictures"
 MAP_NAMES = tuple(f"{prop}_{stat}" for prop in PROPERTIES for stat in ("mean", "std"))
 """The maps of every image: ``N_mean``, ``N_std``, ``phi_mean``, ``phi_std``."""
+CLUSTER_CHUNK_IMAGES = 64
+"""Images per task on a Dask cluster."""
+CHUNKS = ".chunks"
+"""The folder, inside the temporary output, of the tasks' maps until they are copied into ``maps.h5``."""
 
 
 def property_maps(probabilities: np.ndarray, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -48,20 +58,31 @@ def property_maps(probabilities: np.ndarray, arrays: dict[str, np.ndarray]) -> d
     return out
 
 
+@dataclass(frozen=True)
+class ImageSource:
+    """Where one image is: a PNG (``frame`` None) or frame ``frame`` of a recording. Picklable, so that a cluster
+    worker reads its own inputs; calling it reads the (H, W, 3) uint8 RGB image."""
+
+    path: str
+    frame: int | None = None
+
+    def __call__(self) -> np.ndarray:
+        if self.frame is None:
+            return read_rgb(Path(self.path))
+        with Recording(Path(self.path)) as r:
+            return r.color(self.frame)
+
+
 def _source_items(source: Path, trials: list[str] | None, splits: list[str] | None, every: int):
-    """(classes, [(name, loader)]) for a dataset or a collection."""
+    """(classes, [(name, ImageSource)]) for a dataset or a collection."""
     if (source / "trials").is_dir():
         coll = Collection.open(source)
-        items: list[tuple[str, Callable[[], np.ndarray]]] = []
+        items: list[tuple[str, ImageSource]] = []
         for trial in coll.recorded_trials(trials, stage="predict-properties"):
             with Recording(trial.recording_path) as rec:
                 n = rec.num_frames
             for k in range(0, n, every):
-                def load(path=trial.recording_path, k=k) -> np.ndarray:
-                    with Recording(path) as r:
-                        return r.color(k)
-
-                items.append((f"{trial.id}/{frame_name(k)}", load))
+                items.append((f"{trial.id}/{frame_name(k)}", ImageSource(str(trial.recording_path), k)))
         return coll.classes, items
     if (source / "img_dir").is_dir() and (source / "classes.json").is_file():
         classes = ClassMap.load(source / "classes.json")
@@ -73,7 +94,7 @@ def _source_items(source: Path, trials: list[str] | None, splits: list[str] | No
                 raise CtemError(f"{source}: no split {split!r} in img_dir/")
             for k, p in enumerate(sorted(folder.glob("*.png"))):
                 if k % every == 0:
-                    items.append((f"{split}/{p.stem}", lambda p=p: read_rgb(p)))
+                    items.append((f"{split}/{p.stem}", ImageSource(str(p))))
         return classes, items
     raise CtemError(f"{source}: neither a collection (trials/, classes.json) nor a dataset (img_dir/, classes.json)")
 
@@ -113,8 +134,6 @@ def predict_properties(
     overwrite: bool = False,
 ) -> PredictReport:
     """Write dense property maps (see module doc); returns a summary (images, mean maps per property)."""
-    from ctem.properties.plots import plot_property_maps
-
     p = params if params is not None else PredictParams()
     source = Path(source)
     classes, items = _source_items(source, trials, splits, p.every)
@@ -122,7 +141,9 @@ def predict_properties(
         raise CtemError(f"{source}: no images to predict")
     table: PropertyTable = load_properties(properties, classes)
     arrays = table.arrays(classes, str(properties))
-    model, ckpt = load_network(checkpoint, classes, p.device)
+    cluster = resolve_cluster(p.cluster)
+    # on a cluster the workers load the network (on their device); here it is only checked against the classes
+    model, ckpt = load_network(checkpoint, classes, "cpu" if cluster is not None else p.device)
     show = set(np.unique(np.linspace(0, len(items) - 1, min(p.pictures, len(items))).round().astype(int)).tolist()) \
         if p.pictures else set()
     out = Path(out)
@@ -137,16 +158,80 @@ def predict_properties(
                 "per pixel: mean = sum_i p_i mu_i, variance = sum_i p_i (mu_i^2 + sigma_i^2) - mean^2 "
                 "(law of total variance; the paper's eq. 9 with its typo corrected); phi in degrees"
             )
-            for i, (name, image, prob, maps) in enumerate(
-                track(iter_predictions(model, ckpt, items, arrays, p.device), "property maps", total=len(items))
-            ):
-                _write_maps(f.create_group(name), name, prob, maps, sums)
-                pixels += prob.shape[0] * prob.shape[1]
-                if i in show:
-                    plot_property_maps(image, maps, tmp / PICTURES / f"{name.replace('/', '_')}.png",
-                                       title=f"{name}: terrain properties predicted from sight (Fig. 13)")
+            if cluster is None:
+                for i, (name, image, prob, maps) in enumerate(
+                    track(iter_predictions(model, ckpt, items, arrays, p.device), "property maps", total=len(items))
+                ):
+                    _write_maps(f.create_group(name), name, prob, maps, sums)
+                    pixels += prob.shape[0] * prob.shape[1]
+                    if i in show:
+                        _picture(tmp, name, image, maps)
+            else:
+                pixels = _predict_on_cluster(f, tmp, cluster, str(checkpoint), classes, arrays, p.device, items,
+                                             show, sums)
     info(f"wrote property maps of {len(items)} image(s) to {out}")
     return PredictReport(len(items), str(out), **{k: v / pixels for k, v in sums.items()})
+
+
+def _picture(folder: Path, name: str, image: np.ndarray, maps: dict[str, np.ndarray]) -> None:
+    from ctem.properties.plots import plot_property_maps
+
+    plot_property_maps(image, maps, folder / PICTURES / f"{name.replace('/', '_')}.png",
+                       title=f"{name}: terrain properties predicted from sight (Fig. 13)")
+
+
+def _predict_chunk(checkpoint: str, classes: ClassMap, arrays: dict[str, np.ndarray], device: str,
+                   items: list[tuple[str, ImageSource]], show: list[int], folder: str, chunk: str,
+                   threads: int) -> list[tuple[str, dict[str, float], int]]:
+    """A cluster task: the maps of ``items`` into the HDF5 file ``chunk`` (groups in item order, datasets as in
+    ``maps.h5``), the pictures of the items at the positions ``show`` into ``folder``; per item its name, the
+    sum of each map and its pixel count."""
+    model, ckpt = load_network(checkpoint, classes, device, threads)
+    done = []
+    with h5_writer(Path(chunk)) as f:
+        for i, (name, image, prob, maps) in enumerate(iter_predictions(model, ckpt, items, arrays, device)):
+            sums = dict.fromkeys(MAP_NAMES, 0.0)
+            _write_maps(f.create_group(name), name, prob, maps, sums)
+            done.append((name, sums, prob.shape[0] * prob.shape[1]))
+            if i in show:
+                _picture(Path(folder), name, image, maps)
+    return done
+
+
+def _predict_on_cluster(f: h5py.File, tmp: Path, cluster, checkpoint: str, classes: ClassMap,
+                        arrays: dict[str, np.ndarray], device: str, items: list[tuple[str, ImageSource]],
+                        show: set[int], sums: dict[str, float]) -> int:
+    """One task per :data:`CLUSTER_CHUNK_IMAGES` images; each writes its maps to a file of its own in ``tmp``,
+    copied here into ``f`` in item order (so ``maps.h5`` holds the bytes of a local run) and removed. The
+    workers use this process's torch thread count (capped by their cores). Returns the pixels predicted."""
+    import torch
+
+    chunks = tmp / CHUNKS
+    chunks.mkdir()
+    n = CLUSTER_CHUNK_IMAGES
+    gpu = {"GPU": 1} if device.startswith("cuda") else None
+    tasks = []
+    for a in range(0, len(items), n):
+        part = items[a:a + n]
+        tasks.append(Task(f"images {part[0][0]} to {part[-1][0]}",
+                          (checkpoint, classes, arrays, device, part, [i - a for i in sorted(show) if a <= i < a + n],
+                           str(tmp), str(chunks / f"{a:09d}.h5"), torch.get_num_threads()),
+                          weight=len(part), resources=gpu))
+    pixels = 0
+    for task, done in zip(tasks, run_tasks(_predict_chunk, tasks, cluster=cluster, description="property maps",
+                                           shared=[tmp]), strict=True):
+        chunk = Path(task.args[7])
+        with h5py.File(chunk, "r") as c:
+            for name, image_sums, image_pixels in done:
+                src, dst = c[name], f.create_group(name)
+                for key in (*MAP_NAMES, "class"):
+                    dst.create_dataset(key, data=src[key][()], compression="gzip", compression_opts=1)
+                for k, v in image_sums.items():
+                    sums[k] += v
+                pixels += image_pixels
+        chunk.unlink()
+    chunks.rmdir()
+    return pixels
 
 
 def _write_maps(g: h5py.Group, name: str, prob: np.ndarray, maps: dict[str, np.ndarray], sums: dict[str, float]):
@@ -159,5 +244,5 @@ def _write_maps(g: h5py.Group, name: str, prob: np.ndarray, maps: dict[str, np.n
     g.create_dataset("class", data=prob.argmax(-1).astype(np.uint8), compression="gzip", compression_opts=1)
 
 
-__all__ = ["MAPS_FILE", "MAP_NAMES", "PICTURES", "PredictReport", "iter_predictions", "predict_properties",
-           "property_maps"]
+__all__ = ["CLUSTER_CHUNK_IMAGES", "MAPS_FILE", "MAP_NAMES", "PICTURES", "ImageSource", "PredictReport",
+           "iter_predictions", "predict_properties", "property_maps"]

@@ -20,11 +20,19 @@ FLOPs (G) is the ptflops multiply-add count (the paper's convention), torch GFLO
 ``FlopCounterMode`` (2 per multiply-add); both and FPS are measured at ``profile_size`` (540x960 by
 default) whatever the training size, FPS in a fresh process per model (CPU, and CUDA when present).
 
+Runs go one after the other in this process, or, with ``config.cluster`` (or ``CTEM_CLUSTER``), one task per
+run (one model, one blocks setting, one ratio) on a Dask cluster whose workers share the file system; a task
+asks for the worker resource ``GPU`` when the device is CUDA. Every run writes into the temporary ``OUT``,
+renamed into place once all have finished; the files are those of a local run except the timings (train
+seconds, loader share, latency and FPS, in ``benchmark.json``, ``table.md``, ``train.json`` and the history
+in ``checkpoint.pt``).
+
 Nothing is printed but progress: the tables (:mod:`ctem.seg.benchmark_table`) are the command line's to show.
 """
 
 from __future__ import annotations
 
+import multiprocessing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -37,6 +45,7 @@ from ctem.console import info, warn
 from ctem.errors import CtemError
 from ctem.io.atomic import atomic_dir, check_overwrite, write_bytes
 from ctem.io.schema import write_json
+from ctem.parallel import Task, resolve_cluster, run_tasks
 from ctem.seg.benchmark_table import fmt, markdown_table
 from ctem.seg.config import BLOCKS_GRID, RATIOS, STUDIES, BenchmarkConfig
 from ctem.seg.data import EvalSet, Sample, SegDataset, collate_eval, loader_options, native_size, open_dataset
@@ -117,16 +126,43 @@ def selection_items(selection: list[tuple[Sample, str]]) -> list[tuple[Path, Pat
     return [(s.image, s.full_annotation if kind == "full" else s.partial_annotation) for s, kind in selection]
 
 
+@dataclass(frozen=True)
+class _RunSpec:
+    """One run of a benchmark: one model (one blocks setting, one ratio) trained, evaluated and profiled."""
+
+    name: str
+    model: str
+    options: dict[str, Any]
+    batch_size: int
+    items: list[tuple[Path, Path]] | None = None  #: the training set (None: the train split)
+    pictures: bool = True  #: write confusion_<name>.png and predictions_<name>.png
+
+    @property
+    def profile_key(self) -> str:
+        """Runs of the same network share one profile (the blocks study's (2, 2) at two batch sizes)."""
+        return f"{self.model}:{sorted(self.options.items())}"
+
+
+PROFILE_FIELDS = ("params", "gmac", "torch_gflops", "latency_ms", "fps")
+"""The fields of a run that come from the profile of its network."""
+
+
+def profile_devices(device: str) -> tuple[str, ...]:
+    """The devices FPS is measured on: the CPU, and CUDA when this machine has it or the runs train on it (on a
+    cluster the workers, not this machine, need it)."""
+    return ("cpu", "cuda") if torch.cuda.is_available() or device.startswith("cuda") else ("cpu",)
+
+
 class _Runner:
     """Trains, evaluates and profiles the runs of one benchmark."""
 
-    def __init__(self, ds: SegDataset, out: Path, config: BenchmarkConfig, size: tuple[int, int]) -> None:
+    def __init__(self, ds: SegDataset, out: Path, config: BenchmarkConfig, size: tuple[int, int],
+                 devices: tuple[str, ...]) -> None:
         self.ds, self.out, self.config, self.size = ds, out, config, size
         self.test = ds.split("test")
         self.test_set = EvalSet([(s.image, s.annotation) for s in self.test], size, ds.classes)
         self.profiles: dict[str, dict[str, Any]] = {}
-        self.devices = ("cpu", "cuda") if torch.cuda.is_available() else ("cpu",)
-        self.pictures: list[str] = []
+        self.devices = devices
 
     def overlay_indices(self) -> list[int]:
         """Test samples shown in the predictions pictures: spread evenly over the split."""
@@ -134,7 +170,7 @@ class _Runner:
         return sorted({int(round(v)) for v in np.linspace(0, n - 1, min(self.config.overlays, n))})
 
     def profile(self, model: str, options: dict[str, Any]) -> dict[str, Any]:
-        key = f"{model}:{sorted(options.items())}"
+        key = _RunSpec("", model, options, 1).profile_key
         if key not in self.profiles:
             h, w = self.config.profile_size
             where = "in a fresh process" if self.config.fresh_process else "in this process"
@@ -153,18 +189,19 @@ class _Runner:
             )
         return self.profiles[key]
 
-    def run(
-        self,
-        name: str,
-        model: str,
-        options: dict[str, Any],
-        batch_size: int,
-        items: list[tuple[Path, Path]] | None = None,
-        pictures: bool = True,
-    ) -> dict[str, Any]:
+    def run(self, spec: _RunSpec, profile: bool = True) -> dict[str, Any]:
+        """Train, evaluate and (``profile``) profile one run; its row of ``benchmark.json`` (without ``profile``
+        the profile fields are None, for the caller to fill from the run that profiled the same network)."""
         cfg = self.config
+        name, model, options, batch_size, items = spec.name, spec.model, spec.options, spec.batch_size, spec.items
         info(f"run {name}: {model} {options or ''} batch {batch_size}, {cfg.epochs} epoch(s) at "
              f"{self.size[0]}x{self.size[1]} on {cfg.device}", style="bold")
+        workers = cfg.workers
+        if workers and multiprocessing.current_process().daemon:
+            # a Dask worker (a daemonic process) may not start loader processes; the batches, and so the bytes,
+            # do not depend on the number of loader workers
+            info(f"run {name}: loading in the worker process itself (it may not start loader processes)")
+            workers = 0
         tc = TrainConfig(
             model=model,
             options=options,
@@ -174,7 +211,7 @@ class _Runner:
             augment=cfg.augment,
             seed=cfg.seed,
             device=cfg.device,
-            workers=cfg.workers,
+            workers=workers,
             threads=cfg.threads,
             validate=False,
         )
@@ -182,13 +219,12 @@ class _Runner:
         loader = DataLoader(
             self.test_set,
             batch_size=4,
-            **loader_options(cfg.workers),
+            **loader_options(workers),
             collate_fn=collate_eval,
         )
         cm, kept = evaluate(result.model, loader, self.ds.classes.num_classes, resolve_device(cfg.device),
-                            self.ds.classes.ignore_index, keep=self.overlay_indices() if pictures else ())
+                            self.ds.classes.ignore_index, keep=self.overlay_indices() if spec.pictures else ())
         sc = scores(cm)
-        prof = self.profile(model, options)
         row: dict[str, Any] = {
             "name": name,
             "model": model,
@@ -205,17 +241,18 @@ class _Runner:
             "iou": jsonable(sc["iou"]),
             "recall": jsonable(sc["recall"]),
             "confusion": cm.tolist(),
-            "params": prof["params"],
-            "gmac": prof["gmac"],
-            "torch_gflops": prof["torch_gflops"],
-            "latency_ms": {d: v["median_ms"] for d, v in prof["latency"].items()},
-            "fps": {d: v["fps"] for d, v in prof["latency"].items()},
+            **dict.fromkeys(PROFILE_FIELDS),
             "checkpoint": f"runs/{name}/checkpoint.pt",
             "full_ratio": None,
             "n_full": None,
             "n_partial": None,
         }
-        if pictures:
+        if profile:
+            prof = self.profile(model, options)
+            row.update(params=prof["params"], gmac=prof["gmac"], torch_gflops=prof["torch_gflops"],
+                       latency_ms={d: v["median_ms"] for d, v in prof["latency"].items()},
+                       fps={d: v["fps"] for d, v in prof["latency"].items()})
+        if spec.pictures:
             from ctem.seg.plots import plot_confusion, plot_predictions
 
             names = self.ds.classes.names
@@ -229,10 +266,41 @@ class _Runner:
                 self.out / f"predictions_{name}.png",
                 f"{name}: test predictions",
             )
-            self.pictures += [f"confusion_{name}.png", f"predictions_{name}.png"]
-        info(f"run {name}: test mIoU {fmt(row['miou'], 100)} %, {row['params']:,} params, "
-             f"{row['gmac']:.2f} GMac, {row['fps']['cpu']:.1f} FPS (cpu)")
+        if profile:
+            info(f"run {name}: test mIoU {fmt(row['miou'], 100)} %, {row['params']:,} params, "
+                 f"{row['gmac']:.2f} GMac, {row['fps']['cpu']:.1f} FPS (cpu)")
         return row
+
+
+def _run_task(dataset: str, out: str, config: BenchmarkConfig, size: tuple[int, int], devices: tuple[str, ...],
+              spec: _RunSpec, profile: bool) -> dict[str, Any]:
+    """A cluster task: one run, its outputs written into ``out`` (the benchmark's temporary folder, shared)."""
+    runner = _Runner(open_dataset(dataset), Path(out), config, size, devices)
+    return runner.run(spec, profile)
+
+
+def _run_all(runner: _Runner, specs: list[_RunSpec]) -> list[dict[str, Any]]:
+    """The rows of ``specs``, in their order: run one after the other here, or one task per run on the Dask
+    cluster ``config.cluster`` (a task asks for a ``GPU`` worker resource when the runs train on CUDA). Each
+    network is profiled once (its first run) and its later runs share that profile, as here."""
+    config = runner.config
+    first: dict[str, int] = {}
+    for i, s in enumerate(specs):
+        first.setdefault(s.profile_key, i)
+    cluster = resolve_cluster(config.cluster)
+    if cluster is None:
+        return [runner.run(s) for s in specs]
+    gpu = {"GPU": 1} if config.device.startswith("cuda") else None
+    tasks = [Task(f"run {s.name}", (str(runner.ds.root), str(runner.out), config, runner.size, runner.devices, s,
+                                    first[s.profile_key] == i), resources=gpu)
+             for i, s in enumerate(specs)]
+    rows = list(run_tasks(_run_task, tasks, cluster=cluster, description="benchmark runs",
+                          shared=[runner.out, runner.ds.root]))
+    for i, (s, row) in enumerate(zip(specs, rows, strict=True)):
+        j = first[s.profile_key]
+        if j != i:
+            row.update({k: rows[j][k] for k in PROFILE_FIELDS})
+    return rows
 
 
 def _run_name(model: str, options: dict[str, Any], batch: int | None = None, ratio: float | None = None) -> str:
@@ -258,7 +326,8 @@ def benchmark_models(
         non_dab = [m for m in models if m not in ("dabnet", "dabnet-lite")]
         if non_dab:
             warn(f"study blocks runs DABNet's (M, N) grid; ignoring models {', '.join(non_dab)}")
-    resolve_device(config.device)
+    if resolve_cluster(config.cluster) is None or not config.device.startswith("cuda"):
+        resolve_device(config.device)  # on a cluster the workers, not this machine, need CUDA
     out_dir = Path(out_dir)
     check_overwrite(out_dir, overwrite)
     ds = open_dataset(dataset_dir)
@@ -273,14 +342,17 @@ def benchmark_models(
     size = (int(size[0]), int(size[1]))
 
     with atomic_dir(out_dir, overwrite) as tmp:
-        runner = _Runner(ds, tmp, config, size)
+        runner = _Runner(ds, tmp, config, size, profile_devices(config.device))
         if config.study == "none":
-            rows = [runner.run(_run_name(m, {}), m, {}, config.batch_size) for m in models]
+            rows = _run_all(runner, [_RunSpec(_run_name(m, {}), m, {}, config.batch_size) for m in models])
+            pictures = _pictures(rows)
         elif config.study == "blocks":
             rows = _blocks_study(runner)
+            pictures = _pictures(rows)
         else:
             assert selections is not None
             rows = _partial_ratio_study(runner, models, selections)
+            pictures = ["partial_ratio.png"]
         report = BenchmarkReport(
             version=1,
             study=config.study,
@@ -303,50 +375,49 @@ def benchmark_models(
                 "devices": list(runner.devices),
             },
             runs=rows,
-            files={"table": "table.md", "pictures": runner.pictures},
+            files={"table": "table.md", "pictures": pictures},
             out=out_dir,
         )
         write_json(tmp / "benchmark.json", report.to_json(), "benchmark")
         write_bytes(tmp / "table.md", markdown_table(report).encode())
-    info(f"wrote {out_dir / 'benchmark.json'}, {out_dir / 'table.md'} and {len(runner.pictures)} picture(s)")
+    info(f"wrote {out_dir / 'benchmark.json'}, {out_dir / 'table.md'} and {len(pictures)} picture(s)")
     return report
 
 
 def _blocks_study(runner: _Runner) -> list[dict[str, Any]]:
     """DABNet's (M, N) grid of Table IV."""
-    rows = []
-    for m, n, b in BLOCKS_GRID:
-        opts = {"modules": (m, n)}
-        row = runner.run(_run_name("dabnet", opts, b), "dabnet", opts, b)
+    specs = [_RunSpec(_run_name("dabnet", {"modules": (m, n)}, b), "dabnet", {"modules": (m, n)}, b)
+             for m, n, b in BLOCKS_GRID]
+    rows = _run_all(runner, specs)
+    for (m, n, _), row in zip(BLOCKS_GRID, rows, strict=True):
         row["modules"] = [m, n]
-        rows.append(row)
     return rows
+
+
+def _pictures(rows: list[dict[str, Any]]) -> list[str]:
+    """The pictures of the studies none and blocks: each run's confusion and predictions, in run order."""
+    return [f"{kind}_{row['name']}.png" for row in rows for kind in ("confusion", "predictions")]
 
 
 def _partial_ratio_study(runner: _Runner, models: tuple[str, ...],
                          selections: dict[float, list[tuple[Sample, str]]]) -> list[dict[str, Any]]:
     """Each model trained on each fully labelled share; the curve of Fig. 11."""
     config = runner.config
-    rows = []
-    curves: dict[str, tuple[list[float], list[float]]] = {}
-    for m in models:
-        xs, ys = [], []
-        for r, sel in selections.items():
-            row = runner.run(_run_name(m, {}, ratio=r), m, {}, config.batch_size, selection_items(sel),
-                             pictures=False)
-            n_full = sum(1 for _, kind in sel if kind == "full")
-            row.update(full_ratio=float(r), n_full=n_full, n_partial=len(sel) - n_full)
-            rows.append(row)
-            if row["miou"] is not None:
-                xs.append(float(r))
-                ys.append(100.0 * row["miou"])
-        curves[m] = (xs, ys)
+    runs = [(m, r, sel) for m in models for r, sel in selections.items()]
+    rows = _run_all(runner, [_RunSpec(_run_name(m, {}, ratio=r), m, {}, config.batch_size, selection_items(sel),
+                                      pictures=False) for m, r, sel in runs])
+    curves: dict[str, tuple[list[float], list[float]]] = {m: ([], []) for m in models}
+    for (m, r, sel), row in zip(runs, rows, strict=True):
+        n_full = sum(1 for _, kind in sel if kind == "full")
+        row.update(full_ratio=float(r), n_full=n_full, n_partial=len(sel) - n_full)
+        if row["miou"] is not None:
+            curves[m][0].append(float(r))
+            curves[m][1].append(100.0 * row["miou"])
     from ctem.seg.plots import plot_ratio_curve
 
     n = len(next(iter(selections.values())))
     plot_ratio_curve(curves, runner.out / "partial_ratio.png",
                      f"test mIoU vs fully labelled share ({n} training images, {config.epochs} epochs)")
-    runner.pictures.append("partial_ratio.png")
     return rows
 
 

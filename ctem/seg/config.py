@@ -72,6 +72,8 @@ class BenchmarkConfig(Params):
     overlays: int = param(4, "Test images in each predictions picture.", ge=0)
     fresh_process: bool = param(True, "Profile each model in a new Python process (False: in this one, faster).")
     note: str = param("", "A line above the table (e.g. that the budget is a toy one).")
+    cluster: str | None = param(None, "Dask scheduler address (or local:N for a local cluster); default: "
+                                "$CTEM_CLUSTER, else this machine's processes.", optional=True, record=False)
 
     def cross_check(self) -> None:
         for name in ("size", "profile_size"):
