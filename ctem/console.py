@@ -83,6 +83,11 @@ def make_progress(*extra_columns) -> Progress:
     )
 
 
+def field_column(template: str) -> TextColumn:
+    """A progress-bar column showing a task's fields, e.g. ``field_column("loss {task.fields[loss]:.4f}")``."""
+    return TextColumn(template, markup=False)
+
+
 def track(items: Iterable[T], description: str, total: int | None = None) -> Iterator[T]:
     """Iterate with a progress bar (silent when quiet)."""
     if total is None and hasattr(items, "__len__"):

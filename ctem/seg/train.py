@@ -24,11 +24,10 @@ import numpy as np
 import torch
 import torch.distributed as dist
 import torch.nn as nn
-from rich.progress import TextColumn
 from torch.utils.data import DataLoader, RandomSampler
 
 from ctem.compute import available_cpus
-from ctem.console import info, make_progress
+from ctem.console import field_column, info, make_progress
 from ctem.errors import CtemError
 from ctem.io.atomic import atomic_file, check_overwrite, prepare_parent
 from ctem.io.schema import write_json
@@ -293,7 +292,7 @@ class _Run:
         loss_sum, n_images, data_s, compute_s = 0.0, 0, 0.0, 0.0
         t_epoch = time.perf_counter()
         with make_progress(
-            TextColumn("loss {task.fields[loss]:.4f}"), TextColumn("{task.fields[ips]:.1f} img/s")
+            field_column("loss {task.fields[loss]:.4f}"), field_column("{task.fields[ips]:.1f} img/s")
         ) as progress:
             task = progress.add_task(
                 f"epoch {epoch + 1}/{config.epochs}", total=len(loader), loss=float("nan"), ips=0.0,
