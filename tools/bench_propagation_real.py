@@ -97,16 +97,18 @@ def main(argv: list[str] | None = None) -> int:
                 "ctem, before (--pose-smoothing 0, no residual, no fill)":
                     (plain, PropagationParams(window=30, max_keys=1, pose_smoothing=0.0, residual_align=False,
                                               fill="none"), False),
-                "ctem, new default (auto, residual, fill flow)":
-                    (auto, PropagationParams(window=30, max_keys=1), True),
-                "ctem, new default without residual alignment":
-                    (auto, PropagationParams(window=30, max_keys=1, residual_align=False), False),
+                "ctem, issue 16 method (auto, residual, fill flow, mixed rejected)":
+                    (auto, PropagationParams(window=30, max_keys=1, pose_smoothing="auto", residual_align=True,
+                                             fill="flow", reject_mixed=True), True),
+                "ctem, issue 16 method without residual alignment":
+                    (auto, PropagationParams(window=30, max_keys=1, pose_smoothing="auto", residual_align=False,
+                                             fill="flow", reject_mixed=True), False),
             }
             rows: dict[str, dict[int, tuple[float, float]]] = {}
             secs: dict[str, float] = {}
             for name, (poses, params, with_color) in runs.items():
                 key = KeyFrame.build(0, key_label, depths[0], poses[0], color=colors[0] if with_color else None,
-                                     depth_tol=params.depth_tol)
+                                     depth_tol=params.depth_tol if params.reject_mixed else None)
                 rows[name] = {}
                 t0 = time.perf_counter()
                 for t in DISTANCES:
