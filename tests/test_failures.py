@@ -259,21 +259,16 @@ def test_propagate_labels_on_a_full_disk(work, tmp_path):
         pytest.skip(MOUNT_SKIP)
     target = tmp_path / "mnt"
     target.mkdir()
-    subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1400k", "none", str(target)], check=True)
+    skip = shutil.ignore_patterns("ground_truth")
+    need = sum(p.stat().st_size for p in work["coll"].rglob("*") if p.is_file() and "ground_truth" not in p.parts)
+    size_kb = need // 1024 + 512  # the collection and its folders fit; the labels and confidence maps will not
+    subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size_kb}k", "none", str(target)], check=True)
     try:
         coll = target / "coll"
-        shutil.copytree(work["coll"], coll, ignore=shutil.ignore_patterns("ground_truth"))
-        # leave a few kB free: the labels and confidence maps do not fit
-        filler = target / "filler"
-        with contextlib.suppress(OSError), open(filler, "wb") as f:
-            while True:
-                f.write(b"\0" * 4096)
-                f.flush()
-        if filler.exists():
-            filler.unlink()
-            with open(filler, "wb") as f:
-                st = os.statvfs(target)
-                f.write(b"\0" * max(0, st.f_bavail * st.f_frsize - 24 * 1024))
+        shutil.copytree(work["coll"], coll, ignore=skip)
+        st = os.statvfs(target)  # leave 24 kB free: propagation starts writing, then the disk is full
+        with open(target / "filler", "wb") as f:
+            f.write(b"\0" * max(0, st.f_bavail * st.f_frsize - 24 * 1024))
         before = digest(coll)
         r = ctem("propagate-labels", coll)
         assert_one_line_failure(r, "No space left on device")
