@@ -9,16 +9,20 @@ import typer
 from ctem.cli.app import app
 from ctem.cli.options import build, option
 from ctem.console import info
+from ctem.errors import CtemError
 from ctem.io.importers.params import ImportImagesParams, ImportRgbdParams, parse_tile
 from ctem.labels.clock.params import ClockOffsetParams
 
 
 @app.command("import-rgbd")
 def import_rgbd(
-    src: Path = typer.Argument(..., help="Recording: a TUM or 7-Scenes sequence folder, a generic folder, a ROS bag."),
-    collection: Path = typer.Argument(..., help="Collection folder (created if absent)."),
-    trial: str = typer.Option(..., "--trial", help="Trial id to create."),
-    fmt: str = option(ImportRgbdParams, "format"),
+    src: Path = typer.Argument(None, help="Recording: a TUM or 7-Scenes sequence folder, a generic folder, a ROS bag "
+                               "(none with --manifest)."),
+    collection: Path = typer.Argument(None, help="Collection folder (created if absent)."),
+    trial: str = typer.Option(None, "--trial", help="Trial id to create (none with --manifest)."),
+    manifest: Path = typer.Option(None, "--manifest", help="CSV of sources, columns trial,source,format: import "
+                                  "them all (one task each); --format is the format of rows that name none."),
+    fmt: str = option(ImportRgbdParams, "format", default=None),
     classes: Path = typer.Option(None, "--classes", help="Class map of a new collection (default: CTEM classes)."),
     calibration: Path = option(ImportRgbdParams, "calibration"),
     max_dt: float = option(ImportRgbdParams, "max_dt"),
@@ -34,16 +38,33 @@ def import_rgbd(
     depth_topic: str = option(ImportRgbdParams, "depth_topic"),
     pose_topic: str = option(ImportRgbdParams, "pose_topic"),
     camera_info_topic: str = option(ImportRgbdParams, "camera_info_topic"),
+    workers: int = option(ImportRgbdParams, "workers"),
+    cluster: str | None = option(ImportRgbdParams, "cluster"),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace the trial if it exists."),
 ) -> None:
-    """Import an RGB-D recording with poses as a trial."""
+    """Import an RGB-D recording with poses as a trial (or many: --manifest)."""
     from ctem.io.importers import import_rgbd as run
 
-    params = ImportRgbdParams(
+    values = dict(
         format=fmt, calibration=calibration, max_dt=max_dt, skip_unmatched=skip_unmatched, rate=rate, mocap=mocap,
         rigid_body=rigid_body, color_dir=color_dir, depth_dir=depth_dir, frames_csv=frames_csv,
         stamp_unit=stamp_unit, color_topic=color_topic, depth_topic=depth_topic, pose_topic=pose_topic,
-        camera_info_topic=camera_info_topic)
+        camera_info_topic=camera_info_topic, workers=workers, cluster=cluster)
+    if manifest is not None:
+        from ctem.io.importers.batch import import_rgbd_manifest
+
+        if trial is not None:
+            raise CtemError("--trial: with --manifest every row names its trial")
+        collection = _manifest_collection(src, collection)
+        _batch_table(import_rgbd_manifest(manifest, collection, options={k: v for k, v in values.items()
+                                                                         if v is not None},
+                                          classes=classes, overwrite=overwrite))
+        return
+    if src is None or collection is None:
+        raise CtemError("give SRC and COLLECTION (or --manifest FILE and COLLECTION)")
+    if trial is None:
+        raise CtemError("--trial must be given (the trial id to create)")
+    params = ImportRgbdParams(**values)
     report = run(src, collection, trial, params=params, classes=classes, overwrite=overwrite)
     info(f"wrote {report.path}")
 
@@ -75,25 +96,64 @@ def import_annotations(
 
 @app.command("import-images")
 def import_images(
-    src: Path = typer.Argument(..., help="Image set folder with images/ and labels/."),
-    collection: Path = typer.Argument(..., help="Collection folder (created if absent)."),
+    src: Path = typer.Argument(None, help="Image set folder with images/ and labels/ (none with --manifest)."),
+    collection: Path = typer.Argument(None, help="Collection folder (created if absent)."),
     trial: str = typer.Option(None, "--trial", help="Trial id (default: the folder name of SRC)."),
+    manifest: Path = typer.Option(None, "--manifest", help="CSV of image sets, columns trial,source (empty trial: "
+                                  "the folder name): import them all (one task each)."),
     images_dir: str = option(ImportImagesParams, "images_dir"),
     masks_dir: str = option(ImportImagesParams, "masks_dir"),
     class_map: Path = typer.Option(None, "--class-map", help="Class-map file: mask values -> collection classes."),
     tile: str = option(ImportImagesParams, "tile"),
     min_labelled: float = option(ImportImagesParams, "min_labelled"),
     classes: Path = typer.Option(None, "--classes", help="Class map of a new collection (default: CTEM classes)."),
+    workers: int = option(ImportImagesParams, "workers"),
+    cluster: str | None = option(ImportImagesParams, "cluster"),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace the trial if it exists."),
 ) -> None:
-    """Import labelled images without depth as an image-only trial."""
+    """Import labelled images without depth as an image-only trial (or many: --manifest)."""
     from ctem.io.importers.images import import_images as run
 
     params = ImportImagesParams(images_dir=images_dir, masks_dir=masks_dir, tile=parse_tile(tile),
-                                min_labelled=min_labelled)
+                                min_labelled=min_labelled, workers=workers, cluster=cluster)
+    if manifest is not None:
+        from ctem.io.importers.batch import import_images_manifest
+
+        if trial is not None:
+            raise CtemError("--trial: with --manifest every row names its trial")
+        collection = _manifest_collection(src, collection)
+        _batch_table(import_images_manifest(manifest, collection, params=params, class_map=class_map,
+                                            classes=classes, overwrite=overwrite))
+        return
+    if src is None or collection is None:
+        raise CtemError("give SRC and COLLECTION (or --manifest FILE and COLLECTION)")
     report = run(src, collection, trial, params=params, class_map=class_map, classes=classes, overwrite=overwrite)
     info(f"wrote {report.path}")
 
+
+def _manifest_collection(src: Path | None, collection: Path | None) -> Path:
+    """With --manifest the one argument is the collection."""
+    if src is not None and collection is not None:
+        raise CtemError(f"{src}: give --manifest FILE or SRC, not both")
+    if src is None and collection is None:
+        raise CtemError("give the COLLECTION to import the manifest into")
+    return src if collection is None else collection
+
+
+def _batch_table(report) -> None:
+    from rich.table import Table
+
+    from ctem.console import console, is_quiet
+
+    info(f"wrote {len(report.trials)} trial(s) into {report.path}")
+    if is_quiet():
+        return
+    table = Table(title=f"imported from {report.manifest}")
+    for col in ("trial", "frames", "dropped"):
+        table.add_column(col, justify="left" if col == "trial" else "right", no_wrap=True)
+    for r in report.trials:
+        table.add_row(r.trial, str(r.frames), str(r.dropped))
+    console.print(table)
 
 
 @app.command("estimate-clock-offset")

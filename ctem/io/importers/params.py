@@ -39,6 +39,9 @@ class ImportRgbdParams(Params):
     depth_topic: str | None = param(None, "rosbag: depth Image topic.", optional=True)
     pose_topic: str | None = param(None, "rosbag: PoseStamped topic.", optional=True)
     camera_info_topic: str | None = param(None, "rosbag: CameraInfo topic.", optional=True)
+    workers: int = param(1, "Processes (one source each), with a manifest of sources.", ge=1, record=False)
+    cluster: str | None = param(None, "Dask scheduler address (or local:N for a local cluster); default: "
+                                      "$CTEM_CLUSTER, else this machine's processes.", optional=True, record=False)
 
     def cross_check(self) -> None:
         from ctem.io.importers import reader, rgbd_formats
@@ -65,6 +68,9 @@ class ImportImagesParams(Params):
     tile: tuple[int, int] | None = param(None, "Cut images into HEIGHTxWIDTH crops (e.g. 540x960).", ge=16,
                                          optional=True)
     min_labelled: float = param(0.0, "Leave out crops labelled less than this.", ge=0, lt=1)
+    workers: int = param(1, "Processes (one source each), with a manifest of sources.", ge=1, record=False)
+    cluster: str | None = param(None, "Dask scheduler address (or local:N for a local cluster); default: "
+                                      "$CTEM_CLUSTER, else this machine's processes.", optional=True, record=False)
 
     def cross_check(self) -> None:
         if self.tile is not None and len(self.tile) != 2:
