@@ -32,6 +32,7 @@ from ctem.io.atomic import atomic_dir, check_overwrite
 from ctem.io.layout import LABEL_SOURCES, Collection
 from ctem.io.schema import write_json
 from ctem.splits.assign import SPLITS, Assignment, Unit, assign_trials
+from ctem.splits.candidates import scratch_rows
 from ctem.splits.plan import TrialPlan, drop_cross_trial, pack_size_conflict, plan_trial
 from ctem.splits.similarity import DESCRIPTION
 from ctem.splits.write import CHART, dataset_stats, plot_class_proportions, write_packs, write_samples
@@ -167,9 +168,10 @@ def build_splits(collection: Path | str, out: Path | str, *, params: SplitParams
     classes = coll.classes
     partial = set(params.partial_trials)
 
-    plans = [plan_trial(t, "partial" if t.id in partial else "full", classes, params)
-             for t in track(coll.trials(), "select frames")]
-    drop_cross_trial(plans, float(params.max_similarity))
+    with scratch_rows() as thumbs:  # the kept frames' thumbnails, on disk for the run (memory stays flat)
+        plans = [plan_trial(t, "partial" if t.id in partial else "full", classes, params, store=thumbs)
+                 for t in track(coll.trials(), "select frames")]
+        drop_cross_trial(plans, float(params.max_similarity), store=thumbs)
     assignment = _assign(collection, plans, params)
     for s in params.pack_splits:  # say so before anything is written
         why = pack_size_conflict(plans, s)

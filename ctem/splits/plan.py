@@ -20,6 +20,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -29,7 +30,7 @@ from ctem.io.classes import ClassMap
 from ctem.io.labels import read_label, read_rgb
 from ctem.io.layout import IMAGE_FOLDER, Trial, frame_name
 from ctem.io.recording import Recording
-from ctem.splits.candidates import near_duplicate_pairs
+from ctem.splits.candidates import DiskRows, near_duplicate_pairs, scratch_rows
 from ctem.splits.select import Selection, select_frames
 from ctem.splits.similarity import thumbnail
 
@@ -54,6 +55,9 @@ class TrialPlan:
     has_partial: dict[int, bool] = field(default_factory=dict)
     split: str | None = None
     dropped_cross: set[int] = field(default_factory=set)
+    #: rows [start, stop) of the kept frames' thumbnails in the run's :class:`DiskRows` (then
+    #: ``selection.thumbs`` is emptied), None while the selection holds them
+    thumb_rows: tuple[int, int] | None = None
 
     @property
     def image_only(self) -> bool:
@@ -129,8 +133,21 @@ def image_only_label_source(trial: Trial, label_source: str) -> str:
     return label_source if trial.frames_in(label_source) else "annotations"
 
 
-def plan_trial(trial: Trial, kind: str, classes: ClassMap, params: SplitParams) -> TrialPlan:
-    """Candidates, selection and class pixels of one trial (``kind`` full or partial)."""
+def plan_trial(trial: Trial, kind: str, classes: ClassMap, params: SplitParams,
+               store: DiskRows | None = None) -> TrialPlan:
+    """Candidates, selection and class pixels of one trial (``kind`` full or partial). With ``store`` the kept
+    frames' thumbnails are appended to it (the plan's ``thumb_rows`` says where) instead of staying in the
+    selection, so that a collection's thumbnails are on disk, not in memory."""
+    plan = _plan(trial, kind, classes, params)
+    if store is not None:
+        start = len(store)
+        store.append(np.asarray(plan.selection.thumbs, np.float32).reshape(-1, *store.row))
+        plan.thumb_rows = (start, len(store))
+        plan.selection.thumbs = []
+    return plan
+
+
+def _plan(trial: Trial, kind: str, classes: ClassMap, params: SplitParams) -> TrialPlan:
     if trial.image_only:
         return _plan_image_trial(trial, kind, classes, params)
     label_source = params.label_source
@@ -209,7 +226,7 @@ def _count_kept(trial: Trial, kind: str, n: int, candidates: list[int], sel: Sel
                      has_partial)
 
 
-def drop_cross_trial(plans: list[TrialPlan], max_similarity: float) -> None:
+def drop_cross_trial(plans: list[TrialPlan], max_similarity: float, store: DiskRows | None = None) -> None:
     """Drop kept frames that are near-duplicates (block SSIM > ``max_similarity``) of a kept frame of an earlier
     trial, full trials before partial ones (by id within each), so no near-duplicate pair can end up in two
     splits and none is counted twice.
@@ -218,16 +235,24 @@ def drop_cross_trial(plans: list[TrialPlan], max_similarity: float) -> None:
     small descriptors proposes, the exact block SSIM decides), not from all pairs: n log n, not n^2. Then, trial
     after trial in that order, a frame is dropped when it has such a pair with a frame of an earlier trial that
     was not dropped itself: where the search finds every pair that all pairs would, the result is theirs.
-    Memory: linear in the kept frames (their thumbnails, already held by the plans, and 3.3 KB of descriptor
-    each); nothing of size n^2.
+    Memory: the thumbnails are read from ``store`` (where :func:`plan_trial` put them; plans without
+    ``thumb_rows`` hold theirs in their selection) and the descriptors are written to a scratch file beside it,
+    so only their 16-d projections (128 bytes a frame), the pairs and the kept frames' numbers are held; nothing
+    of size n^2.
     """
     order = sorted(plans, key=lambda p: (p.kind == "partial", p.trial.id))
-    thumbs = [t for p in order for t in p.selection.thumbs]  # references, not a copy
-    groups = np.repeat(np.arange(len(order)), [len(p.selection.thumbs) for p in order])
     frames = [f for p in order for f in p.selection.kept]
-    if len(frames) != len(thumbs):
-        raise ValueError(f"selections hold {len(thumbs)} thumbnails for {len(frames)} kept frames")
-    pairs, _ = near_duplicate_pairs(thumbs, groups, threshold=max_similarity)
+    if store is not None and all(getattr(p, "thumb_rows", None) is not None for p in order):
+        rows = [np.arange(*p.thumb_rows) for p in order]
+        sizes = [len(r) for r in rows]
+        thumbs = store.view(np.concatenate(rows) if rows else np.zeros(0, np.int64))
+        pairs = _pairs(thumbs, sizes, frames, max_similarity, store.path.parent)
+    else:
+        sizes = [len(p.selection.thumbs) for p in order]
+        with scratch_rows() as scratch:
+            thumbs = [t for p in order for t in p.selection.thumbs]  # references, not a copy
+            pairs = _pairs(thumbs, sizes, frames, max_similarity, scratch.path.parent)
+    groups = np.repeat(np.arange(len(order)), sizes)
     # pairs i < j, so j belongs to the later trial: j is dropped if some earlier i is not
     pairs = pairs[np.argsort(pairs[:, 1], kind="stable")]
     later = pairs[:, 1]
@@ -239,6 +264,15 @@ def drop_cross_trial(plans: list[TrialPlan], max_similarity: float) -> None:
         if not dropped[pairs[a:b, 0]].all():
             dropped[j] = True
             order[groups[j]].dropped_cross.add(frames[j])
+
+
+def _pairs(thumbs: DiskRows | list[np.ndarray], sizes: list[int], frames: list[int], max_similarity: float,
+           scratch: Path) -> np.ndarray:
+    """The near-duplicate pairs of ``thumbs`` across trials (``sizes``: thumbnails per trial, in order)."""
+    if len(frames) != len(thumbs):
+        raise ValueError(f"selections hold {len(thumbs)} thumbnails for {len(frames)} kept frames")
+    groups = np.repeat(np.arange(len(sizes)), sizes)
+    return near_duplicate_pairs(thumbs, groups, threshold=max_similarity, scratch=scratch)[0]
 
 
 def pack_size_conflict(plans: list[TrialPlan], split: str) -> str | None:

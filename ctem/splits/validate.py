@@ -12,7 +12,8 @@
 * ``stats.json`` agrees with the labels (images, labelled pixels, pixels and proportions per class);
 * no near-duplicate pair (block SSIM above ``parameters.max_similarity`` of ``splits.json``, 0.95 when
   absent) crosses splits (found by the candidate search of :mod:`ctem.splits.candidates`, decided by the exact
-  block SSIM; memory linear in the samples: a 12 KB thumbnail and a 3.3 KB descriptor each);
+  block SSIM; the thumbnails and descriptors are kept in a temporary file, so memory holds only a 16-d
+  projection, 128 bytes, of each sample);
 * a pack (``pack/<split>.h5``) holds the split's samples in order with the same pixels.
 """
 
@@ -30,7 +31,7 @@ from ctem.io.classes import ClassMap
 from ctem.io.labels import read_label, read_rgb
 from ctem.io.schema import read_json
 from ctem.splits.assign import SPLITS
-from ctem.splits.candidates import near_duplicate_pairs
+from ctem.splits.candidates import DiskRows, near_duplicate_pairs, scratch_rows
 from ctem.splits.similarity import thumbnail
 
 DEFAULT_MAX_SIMILARITY = 0.95
@@ -84,7 +85,8 @@ def validate_dataset(path: Path | str, max_problems: int = 200) -> list[str]:
     except CtemError as e:
         problems.add(str(e))
     if splits is not None:
-        _check(root, classes, splits, stats, problems)
+        with scratch_rows() as store:  # the samples' thumbnails, on disk for the run
+            _check(root, classes, splits, stats, problems, store)
     out = list(problems)
     if problems.extra:
         out.append(f"{root}: ... and {problems.extra} more problem(s)")
@@ -92,7 +94,7 @@ def validate_dataset(path: Path | str, max_problems: int = 200) -> list[str]:
 
 
 def _check(root: Path, classes: ClassMap | None, splits: dict[str, Any], stats: dict[str, Any] | None,
-           problems: _Problems) -> None:
+           problems: _Problems, store: DiskRows) -> None:
     sp = root / "splits.json"
     samples = splits["samples"]
     seen: dict[str, int] = {}
@@ -142,7 +144,7 @@ def _check(root: Path, classes: ClassMap | None, splits: dict[str, Any], stats: 
     counts = {s: np.zeros(max(k, 1), np.int64) for s in SPLITS}
     images = {s: 0 for s in SPLITS}
     counts_ok = classes is not None
-    thumbs: dict[str, list[tuple[str, np.ndarray]]] = {s: [] for s in SPLITS}
+    thumbs: dict[str, list[tuple[str, int]]] = {s: [] for s in SPLITS}  #: split -> (stem, row of ``store``)
     for i, s in enumerate(samples):
         split = s["split"]
         images[split] += 1
@@ -153,7 +155,8 @@ def _check(root: Path, classes: ClassMap | None, splits: dict[str, Any], stats: 
             problems.add(f"{e} ({where}, field image)")
             counts_ok = False
             continue
-        thumbs[split].append((s["stem"], thumbnail(img).astype(np.float32)))  # exact: computed in float32
+        thumbs[split].append((s["stem"], len(store)))
+        store.append(thumbnail(img).astype(np.float32))  # exact: computed in float32
         shape = img.shape[:2]
         labels = {}
         for key in ("annotation", "full_annotation", "partial_annotation"):
@@ -177,7 +180,7 @@ def _check(root: Path, classes: ClassMap | None, splits: dict[str, Any], stats: 
 
     if stats is not None:
         _check_stats(root, classes, stats, images, counts if counts_ok else None, problems)
-    _check_duplicates(root, splits, thumbs, problems)
+    _check_duplicates(root, splits, thumbs, store, problems)
     _check_packs(root, samples, classes, problems)
 
 
@@ -207,8 +210,8 @@ def _check_stats(root: Path, classes: ClassMap | None, stats: dict[str, Any], im
                          f"({counts[s].tolist()})")
 
 
-def _check_duplicates(root: Path, splits: dict[str, Any], thumbs: dict[str, list[tuple[str, np.ndarray]]],
-                      problems: _Problems) -> None:
+def _check_duplicates(root: Path, splits: dict[str, Any], thumbs: dict[str, list[tuple[str, int]]],
+                      store: DiskRows, problems: _Problems) -> None:
     threshold = splits["parameters"].get("max_similarity", DEFAULT_MAX_SIMILARITY)
     if not isinstance(threshold, (int, float)) or not 0 < threshold <= 1:
         problems.add(f"{root / 'splits.json'}: field parameters/max_similarity {threshold!r} is not in (0, 1]; "
@@ -216,10 +219,10 @@ def _check_duplicates(root: Path, splits: dict[str, Any], thumbs: dict[str, list
         threshold = DEFAULT_MAX_SIMILARITY
     # the candidate search proposes, the exact block SSIM decides (n log n, not all pairs of two splits)
     order = [s for s in SPLITS if thumbs[s]]
-    flat = [t for s in order for _, t in thumbs[s]]
+    flat = store.view([r for s in order for _, r in thumbs[s]])
     split_of = np.repeat(np.arange(len(order)), [len(thumbs[s]) for s in order])
     local = np.concatenate([np.arange(len(thumbs[s])) for s in order]) if order else np.zeros(0, int)
-    pairs, sims = near_duplicate_pairs(flat, split_of, threshold=threshold)
+    pairs, sims = near_duplicate_pairs(flat, split_of, threshold=threshold, scratch=store.path.parent)
     # listed as all pairs of (train, val), (train, test), (val, test) list them: by similarity, then split pair,
     # then row, then column
     keyed = sorted((-v, int(split_of[i]), int(split_of[j]), int(local[i]), int(local[j]))
