@@ -8,6 +8,7 @@ has ``../shared`` beside its clone, so a skip there would hide a test that never
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import subprocess
 import sys
@@ -75,6 +76,32 @@ def small_yard(tmp_path_factory) -> Path:
     """``ctem synth`` with :data:`SMALL_YARD` (3 trials x 12 frames at 90x160), made once per test run. Read only:
     tests that change it work on a copy (``shutil.copytree``)."""
     return synth_yard(tmp_path_factory.mktemp("small_yard") / "coll", *SMALL_YARD)
+
+
+HAVE_DISTRIBUTED = importlib.util.find_spec("distributed") is not None
+
+
+@pytest.fixture(scope="module")
+def client():
+    """A Dask ``LocalCluster`` of 2 single-threaded worker processes and its client, one per test module."""
+    skip_unless(HAVE_DISTRIBUTED, "distributed is not installed (pip install -e '.[cluster]')")
+    import distributed
+
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0",
+                                  silence_logs=40) as cluster, distributed.Client(cluster) as c:
+        c.wait_for_workers(2, timeout=60)
+        yield c
+
+
+@pytest.fixture
+def no_cluster_env(monkeypatch):
+    """No ``CTEM_CLUSTER`` from the environment: local runs stay local."""
+    monkeypatch.delenv("CTEM_CLUSTER", raising=False)
+
+
+def tree(root: Path) -> dict[str, bytes]:
+    """Every file under ``root`` (hidden temporaries included, so that a leftover shows) -> its bytes."""
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
 
 
 def run_ctem(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:

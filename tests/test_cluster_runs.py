@@ -10,7 +10,6 @@ tensor of the model, optimiser and scheduler exactly, the rest as data."""
 
 from __future__ import annotations
 
-import importlib.util
 import io
 import json
 from dataclasses import replace
@@ -18,44 +17,25 @@ from pathlib import Path
 
 import pytest
 import torch
-from conftest import skip_unless
+from conftest import tree
 from seg_fixtures import make_tiny_dataset
 
 from ctem.cli import main
-from ctem.parallel import CLUSTER_ENV
 from ctem.seg.benchmark import BenchmarkConfig, benchmark_models
 
-HAVE_DISTRIBUTED = importlib.util.find_spec("distributed") is not None
 FAST = dict(epochs=1, size=(32, 48), batch_size=4, workers=0, threads=1, profile_size=(32, 48), profile_threads=1,
             fps_warmup=0, fps_repeats=1, fresh_process=False, seed=3)
 RUN_TIMINGS = ("train_seconds", "loader_share", "latency_ms", "fps")
 EPOCH_TIMINGS = ("seconds", "images_per_second", "data_seconds", "compute_seconds", "loader_share")
 
 
-@pytest.fixture(scope="module")
-def client():
-    skip_unless(HAVE_DISTRIBUTED, "distributed is not installed (pip install -e '.[cluster]')")
-    import distributed
-
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0",
-                                  silence_logs=40) as cluster, distributed.Client(cluster) as c:
-        c.wait_for_workers(2, timeout=60)
-        yield c
-
-
-@pytest.fixture(autouse=True)
-def no_cluster_env(monkeypatch):
-    monkeypatch.delenv(CLUSTER_ENV, raising=False)
+pytestmark = pytest.mark.usefixtures("no_cluster_env")
 
 
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory) -> Path:
     return make_tiny_dataset(tmp_path_factory.mktemp("cluster_runs") / "ds", n_train=6, n_val=1, n_test=2,
                              n_partial=2)
-
-
-def tree(root: Path) -> dict[str, bytes]:
-    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
 
 
 def _history(history: list[dict]) -> list[dict]:

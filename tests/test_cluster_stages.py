@@ -7,7 +7,6 @@ absolute path and no timing)."""
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import signal
 import threading
@@ -15,12 +14,11 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import skip_unless
+from conftest import tree
 
 from ctem.cli import main
 from ctem.parallel import CLUSTER_ENV
 
-HAVE_DISTRIBUTED = importlib.util.find_spec("distributed") is not None
 SYNTH = ["--trials", "2", "--frames", "8", "--height", "90", "--width", "160", "--seed", "5", "--key-every", "4"]
 STAGES = {  # command -> its arguments after the collection
     "synth": SYNTH,
@@ -32,25 +30,7 @@ TASK_PREFIX = {"synth": "ctem-synth-", "propagate-labels": "ctem-propagate label
                "make-partial": "ctem-partial labels-", "plan-keyframes": "ctem-plan key frames-"}
 
 
-@pytest.fixture(scope="module")
-def client():
-    skip_unless(HAVE_DISTRIBUTED, "distributed is not installed (pip install -e '.[cluster]')")
-    import distributed
-
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0",
-                                  silence_logs=40) as cluster, distributed.Client(cluster) as c:
-        c.wait_for_workers(2, timeout=60)
-        yield c
-
-
-@pytest.fixture(autouse=True)
-def no_cluster_env(monkeypatch):
-    monkeypatch.delenv(CLUSTER_ENV, raising=False)
-
-
-def tree(root: Path) -> dict[str, bytes]:
-    """Every file under ``root`` (hidden temporaries included, so that a leftover shows) -> its bytes."""
-    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+pytestmark = pytest.mark.usefixtures("no_cluster_env")
 
 
 def leftovers(folder: Path) -> list[str]:

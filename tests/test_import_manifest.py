@@ -4,11 +4,10 @@ collection as it was."""
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import pytest
-from conftest import skip_unless
+from conftest import tree
 from test_import_images import make_set
 from test_import_rgbd import make_tum
 
@@ -18,30 +17,8 @@ from ctem.io.importers import import_rgbd
 from ctem.io.importers.batch import import_images_manifest, import_rgbd_manifest
 from ctem.io.importers.images import import_images
 from ctem.io.importers.params import ImportImagesParams, ImportRgbdParams
-from ctem.parallel import CLUSTER_ENV
 
-HAVE_DISTRIBUTED = importlib.util.find_spec("distributed") is not None
-
-
-@pytest.fixture(scope="module")
-def client():
-    skip_unless(HAVE_DISTRIBUTED, "distributed is not installed (pip install -e '.[cluster]')")
-    import distributed
-
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0",
-                                  silence_logs=40) as cluster, distributed.Client(cluster) as c:
-        c.wait_for_workers(2, timeout=60)
-        yield c
-
-
-@pytest.fixture(autouse=True)
-def no_cluster_env(monkeypatch):
-    monkeypatch.delenv(CLUSTER_ENV, raising=False)
-
-
-def tree(root: Path) -> dict[str, bytes]:
-    """Every file under ``root`` (hidden temporaries included, so that a leftover shows) -> its bytes."""
-    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+pytestmark = pytest.mark.usefixtures("no_cluster_env")
 
 
 def same_files(expected: dict[str, bytes], got: dict[str, bytes]) -> None:

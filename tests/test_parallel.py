@@ -5,7 +5,6 @@ reschedules its task) or fails cleanly; distributed is imported only when a clus
 from __future__ import annotations
 
 import hashlib
-import importlib.util
 import os
 import signal
 import subprocess
@@ -15,32 +14,18 @@ import time
 
 import parallel_tasks as pt
 import pytest
-from conftest import skip_unless
+from conftest import HAVE_DISTRIBUTED, skip_unless
 
 from ctem.errors import CtemError
 from ctem.io.atomic import atomic_dir
 from ctem.parallel import CLUSTER_ENV, Task, TaskError, resolve_cluster, run_tasks
 
-HAVE_DISTRIBUTED = importlib.util.find_spec("distributed") is not None
 TASKS = [Task(f"trial t{t}, frames {a}-{a + 9}", (f"t{t}", a, a + 10), {"seed": 7}, weight=10)
          for t in range(3) for a in range(0, 30, 10)]
 EXPECTED = [pt.square_sum(*t.args, **t.kwargs) for t in TASKS]
 
 
-@pytest.fixture(scope="module")
-def client():
-    skip_unless(HAVE_DISTRIBUTED, "distributed is not installed (pip install -e '.[cluster]')")
-    import distributed
-
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0",
-                                  silence_logs=40) as cluster, distributed.Client(cluster) as c:
-        c.wait_for_workers(2, timeout=60)
-        yield c
-
-
-@pytest.fixture(autouse=True)
-def no_cluster_env(monkeypatch):
-    monkeypatch.delenv(CLUSTER_ENV, raising=False)
+pytestmark = pytest.mark.usefixtures("no_cluster_env")
 
 
 def test_in_process_and_pool_agree_in_order():

@@ -13,10 +13,9 @@ AUTO = "auto"
 """``time_offset="auto"``: estimate the clock offset first (:mod:`ctem.labels.clock`), without storing it."""
 
 
-def time_offset_value(name: str, value: Any) -> float | str | None:
-    """``None``, a finite number of seconds (or its text) or ``"auto"`` (any case); raise :class:`ParamError`."""
-    if value is None:
-        return None
+def seconds_or_auto(name: str, value: Any, *, ge: float | None = None, le: float | None = None) -> float | str:
+    """A finite number of seconds (or its text), in [ge, le] where given, or ``"auto"`` (any case); raise
+    :class:`ParamError` naming ``name``."""
     if isinstance(value, str):
         text = value.strip()
         if text.lower() == AUTO:
@@ -29,28 +28,21 @@ def time_offset_value(name: str, value: Any) -> float | str | None:
         raise ParamError(name, f"must be seconds (a number) or {AUTO}, got {value!r}")
     if not math.isfinite(value):
         raise ParamError(name, f"must be a finite number, got {value}")
+    if ge is not None and value < ge:
+        raise ParamError(name, f"must be >= {ge:g}, got {value:g}")
+    if le is not None and value > le:
+        raise ParamError(name, f"must be <= {le:g}, got {value:g}")
     return float(value)
+
+
+def time_offset_value(name: str, value: Any) -> float | str | None:
+    """``None`` (the recording's offset), seconds or ``"auto"``."""
+    return None if value is None else seconds_or_auto(name, value)
 
 
 def pose_smoothing_value(name: str, value: Any) -> float | str:
-    """A half-window in [0, 1] s (or its text) or ``"auto"`` (any case); raise :class:`ParamError`."""
-    if isinstance(value, str):
-        text = value.strip()
-        if text.lower() == AUTO:
-            return AUTO
-        try:
-            value = float(text)
-        except ValueError:
-            raise ParamError(name, f"must be seconds (a number) or {AUTO}, got {text!r}") from None
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ParamError(name, f"must be seconds (a number) or {AUTO}, got {value!r}")
-    if not math.isfinite(value):
-        raise ParamError(name, f"must be a finite number, got {value}")
-    if value < 0:
-        raise ParamError(name, f"must be >= 0, got {value:g}")
-    if value > 1:
-        raise ParamError(name, f"must be <= 1, got {value:g}")
-    return float(value)
+    """A half-window in [0, 1] s or ``"auto"``."""
+    return seconds_or_auto(name, value, ge=0, le=1)
 
 
 @dataclass(frozen=True)
