@@ -8,13 +8,18 @@ first ``n_partial`` of them train on the partial mask (``kind = "partial"``).
 
 from __future__ import annotations
 
+import functools
 import json
 from pathlib import Path
 
 import numpy as np
+import torch
+import torch.nn as nn
 
 from ctem.io.classes import default_ctem
 from ctem.io.labels import write_label, write_rgb
+from ctem.seg.models import build
+from ctem.seg.profile import complexity_gmac
 
 
 def _label_map(rng: np.random.Generator, h: int, w: int, k: int) -> np.ndarray:
@@ -119,3 +124,17 @@ def make_tiny_dataset(
         }
     (root / "stats.json").write_text(json.dumps(stats, indent=2))
     return root
+
+
+@functools.cache
+def peer_model(name: str, num_classes: int) -> nn.Module:
+    """Registered model ``name`` built once per test run (seed 0, eval mode): the peer-model tests share it."""
+    torch.manual_seed(0)
+    return build(name, num_classes).eval()
+
+
+@functools.cache
+def peer_gmac(name: str, num_classes: int, height: int, width: int = 960) -> float:
+    """ptflops GMac of :func:`peer_model` at ``height`` x ``width``, measured once."""
+    return complexity_gmac(peer_model(name, num_classes), height, width)
+

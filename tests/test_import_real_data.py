@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import cv2
 import numpy as np
 import pytest
 from PIL import Image
@@ -20,6 +19,7 @@ from ctem.io.labels import read_label, read_rgb
 from ctem.io.layout import Collection
 from ctem.io.recording import Recording
 from ctem.io.schema import read_json
+from ctem.labels.colour_clusters import colour_codebook, quantise_colours
 from ctem.labels.propagation import KeyFrame, PropagationParams, propagate_frame
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
@@ -71,30 +71,17 @@ def test_sevenscenes_import_reads_frames_intrinsics_and_pose_direction(kitchen):
     assert wrong > nowarp
 
 
-def _codebook(color: np.ndarray, k: int = 6) -> np.ndarray:
-    """k-means colour centres (Lab) of an image: a pseudo-annotation of a key frame."""
-    cv2.setRNGSeed(0)
-    lab = cv2.cvtColor(color, cv2.COLOR_RGB2LAB).reshape(-1, 3).astype(np.float32)
-    crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 0.5)
-    return cv2.kmeans(lab, k, None, crit, 3, cv2.KMEANS_PP_CENTERS)[2]
-
-
-def _quantise(color: np.ndarray, centres: np.ndarray) -> np.ndarray:
-    x = cv2.cvtColor(color, cv2.COLOR_RGB2LAB).reshape(-1, 3).astype(np.float32)
-    return np.argmin(((x[:, None, :] - centres[None]) ** 2).sum(-1), 1).reshape(color.shape[:2]).astype(np.uint8)
-
-
 def test_sevenscenes_propagated_pseudo_labels_beat_no_warp(kitchen):
     rec = kitchen
     poses = rec.camera_poses()
-    centres = _codebook(rec.color(0))
-    key_label = _quantise(rec.color(0), centres)  # classes 0..5: the CTEM ids
+    centres = colour_codebook(rec.color(0))
+    key_label = quantise_colours(rec.color(0), centres)  # classes 0..5: the CTEM ids
     C.check_labels(key_label, "pseudo-label")
     key = KeyFrame.build(0, key_label, rec.depth(0), poses[0])
     params = PropagationParams(window=30, max_keys=1)
     for t in (5, 10, 20, 29):
         res = propagate_frame(rec.depth(t), poses[t], t, [key], rec.camera, params)
-        own = _quantise(rec.color(t), centres)  # the target's own quantisation with the key's codebook
+        own = quantise_colours(rec.color(t), centres)  # the target's own quantisation with the key's codebook
         m = res.label != 255
         assert m.mean() > 0.4, t
         propagated = float(np.mean(res.label[m] == own[m]))

@@ -6,12 +6,11 @@ reference implementations (../shared/reference/NOTES.md section 2).
 
 from __future__ import annotations
 
-import functools
-
 import pytest
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
+from seg_fixtures import peer_gmac, peer_model
 
 from ctem.errors import CtemError
 from ctem.seg.models import build, names
@@ -29,15 +28,12 @@ REFERENCE = {
 MODELS = list(REFERENCE)
 
 
-@functools.cache
 def _model(name: str) -> nn.Module:
-    torch.manual_seed(0)
-    return build(name, NUM_CLASSES).eval()
+    return peer_model(name, NUM_CLASSES)
 
 
-@functools.cache
 def _gmac(name: str, height: int, width: int = 960) -> float:
-    return complexity_gmac(_model(name), height, width)
+    return peer_gmac(name, NUM_CLASSES, height, width)
 
 
 def test_registered():

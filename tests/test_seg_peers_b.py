@@ -6,16 +6,15 @@ implementations (../shared/reference/NOTES.md, section 2), at 6 classes and a 54
 
 from __future__ import annotations
 
-import functools
-
 import pytest
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
+from seg_fixtures import peer_gmac, peer_model
 
 from ctem.seg.models import build, names
 from ctem.seg.models.padding import pad_to_multiple
-from ctem.seg.profile import complexity_gmac, count_parameters
+from ctem.seg.profile import count_parameters
 
 NUM_CLASSES = 6
 # name: (reference parameters, reference GMac, height at which the GMac were measured; width 960)
@@ -28,15 +27,12 @@ REFERENCE = {
 MODELS = list(REFERENCE)
 
 
-@functools.cache
 def _model(name: str) -> nn.Module:
-    torch.manual_seed(0)
-    return build(name, NUM_CLASSES).eval()
+    return peer_model(name, NUM_CLASSES)
 
 
-@functools.cache
 def _gmac(name: str, height: int, width: int = 960) -> float:
-    return complexity_gmac(_model(name), height, width)
+    return peer_gmac(name, NUM_CLASSES, height, width)
 
 
 def test_registered():

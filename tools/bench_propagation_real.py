@@ -30,18 +30,6 @@ DISTANCES = (5, 10, 20, 29)
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def codebook(color: np.ndarray, k: int = 6) -> np.ndarray:
-    cv2.setRNGSeed(0)
-    lab = cv2.cvtColor(color, cv2.COLOR_RGB2LAB).reshape(-1, 3).astype(np.float32)
-    crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 0.5)
-    return cv2.kmeans(lab, k, None, crit, 3, cv2.KMEANS_PP_CENTERS)[2]
-
-
-def quantise(color: np.ndarray, centres: np.ndarray) -> np.ndarray:
-    x = cv2.cvtColor(color, cv2.COLOR_RGB2LAB).reshape(-1, 3).astype(np.float32)
-    return np.argmin(((x[:, None, :] - centres[None]) ** 2).sum(-1), 1).reshape(color.shape[:2]).astype(np.uint8)
-
-
 def flow_label(key_color: np.ndarray, color: np.ndarray, key_label: np.ndarray) -> np.ndarray:
     """DIS flow (medium) from the target to the key, one hop; the key's label at the nearest key pixel."""
     dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
@@ -71,6 +59,7 @@ def main(argv: list[str] | None = None) -> int:
     from ctem.io.importers import import_rgbd
     from ctem.io.importers.params import ImportRgbdParams
     from ctem.io.recording import Recording
+    from ctem.labels.colour_clusters import colour_codebook, quantise_colours
     from ctem.labels.poses import choose_half_window, smoothed_camera_poses
     from ctem.labels.propagation import KeyFrame, PropagationParams, propagate_frame
 
@@ -91,8 +80,8 @@ def main(argv: list[str] | None = None) -> int:
                   f"interpolation)")
             colors = [rec.color(i) for i in range(rec.num_frames)]
             depths = [rec.depth(i) for i in range(rec.num_frames)]
-            centres = codebook(colors[0])
-            key_label = quantise(colors[0], centres)
+            centres = colour_codebook(colors[0])
+            key_label = quantise_colours(colors[0], centres)
             runs = {
                 "ctem, before (--pose-smoothing 0, no residual, no fill)":
                     (plain, PropagationParams(window=30, max_keys=1, pose_smoothing=0.0, residual_align=False,
@@ -114,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
                 for t in DISTANCES:
                     res = propagate_frame(depths[t], poses[t], t, [key], rec.camera, params,
                                           target_color=colors[t] if with_color else None)
-                    own = quantise(colors[t], centres)
+                    own = quantise_colours(colors[t], centres)
                     m = res.label != 255
                     rows[name][t] = (float(np.mean(res.label[m] == own[m])), float(m.mean()))
                 secs[name] = (time.perf_counter() - t0) / len(DISTANCES)
@@ -122,12 +111,13 @@ def main(argv: list[str] | None = None) -> int:
             t0 = time.perf_counter()
             for t in DISTANCES:
                 lab = flow_label(colors[0], colors[t], key_label)
-                own = quantise(colors[t], centres)
+                own = quantise_colours(colors[t], centres)
                 m = lab != 255
                 rows["DIS flow (medium, target to key, one hop)"][t] = (float(np.mean(lab[m] == own[m])),
                                                                         float(m.mean()))
             secs["DIS flow (medium, target to key, one hop)"] = (time.perf_counter() - t0) / len(DISTANCES)
-            rows["no warp"] = {t: (float(np.mean(key_label == quantise(colors[t], centres))), 1.0) for t in DISTANCES}
+            rows["no warp"] = {t: (float(np.mean(key_label == quantise_colours(colors[t], centres))), 1.0)
+                               for t in DISTANCES}
     finally:
         shutil.rmtree(work, ignore_errors=True)
     names = list(rows)
