@@ -27,6 +27,7 @@ from ctem.labels.propagation import (
     propagate_frame,
     select_keys,
 )
+from ctem.labels.propagation.residual import mixed_pixels
 from ctem.stage import ParamError
 
 STATIC = F.Path2D((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 1.0)
@@ -79,14 +80,23 @@ def test_identity_a_key_propagated_onto_itself_is_unchanged(tmp_path):
     scene = F.Scene(F.rock_field().spheres, F.stripes)
     truth = F.write_trial(tmp_path, "t0", scene, STATIC, [0.0, 0.2], [0])
     cam = F.camera()
-    key = KeyFrame.build(0, truth["label"][0], truth["depth"][0].astype(np.float32), truth["pose"][0])
+    depth = truth["depth"][0].astype(np.float32)
+    keep_mixed = PropagationParams(reject_mixed=False)
+    key = KeyFrame.build(0, truth["label"][0], depth, truth["pose"][0])
     # the key frame as a target of itself under another index: every pixel with depth keeps its label
-    res = propagate_frame(truth["depth"][0].astype(np.float32), truth["pose"][0], 1, [key], cam, PropagationParams())
+    res = propagate_frame(depth, truth["pose"][0], 1, [key], cam, keep_mixed)
     valid = truth["depth"][0] > 0
     assert np.array_equal(res.label[valid], truth["label"][0][valid])
     assert np.all(res.label[~valid] == 255)
+    # by default mixed pixels (between a rock's rim and the ground behind) get no label, and only they change
+    mixed = mixed_pixels(depth, PropagationParams().depth_tol)
+    assert mixed.any()
+    dflt = propagate_frame(depth, truth["pose"][0], 1, [KeyFrame.build(0, truth["label"][0], depth, truth["pose"][0],
+                                                                         depth_tol=0.03)], cam, PropagationParams())
+    assert np.all(dflt.label[mixed] == 255)
+    assert np.array_equal(dflt.label[valid & ~mixed], truth["label"][0][valid & ~mixed])
     # through the whole pipeline: frame 1 of a static camera gets the key's labels; the key keeps its bytes
-    propagate_collection(tmp_path)
+    propagate_collection(tmp_path, params=keep_mixed)
     lab, conf = _out(tmp_path, "t0", 1)
     assert np.array_equal(lab[valid], truth["label"][0][valid])
     assert conf[valid].min() > 0.5
@@ -199,8 +209,11 @@ def test_pose_smoothing_removes_mocap_jitter_and_keeps_smooth_motion(tmp_path):
         assert np.array_equal(smoothed_camera_poses(rec, half_window=0.0), rec.camera_poses())
     # +-0.2 s at 100 Hz: 41 samples, the fit's value at the centre has about 1/4 of one sample's noise
     assert smooth.mean(0)[0] < 0.6 * plain.mean(0)[0] and smooth.mean(0)[1] < 0.6 * plain.mean(0)[1]
-    report = propagate_collection(tmp_path / "noisy").trials[0]
-    assert report.parameters["pose_smoothing"] == 0.2
+    report = propagate_collection(tmp_path / "noisy", params=PropagationParams(pose_smoothing=0.2)).trials[0]
+    assert report.parameters["pose_smoothing"] == 0.2 and report.parameters["pose_smoothing_source"] == "option"
+    # the default chooses from the pose stream: 100 Hz jittery mocap -> a wide fit, recorded as such
+    auto = propagate_collection(tmp_path / "noisy", overwrite=True).trials[0]
+    assert auto.parameters["pose_smoothing_source"] == "auto" and auto.parameters["pose_smoothing"] >= 0.15
 
 
 # --- multi-key fusion --------------------------------------------------------------------------------
@@ -247,7 +260,7 @@ def test_splat_fills_pixels_without_depth_from_the_nearest_key_point(tmp_path):
         return mm
 
     truth = F.write_trial(tmp_path, "t0", scene, path, [0.0, 0.2, 0.4], [0, 2], depth_edit=punch)
-    propagate_collection(tmp_path)
+    propagate_collection(tmp_path, params=PropagationParams(fill="none"))
     lab, _ = _out(tmp_path, "t0", 1)
     assert np.all(lab[hole] == 255)
     propagate_collection(tmp_path, params=PropagationParams(fill="splat"), overwrite=True)

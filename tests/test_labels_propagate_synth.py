@@ -70,7 +70,7 @@ def test_propagation_matches_ground_truth_on_a_synthetic_trial(coll):
     cm = np.zeros((classes.num_classes, classes.num_classes), np.int64)
     hi = lo = np.zeros(2)
     with Recording(trial.recording_path) as rec:
-        poses = smoothed_camera_poses(rec)  # as propagation uses them
+        poses = smoothed_camera_poses(rec, half_window=report["parameters"]["pose_smoothing"])  # as propagation did
         for f in report["frames"]:
             i = f["frame"]
             lab = read_label(trial.frame_path("labels", i), (H, W), classes)

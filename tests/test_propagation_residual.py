@@ -12,10 +12,11 @@ from scipy.spatial.transform import Rotation
 from ctem.geometry.camera import PinholeCamera
 from ctem.labels.poses import _loo_errors
 from ctem.labels.propagation import KeyFrame, PropagationParams, propagate_frame
-from ctem.labels.propagation.residual import fill_depth, mixed_pixels, residual_flow, to_gray
+from ctem.labels.propagation.residual import MAX_RESIDUAL, fill_depth, mixed_pixels, refine_correspondence
+from ctem.labels.propagation.warp import key_coordinates
 
 NEW_METHOD = PropagationParams(residual_align=True, fill="flow", reject_mixed=True)
-"""Issue 16's propagation, opt-in until it beats flow on real data: residual alignment, flow fill, mixed pixels."""
+"""Issue 16's propagation (the defaults): residual alignment, flow fill, mixed pixels rejected."""
 CAM = PinholeCamera(np.array([[200.0, 0, 79.5], [0, 200.0, 59.5], [0, 0, 1]]), 160, 120)
 
 
@@ -34,12 +35,18 @@ def test_residual_alignment_recovers_a_planted_2px_registration_shift():
     key_color = big[10 : 10 + H, 10 : 10 + W]
     target_color = big[10 : 10 + H, 12 : 12 + W]  # target(p) = key(p + (2, 0)): colour registered 2 px off
     depth = np.full((H, W), 2.0, np.float32)
-    flow, ok = residual_flow(to_gray(target_color), to_gray(key_color), depth, CAM, np.eye(4))
+    _, gx, gy = key_coordinates(depth, CAM, np.eye(4))
+    key_depth = depth.ravel()
+    x, y, moved = refine_correspondence(target_color, key_color, gx, gy, key_depth, 0.03)
     inner = np.zeros((H, W), bool)
     inner[15:-15, 15:-15] = True
-    assert ok[inner].mean() > 0.9
-    assert np.median(flow[inner & ok, 0]) == pytest.approx(2.0, abs=0.25)
-    assert np.median(np.abs(flow[inner & ok, 1])) < 0.25
+    assert moved[inner].mean() > 0.9
+    assert np.median(x[inner & moved] - gx[inner & moved]) == pytest.approx(2.0, abs=0.25)
+    assert np.median(np.abs(y[inner & moved] - gy[inner & moved])) < 0.25
+    assert np.all(x[~moved] == gx[~moved])  # where not moved: the geometric correspondence itself
+    for resolution in ("full", "half"):  # both resolutions find it
+        x2, _, m2 = refine_correspondence(target_color, key_color, gx, gy, key_depth, 0.03, resolution)
+        assert np.median(x2[inner & m2] - gx[inner & m2]) == pytest.approx(2.0, abs=0.3)
     # the labels follow: stripes of labels on the key, the target sees them 2 px shifted
     label = ((np.arange(W)[None, :] // 8) % 6).astype(np.uint8).repeat(H, 0)
     truth = ((np.arange(W)[None, :] + 2) // 8 % 6).astype(np.uint8).repeat(H, 0)
@@ -49,6 +56,27 @@ def test_residual_alignment_recovers_a_planted_2px_registration_shift():
     m = inner & (aligned.label != 255)
     assert np.mean(aligned.label[m] == truth[m]) > 0.97
     assert np.mean(plain.label[inner] == truth[inner]) < 0.8
+
+
+def test_residual_correction_never_crosses_an_occluding_edge_nor_exceeds_its_bound():
+    H, W = CAM.height, CAM.width
+    big = _texture(H + 40, W + 80, 4)
+    key_color = big[20 : 20 + H, 20 : 20 + W]
+    # the target sees the key's texture shifted by 6 px: the images ask for a correction of 6 px everywhere
+    target_color = big[20 : 20 + H, 26 : 26 + W]
+    key_depth = np.full((H, W), 3.0, np.float32)
+    key_depth[:, 80:] = 1.0  # the key sees a near surface from column 80 on
+    _, gx, gy = key_coordinates(np.full((H, W), 3.0, np.float32), CAM, np.eye(4))
+    x, y, moved = refine_correspondence(target_color, key_color, gx, gy, key_depth.ravel(), 0.03)
+    assert moved[30:-30, 10:60].mean() > 0.9  # on the far surface, far from the edge: corrected
+    crossing = moved & (gx < 80) & (x >= 79.5)  # a far-surface correspondence moved onto the near one
+    assert not crossing.any()
+    assert np.all(np.hypot(x - gx, y - gy)[moved] <= MAX_RESIDUAL)
+    # a planted correction beyond the bound is refused
+    far = big[20 : 20 + H, 20 + int(MAX_RESIDUAL) + 8 : 20 + int(MAX_RESIDUAL) + 8 + W]
+    flat = np.full((H, W), 3.0, np.float32).ravel()
+    x3, _, m3 = refine_correspondence(np.ascontiguousarray(far), key_color, gx, gy, flat, 0.03)
+    assert np.all(np.hypot(x3 - gx, 0)[m3] <= MAX_RESIDUAL)
 
 
 def _edge_scene():

@@ -63,3 +63,25 @@ def test_realistic_trial_depth_differs_from_ideal_and_ideal_is_unchanged(tmp_pat
     # the colour camera's depth and the registered depth agree to the noise on the smooth ground
     rel = np.abs(di[both].astype(float) - dr[both]) / di[both]
     assert np.median(rel) < 0.05  # at 96x54 one pixel of misregistration on the sloping ground is ~2 %
+
+
+def test_cli_sensor_option_is_recorded_and_checked(tmp_path):
+    import json
+
+    import h5py
+    from conftest import run_ctem
+
+    for sensor in ("realistic", "ideal"):
+        out = tmp_path / sensor
+        r = run_ctem("synth", out, "--trials", "1", "--frames", "2", "--height", "36", "--width", "64",
+                     "--sensor", sensor)
+        assert r.returncode == 0, r.stderr
+        with h5py.File(out / "trials" / "trial_000" / "recording.h5", "r") as f:
+            source = json.loads(f.attrs["source"])
+        assert source.get("sensor", "ideal") == sensor
+        if sensor == "realistic":  # the truth the recording does not know is kept beside it
+            assert 0.015 <= source["depth_baseline"] <= 0.050 and 0.002 <= source["exposure_skew"] <= 0.005
+    bad = run_ctem("synth", tmp_path / "bad", "--trials", "1", "--frames", "2", "--sensor", "perfect")
+    assert bad.returncode != 0 and "Traceback" not in bad.stderr
+    assert "--sensor" in bad.stderr and "realistic" in bad.stderr
+    assert not (tmp_path / "bad").exists()

@@ -40,21 +40,50 @@ import numpy as np
 from ctem.console import set_quiet
 
 TARGETS = {"accuracy": 0.99, "coverage": 0.95, "fps": 25.0}
+DEFAULT = "default (issue 16)"
+METHODS: dict[str, dict] = {
+    DEFAULT: {},
+    "without residual alignment": {"residual_align": False},
+    "geometry only (before)": {"residual_align": False, "fill": "none", "reject_mixed": False,
+                               "pose_smoothing": 0.2},
+}
+"""The methods compared: PropagationParams fields that differ from the defaults (the default: pose smoothing auto,
+residual alignment, fill flow, mixed pixels rejected; 'before' = the defaults until issue 16)."""
+
+
+def residual_step_cost(yard: Path, repeats: int = 5) -> float:
+    """Seconds per call of the residual step (:func:`refine_correspondence`) on the yard's frames 0 -> 5."""
+    from ctem.io.recording import Recording
+    from ctem.labels.propagation import KeyFrame
+    from ctem.labels.propagation.residual import refine_correspondence
+    from ctem.labels.propagation.warp import key_coordinates
+
+    trial = sorted(p for p in (yard / "trials").iterdir() if p.is_dir())[0]
+    with Recording(trial / "recording.h5") as rec:
+        poses = rec.camera_poses()
+        key = KeyFrame.build(0, np.zeros(rec.depth(0).shape, np.uint8), rec.depth(0), poses[0], color=rec.color(0))
+        _, gx, gy = key_coordinates(rec.depth(5), rec.camera, np.linalg.inv(poses[0]) @ poses[5])
+        color = rec.color(5)
+        t0 = time.perf_counter()
+        for _ in range(repeats):
+            refine_correspondence(color, key.color, gx, gy, key.depth, 0.03)
+        return (time.perf_counter() - t0) / repeats
 
 
 # --- data ----------------------------------------------------------------------------------------------
-def make_yard(work: Path, trials: int, frames: int, h: int, w: int, seed: int) -> Path:
+def make_yard(work: Path, trials: int, frames: int, h: int, w: int, seed: int, sensor: str = "realistic") -> Path:
     from ctem.synth.generate import SynthParams, synth_collection
 
-    root = work / "yard"
-    marker = work / "yard.json"
-    want = {"trials": trials, "frames": frames, "h": h, "w": w, "seed": seed}
+    root = work / f"yard_{sensor}"
+    marker = work / f"yard_{sensor}.json"
+    want = {"trials": trials, "frames": frames, "h": h, "w": w, "seed": seed, "sensor": sensor}
     if root.is_dir() and marker.is_file() and json.loads(marker.read_text()) == want:
         return root
     t0 = time.perf_counter()
-    synth_collection(root, params=SynthParams(trials, frames, h, w, seed), overwrite=True)
+    synth_collection(root, params=SynthParams(trials, frames, h, w, seed, sensor=sensor), overwrite=True)
     marker.write_text(json.dumps(want))
-    print(f"synthetic yard: {trials} trial(s) x {frames} frames at {w}x{h} in {time.perf_counter() - t0:.0f} s")
+    print(f"synthetic yard ({sensor} sensor): {trials} trial(s) x {frames} frames at {w}x{h} in "
+          f"{time.perf_counter() - t0:.0f} s")
     return root
 
 
@@ -171,9 +200,10 @@ def _add(table: dict, d: int, pred: np.ndarray, gt: np.ndarray, valid: np.ndarra
     e["n"] += 1
 
 
-def accuracy_by_distance(yard: Path, work: Path, frames: int) -> tuple[dict, dict, dict, dict]:
+def accuracy_by_distance(yard: Path, work: Path, frames: int, params: dict) -> tuple[dict, dict, dict, dict]:
     """Run A: one key (frames 0 and 40), ours and flow by distance 1..20. Run B: keys every 20 frames, two
-    keys per target (before and after), ours by distance to the nearest key 1..10."""
+    keys per target (before and after), ours by distance to the nearest key 1..10. ``params``: the
+    PropagationParams fields that differ from the defaults."""
     from ctem.io.classes import ClassMap
     from ctem.io.labels import read_label
     from ctem.io.recording import Recording
@@ -183,10 +213,10 @@ def accuracy_by_distance(yard: Path, work: Path, frames: int) -> tuple[dict, dic
     far = min(40, frames - 1)
     sparse = linked_collection(yard, work / "one_key", {t: [0, far] for t in trials})
     t0 = time.perf_counter()
-    propagate_collection(sparse, params=PropagationParams(max_keys=1, window=20))
+    propagate_collection(sparse, params=PropagationParams(max_keys=1, window=20, **params))
     prop_s = time.perf_counter() - t0
     pair = linked_collection(yard, work / "two_keys", {t: list(range(0, frames, 20)) for t in trials})
-    propagate_collection(pair, params=PropagationParams(max_keys=2, window=20))
+    propagate_collection(pair, params=PropagationParams(max_keys=2, window=20, **params))
     k = ClassMap.load(yard / "classes.json").num_classes
     ours: dict[int, dict] = {}
     flow: dict[int, dict] = {}
@@ -255,7 +285,8 @@ def _child(args: dict) -> None:
     rss0 = _vm_hwm_mb()
     load0 = os.getloadavg()[0]
     c0, w0 = time.process_time(), time.perf_counter()
-    r = propagate_collection(args["root"], params=PropagationParams(workers=args["workers"]), overwrite=True)
+    r = propagate_collection(args["root"], params=PropagationParams(workers=args["workers"], **args["params"]),
+                             overwrite=True)
     wall = time.perf_counter() - w0
     cpu = time.process_time() - c0
     ch = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -272,8 +303,9 @@ def _child(args: dict) -> None:
     print(json.dumps(out))
 
 
-def timed_run(root: Path, workers: int) -> dict:
-    cmd = [sys.executable, __file__, "--child", json.dumps({"root": str(root), "workers": workers})]
+def timed_run(root: Path, workers: int, params: dict | None = None) -> dict:
+    cmd = [sys.executable, __file__, "--child", json.dumps({"root": str(root), "workers": workers,
+                                                            "params": params or {}})]
     p = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if p.returncode != 0:
         raise SystemExit(f"timed run failed:\n{p.stderr}")
@@ -300,51 +332,62 @@ def main(argv: list[str] | None = None) -> int:
     work.mkdir(parents=True, exist_ok=True)
     print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at start")
     try:
-        yard = make_yard(work, args.trials, args.frames, h, w, args.seed)
-        ours, flow, both, sp = accuracy_by_distance(yard, work, args.frames)
-        print(f"\n1a. one key per target (annotated frames 0 and 40, --max-keys 1), {args.trials} trial(s) at {w}x{h}: "
-              f"accuracy on labelled pixels, coverage of valid-depth pixels, mIoU; 'in view' = valid-depth pixels "
-              f"inside the key's image (the geometric ceiling of coverage); flow = OpenCV DIS chained from the key")
-        print(f"{'d':>3} {'n':>3} {'in view':>8} | {'accuracy':>9} {'coverage':>9} {'mIoU':>6} | {'flow acc':>9} "
-              f"{'flow cov':>9} {'mIoU':>6} | {'acc gain':>8}")
-        worse_from_3 = []
-        for d in sorted(ours):
-            a, c, m, v = _scores(ours[d])
-            fa, fc, fm, _ = _scores(flow[d])
-            if ours[d]["lab"] == 0 and flow[d]["lab"] == 0:
-                print(f"{d:>3} {ours[d]['n']:>3} {v:>8.2%} | nothing in view")
-                continue
-            print(f"{d:>3} {ours[d]['n']:>3} {v:>8.2%} | {a:>9.3%} {c:>9.2%} {m:>6.3f} | {fa:>9.3%} {fc:>9.2%} "
-                  f"{fm:>6.3f} | {(a - fa) * 100:>+7.2f}p")
-            if d >= 3 and ours[d]["lab"] > 0 and not a > fa:
-                worse_from_3.append(d)
-        print("\n1b. two keys per target (annotated every 20th frame, the nearest before and after), by distance to "
-              "the nearer key")
-        print(f"{'d':>3} {'n':>3} {'in view':>8} | {'accuracy':>9} {'coverage':>9} {'mIoU':>6} | {'cov/in view':>11}")
-        for d in sorted(both):
-            a, c, m, v = _scores(both[d])
-            print(f"{d:>3} {both[d]['n']:>3} {v:>8.2%} | {a:>9.3%} {c:>9.2%} {m:>6.3f} | {c / max(v, 1e-9):>11.2%}")
-        a10, c10, m10, v10 = _scores(_merge([both[d] for d in both if d <= 10]))
-        print(f"d<=10       {v10:>8.2%} | {a10:>9.3%} {c10:>9.2%} {m10:>6.3f} | {c10 / max(v10, 1e-9):>11.2%}")
-        print(f"targets within 10 frames of a key (1b): accuracy {a10:.3%} (>= 99.0 %: "
+        yards = {sensor: make_yard(work, args.trials, args.frames, h, w, args.seed, sensor)
+                 for sensor in ("ideal", "realistic")}
+        yard = yards["realistic"]
+        print(f"\n1. accuracy against the ground truth, {args.trials} trial(s) at {w}x{h}: 'acc/cov' = accuracy on "
+              f"labelled pixels / coverage of valid-depth pixels; (a) one key per target (annotated frames 0 and 40, "
+              f"--max-keys 1) by distance d; flow = OpenCV DIS (medium) chained from the key; (b) two keys per "
+              f"target (annotated every 20th frame), all targets within 10 frames of a key")
+        shown = [d for d in (1, 2, 3, 5, 10, 15, 20) if d <= min(40, args.frames - 1) // 2]
+        head = f"{'sensor':<10} {'method':<28}" + "".join(f"{'d=' + str(d):>14}" for d in shown)
+        print(head + f" | {'(b) d<=10 acc':>13} {'cov':>7} | ahead of flow from d=3")
+        summary = {}
+        for sensor, root in yards.items():
+            flow_row = None
+            for name, prm in METHODS.items():
+                ours, flow, both, sp = accuracy_by_distance(root, work, args.frames, prm)
+                cells = []
+                behind = []
+                for d in shown:
+                    a_, c_, _, _ = _scores(ours[d])
+                    cells.append(f"{a_:.2%}/{c_:.0%}")
+                for d in sorted(ours):
+                    if d >= 3 and ours[d]["lab"] > 0 and not _scores(ours[d])[0] > _scores(flow[d])[0]:
+                        behind.append(d)
+                a10, c10, _, _ = _scores(_merge([both[d] for d in both if d <= 10]))
+                summary[(sensor, name)] = (a10, c10, behind, sp)
+                print(f"{sensor:<10} {name:<28}" + "".join(f"{c:>14}" for c in cells)
+                      + f" | {a10:>13.3%} {c10:>7.2%} | {'yes' if not behind else 'no, not at ' + str(behind)}")
+                flow_row = flow
+            print(f"{sensor:<10} {'DIS flow (medium, chained)':<28}"
+                  + "".join(f"{_scores(flow_row[d])[0]:.2%}/{_scores(flow_row[d])[1]:.0%}".rjust(14) for d in shown))
+        a10, c10, behind, sp = summary[("realistic", DEFAULT)]
+        print(f"targets (realistic sensor, default method): within 10 frames accuracy {a10:.3%} (>= 99.0 %: "
               f"{'met' if a10 >= 0.99 else 'NOT met'}), coverage {c10:.2%} (>= 95 %: "
-              f"{'met' if c10 >= 0.95 else 'NOT met'}; {c10 / max(v10, 1e-9):.2%} of the pixels in view); better "
-              f"than flow at every distance from 3 on (1a): "
-              f"{'yes' if not worse_from_3 else 'no, not at ' + str(worse_from_3)}")
-        print(f"speed in run 1a: propagation {sp['ours_targets'] / sp['ours_s']:.1f} targets/s (1 key, 1 process, end "
-              f"to end), flow baseline {sp['flow_targets'] / sp['flow_s']:.1f} targets/s (colour read + DIS + warp, "
-              f"no PNG writes); ratio {(sp['ours_targets'] / sp['ours_s']) / (sp['flow_targets'] / sp['flow_s']):.1f}x")
+              f"{'met' if c10 >= 0.95 else 'NOT met'}); ahead of flow at every distance from 3 on: "
+              f"{'yes' if not behind else 'no, not at ' + str(behind)}")
+        for (sensor, name), (_, _, _, sp) in summary.items():
+            print(f"speed in run (a), {sensor}, {name}: propagation {sp['ours_targets'] / sp['ours_s']:.1f} targets/s "
+                  f"(1 key, 1 process, end to end), flow baseline {sp['flow_targets'] / sp['flow_s']:.1f} targets/s "
+                  f"(colour read + DIS + warp, no PNG writes); ratio "
+                  f"{(sp['ours_targets'] / sp['ours_s']) / (sp['flow_targets'] / sp['flow_s']):.2f}x")
+        step = residual_step_cost(yard)
+        print(f"the residual step alone (refine_correspondence, one key, {w}x{h}): {1000 * step:.1f} ms per frame "
+              f"and key")
 
         print(f"\n2. speed end to end (HDF5 reads, PNG writes, report), keys every 10th frame = 2 keys per target, "
               f"{w}x{h}, each run in a fresh process")
         print(f"{'run':<22} {'workers':>7} {'targets':>7} {'wall s':>7} {'targets/s':>9} {'CPU s':>6} "
               f"{'targets/CPU-s':>13} {'peak RSS MB':>11} {'load before/after':>17}")
-        runs = [("yard", yard, 1), ("yard", yard, 2)]
+        geo = METHODS["geometry only (before)"]
+        runs = [("yard", yard, 1, {}), ("yard", yard, 2, {}), ("yard, no residual", yard, 1, geo),
+                ("yard, no residual", yard, 2, geo)]
         long = palindrome_trial(yard, work / "long")
-        runs += [("palindrome 3x", long, 1)]
+        runs += [("palindrome 3x", long, 1, {})]
         results = {}
-        for name, root, nw in runs:
-            r = timed_run(root, nw)
+        for name, root, nw, prm in runs:
+            r = timed_run(root, nw, prm)
             results[(name, nw)] = r
             rss = max(r["rss_peak_mb"], r["child_rss_peak_mb"])
             print(f"{name + ' (' + str(r['frames']) + ' frames)':<22} {nw:>7} {r['targets']:>7} {r['wall']:>7.2f} "
@@ -353,10 +396,16 @@ def main(argv: list[str] | None = None) -> int:
         short, lng = results[("yard", 1)], results[("palindrome 3x", 1)]
         print(f"peak RSS with {lng['frames']} frames / with {short['frames']} frames: "
               f"{lng['rss_peak_mb'] / short['rss_peak_mb']:.2f} (imports alone: {short['rss_start_mb']:.0f} MB)")
-        best = max(r["targets"] / r["wall"] for (name, _), r in results.items() if name == "yard")
-        two = results[("yard", 2)]
-        print(f">= 25 target frames/s on 2 cores: measured {best:.1f} (wall; {2 * two['targets'] / two['cpu']:.1f} "
-              f"from CPU time with 2 cores free) -> {'met' if best >= 25 else 'NOT met on this load'}")
+        for label in ("yard", "yard, no residual"):
+            best = max(r["targets"] / r["wall"] for (name, _), r in results.items() if name == label)
+            two = results[(label, 2)]
+            verdict = "" if label == "yard" else "; >= 25 without residual alignment: " + (
+                "met" if best >= 25 else "NOT met on this load")
+            print(f"{label}: best {best:.1f} target frames/s (wall; {2 * two['targets'] / two['cpu']:.1f} from CPU "
+                  f"time with 2 cores free){verdict}")
+        ratio = results[("yard", 1)]["targets"] / results[("yard", 1)]["wall"] / (
+            results[("yard, no residual", 1)]["targets"] / results[("yard, no residual", 1)]["wall"])
+        print(f"residual alignment end to end: {ratio:.2f}x the speed without it (1 worker)")
 
         print("\n3. key-frame plan against a key every 10th frame (predicted coverage of every frame's valid pixels; "
               "actual = propagate-labels with the planned keys, annotated from the ground truth)")

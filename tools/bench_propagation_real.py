@@ -27,6 +27,9 @@ import numpy as np
 from ctem.console import set_quiet
 
 DISTANCES = (5, 10, 20, 29)
+BEFORE = "ctem before issue 16 (--pose-smoothing 0, no residual, no fill, mixed kept)"
+DEFAULT = "ctem default (pose smoothing auto, residual alignment, fill flow, mixed rejected)"
+FLOW = "DIS flow (medium, target to key, one hop)"
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -41,6 +44,17 @@ def flow_label(key_color: np.ndarray, color: np.ndarray, key_label: np.ndarray) 
     ui = np.where(inside, np.floor(mx + 0.5), 0).astype(np.int64)
     vi = np.where(inside, np.floor(my + 0.5), 0).astype(np.int64)
     return np.where(inside, key_label[vi, ui], 255).astype(np.uint8)
+
+
+def _in_key_view(depth: np.ndarray, T_world_key: np.ndarray, T_world_target: np.ndarray, camera) -> np.ndarray:
+    """(H, W) bool: target pixels whose point (depth holes filled) projects into the key image, in front of it."""
+    from ctem.labels.propagation.residual import fill_depth
+    from ctem.labels.propagation.warp import key_coordinates
+
+    _, x, y = key_coordinates(fill_depth(depth), camera, np.linalg.inv(T_world_key) @ T_world_target)
+    H, W = depth.shape
+    with np.errstate(invalid="ignore"):
+        return (x >= -0.5) & (x < W - 0.5) & (y >= -0.5) & (y < H - 0.5)
 
 
 def _pose_error(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
@@ -83,21 +97,20 @@ def main(argv: list[str] | None = None) -> int:
             centres = colour_codebook(colors[0])
             key_label = quantise_colours(colors[0], centres)
             runs = {
-                "ctem, before (--pose-smoothing 0, no residual, no fill)":
-                    (plain, PropagationParams(window=30, max_keys=1, pose_smoothing=0.0, residual_align=False,
-                                              fill="none"), False),
-                "ctem, issue 16 method (auto, residual, fill flow, mixed rejected)":
-                    (auto, PropagationParams(window=30, max_keys=1, pose_smoothing="auto", residual_align=True,
-                                             fill="flow", reject_mixed=True), True),
-                "ctem, issue 16 method without residual alignment":
-                    (auto, PropagationParams(window=30, max_keys=1, pose_smoothing="auto", residual_align=False,
-                                             fill="flow", reject_mixed=True), False),
+                BEFORE: (plain, PropagationParams(window=30, max_keys=1, pose_smoothing=0.0, residual_align=False,
+                                                  fill="none", reject_mixed=False), False),
+                DEFAULT: (auto, PropagationParams(window=30, max_keys=1), True),
+                "ctem default, --residual-resolution half":
+                    (auto, PropagationParams(window=30, max_keys=1, residual_resolution="half"), True),
+                "ctem default, --no-residual-align": (auto, PropagationParams(window=30, max_keys=1,
+                                                                              residual_align=False), False),
             }
             rows: dict[str, dict[int, tuple[float, float]]] = {}
             secs: dict[str, float] = {}
             for name, (poses, params, with_color) in runs.items():
                 key = KeyFrame.build(0, key_label, depths[0], poses[0], color=colors[0] if with_color else None,
-                                     depth_tol=params.depth_tol if params.reject_mixed else None)
+                                     depth_tol=params.depth_tol if params.reject_mixed else None,
+                                     fill_all=params.fill == "flow" and params.residual_align)
                 rows[name] = {}
                 t0 = time.perf_counter()
                 for t in DISTANCES:
@@ -107,19 +120,29 @@ def main(argv: list[str] | None = None) -> int:
                     m = res.label != 255
                     rows[name][t] = (float(np.mean(res.label[m] == own[m])), float(m.mean()))
                 secs[name] = (time.perf_counter() - t0) / len(DISTANCES)
-            rows["DIS flow (medium, target to key, one hop)"] = {}
+            rows[FLOW] = {}
+            outside: dict[int, tuple[float, float, float]] = {}
             t0 = time.perf_counter()
             for t in DISTANCES:
                 lab = flow_label(colors[0], colors[t], key_label)
                 own = quantise_colours(colors[t], centres)
                 m = lab != 255
-                rows["DIS flow (medium, target to key, one hop)"][t] = (float(np.mean(lab[m] == own[m])),
+                rows[FLOW][t] = (float(np.mean(lab[m] == own[m])),
                                                                         float(m.mean()))
-            secs["DIS flow (medium, target to key, one hop)"] = (time.perf_counter() - t0) / len(DISTANCES)
+                seen = _in_key_view(depths[t], auto[0], auto[t], rec.camera)
+                off = m & ~seen
+                outside[t] = (float(seen.mean()), float(off.mean()),
+                              float(np.mean(lab[off] == own[off])) if off.any() else float("nan"))
+            secs[FLOW] = (time.perf_counter() - t0) / len(DISTANCES)
             rows["no warp"] = {t: (float(np.mean(key_label == quantise_colours(colors[t], centres))), 1.0)
                                for t in DISTANCES}
     finally:
         shutil.rmtree(work, ignore_errors=True)
+    print("\nwhat flow's coverage counts: share of the frame inside the key's field of view (the geometry, holes "
+          "filled), and the share flow labels outside it, with its agreement there")
+    for t in DISTANCES:
+        print(f"  {t:>2} frames: in the key's view {outside[t][0]:.2f}; flow labels {outside[t][1]:.2f} of the frame "
+              f"outside it (agreement {outside[t][2]:.3f})")
     names = list(rows)
     print("\n7-Scenes redkitchen 150-179, key frame 0 (k-means colour clusters), agreement (coverage), "
           "--window 30 --max-keys 1")
@@ -128,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
     for t in DISTANCES:
         print(f"| {t} | " + " | ".join(f"{rows[n][t][0]:.3f} ({rows[n][t][1]:.2f})" for n in names) + " |")
     print("| s per frame | " + " | ".join(f"{secs[n]:.3f}" if n in secs else "-" for n in names) + " |")
-    new, flow = rows["ctem, new default (auto, residual, fill flow)"], rows["DIS flow (medium, target to key, one hop)"]
+    new, flow = rows[DEFAULT], rows[FLOW]
     print("\ntargets (ctem default agreement >= flow's, coverage >= flow's - 0.05, at 5, 10, 20 frames):")
     for t in (5, 10, 20):
         a_ok = new[t][0] >= flow[t][0]

@@ -27,6 +27,7 @@ def propagate_labels(
     time_offset: str = option(PropagationParams, "time_offset"),
     pose_smoothing: str = option(PropagationParams, "pose_smoothing"),
     residual_align: bool = option(PropagationParams, "residual_align"),
+    residual_resolution: str = option(PropagationParams, "residual_resolution"),
     reject_mixed: bool = option(PropagationParams, "reject_mixed"),
     overwrite: bool = typer.Option(False, "--overwrite",
                                    help="Replace existing labels/, confidence/ and propagation.json."),
@@ -36,7 +37,7 @@ def propagate_labels(
 
     params = build(PropagationParams, window=window, max_keys=max_keys, depth_tol=depth_tol, fill=fill,
                    workers=workers, cluster=cluster, time_offset=time_offset, pose_smoothing=pose_smoothing,
-                   residual_align=residual_align, reject_mixed=reject_mixed)
+                   residual_align=residual_align, residual_resolution=residual_resolution, reject_mixed=reject_mixed)
     show_propagation(propagate_collection(collection, params=params, trials=trial or None, overwrite=overwrite))
 
 

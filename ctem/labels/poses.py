@@ -75,30 +75,45 @@ def smoothed_camera_poses(
 
 def _loo_errors(stamps: np.ndarray, trans: np.ndarray, rots: Rotation, sel: np.ndarray, half_window: float) -> float:
     """Mean squared leave-one-out error (m^2, rotation as LEVER x angle) of predicting the samples ``sel`` from
-    their neighbours by the half-window's estimator (see :func:`choose_half_window`)."""
-    total = 0.0
+    their neighbours by the half-window's estimator (see :func:`choose_half_window`).
+
+    All samples at once: every (sample, neighbour) pair's relative rotation vector in one batch, and each
+    sample's quadratic least-squares fit by its 3x3 normal equations (the same fit as ``lstsq``: the windows
+    hold at least ``MIN_SAMPLES`` distinct stamps)."""
     n = len(stamps)
-    for i in sel:
-        t = stamps[i]
-        lo = int(np.searchsorted(stamps, t - half_window, side="left")) if half_window > 0 else i
-        hi = int(np.searchsorted(stamps, t + half_window, side="right")) if half_window > 0 else i + 1
-        idx = np.r_[lo:i, i + 1:hi]
-        if len(idx) < MIN_SAMPLES:  # the plain interpolation of the two neighbours
-            if i == 0 or i == n - 1:
-                continue
-            idx = np.array([i - 1, i + 1])
-            a = (t - stamps[i - 1]) / (stamps[i + 1] - stamps[i - 1])
-            pt = (1 - a) * trans[i - 1] + a * trans[i + 1]
-            d = (rots[i].inv() * rots[idx]).as_rotvec()
-            pr = (1 - a) * d[0] + a * d[1]
-        else:
-            dt = stamps[idx] - t
-            A = np.stack([np.ones_like(dt), dt, dt * dt], axis=1)
-            d = (rots[i].inv() * rots[idx]).as_rotvec()
-            coef, *_ = np.linalg.lstsq(A, np.concatenate([trans[idx], d], axis=1), rcond=None)
-            pt, pr = coef[0, :3], coef[0, 3:]
-        total += float(np.sum((pt - trans[i]) ** 2) + LEVER**2 * np.sum(pr**2))
-    return total / max(1, len(sel))
+    sel = np.asarray(sel, np.int64)
+    if half_window > 0:
+        lo = np.searchsorted(stamps, stamps[sel] - half_window, side="left")
+        hi = np.searchsorted(stamps, stamps[sel] + half_window, side="right")
+    else:
+        lo, hi = sel, sel + 1
+    fit = (hi - lo - 1) >= MIN_SAMPLES  # else: the plain interpolation of the two neighbours
+    inner = ~fit & (sel > 0) & (sel < n - 1)
+    sq = np.zeros(len(sel))
+    if inner.any():
+        i = sel[inner]
+        a = (stamps[i] - stamps[i - 1]) / (stamps[i + 1] - stamps[i - 1])
+        pt = (1 - a)[:, None] * trans[i - 1] + a[:, None] * trans[i + 1]
+        inv = rots[i].inv()
+        pr = (1 - a)[:, None] * (inv * rots[i - 1]).as_rotvec() + a[:, None] * (inv * rots[i + 1]).as_rotvec()
+        sq[inner] = np.sum((pt - trans[i]) ** 2, axis=1) + LEVER**2 * np.sum(pr**2, axis=1)
+    if fit.any():
+        i, l, h = sel[fit], lo[fit], hi[fit]
+        counts = h - l
+        owner = np.repeat(np.arange(len(i)), counts)  # which fitted sample each pair belongs to
+        j = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts) + np.repeat(l, counts)
+        keep = j != i[owner]  # leave the sample itself out
+        owner, j = owner[keep], j[keep]
+        dt = stamps[j] - stamps[i[owner]]
+        A = np.stack([np.ones_like(dt), dt, dt * dt], axis=1)  # (pairs, 3)
+        Y = np.concatenate([trans[j], (rots[i[owner]].inv() * rots[j]).as_rotvec()], axis=1)  # (pairs, 6)
+        starts = np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]])  # pairs are grouped by sample, none empty
+        AtA = np.add.reduceat(A[:, :, None] * A[:, None, :], starts, axis=0)
+        AtY = np.add.reduceat(A[:, :, None] * Y[:, None, :], starts, axis=0)
+        coef = np.linalg.solve(AtA, AtY)[:, 0]  # the fit's value at the sample's stamp: (m, 6)
+        sq[fit] = np.sum((coef[:, :3] - trans[i]) ** 2, axis=1) + LEVER**2 * np.sum(coef[:, 3:] ** 2, axis=1)
+    counted = fit | inner
+    return float(sq[counted].sum()) / max(1, len(sel))
 
 
 def choose_half_window(recording: Recording, clock_offset: float | None = None) -> tuple[float, dict[str, float]]:

@@ -13,15 +13,23 @@ key pixel lies on an edge of its annotation (``EDGE_FACTOR``). Fusion: a vote co
 priority ``1 / (1 + d / PRIORITY_SCALE)`` (the nearer key prevails where keys disagree); the class of largest
 summed vote wins, with confidence ``agreement * max(q)``; a winner ahead by less than ``CONTEST_MARGIN`` of
 all votes leaves the pixel unknown (255, confidence 0). Confidence is stored in steps of
-``1 / CONFIDENCE_LEVELS``. Key frames keep their annotation byte for byte. Pixels without depth stay 255,
-unless ``fill="splat"``: labelled key points are then moved forward into the target, the nearest per pixel
-(a z-buffer) gives its label with confidence ``SPLAT_FACTOR * w_time * w_edge``. Poses are the mocap at the
-frame stamps plus the clock offset (the recording's, a number, or ``"auto"``: estimated), denoised over
-+-``pose_smoothing`` seconds (:mod:`ctem.labels.poses`).
+``1 / CONFIDENCE_LEVELS``. Key frames keep their annotation byte for byte.
+
+Real sensors (the defaults since issue 16). Each geometric correspondence is corrected by the images
+(``residual_align``, :mod:`.residual`): DIS optical flow from the target to the key, initialised with the
+geometric correspondence, moves it where the move is small, matches the target better and stays on the key
+surface it started on; the depth test is then made at the corrected key pixel. Mixed ("flying") pixels
+between two surfaces get no label and a key's are not used (``reject_mixed``). Pixels without depth are
+warped with a depth filled from their surroundings and vote at lower weight (``fill="flow"``); ``fill="splat"``
+instead moves labelled key points forward into the target, the nearest per pixel (a z-buffer) giving its label
+with confidence ``SPLAT_FACTOR * w_time * w_edge``; ``fill="none"`` leaves them 255. Poses are the mocap at
+the frame stamps plus the clock offset (the recording's, a number, or ``"auto"``: estimated), denoised over
++-``pose_smoothing`` seconds, by default a half-window chosen from the pose stream (:mod:`ctem.labels.poses`).
 
 Where each part lives: :mod:`~ctem.labels.propagation.params` (the parameters), :mod:`.keys` (which keys,
 a key prepared for lookups), :mod:`.warp` (one key's votes: projection, depth test, weights), :mod:`.fuse`
-(several keys' votes combined, confidence), :mod:`.splat` (filling pixels without depth), :mod:`.frame` (one
+(several keys' votes combined, confidence), :mod:`.residual` (correspondences corrected by the images, mixed
+pixels, depth holes filled), :mod:`.splat` (filling pixels without depth by splatting), :mod:`.frame` (one
 target frame), :mod:`.run` (a collection: checks, poses, workers, outputs, reports), :mod:`.overlay` (a
 picture of the result).
 """

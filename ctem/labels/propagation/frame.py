@@ -14,15 +14,14 @@ from ctem.labels.propagation.fuse import confidence_bytes, fuse_votes, key_prior
 from ctem.labels.propagation.keys import KeyFrame
 from ctem.labels.propagation.params import PropagationParams
 from ctem.labels.propagation.residual import (
+    CONFIRMED_TOL_FACTOR,
     HOLE_VOTE_FACTOR,
     fill_depth,
-    gather_votes,
     mixed_pixels,
-    residual_flow,
-    to_gray,
+    refine_correspondence,
 )
 from ctem.labels.propagation.splat import splat_keys
-from ctem.labels.propagation.warp import warp_votes
+from ctem.labels.propagation.warp import key_coordinates, votes_at, warp_votes
 
 BLOCK_ROWS = 48
 """Rows of a target processed at once: keeps the working arrays in cache."""
@@ -92,7 +91,7 @@ def propagate_frame(
     mixed = mixed_pixels(depth, params.depth_tol) if params.reject_mixed else np.zeros_like(valid)
     usable = valid & ~mixed
     residual = (params.residual_align and target_color is not None and bool(keys)
-                and all(k.gray is not None for k in keys))
+                and all(k.color is not None for k in keys))
     flow_fill = params.fill == "flow" and residual  # needs the images
     if keys and not residual and not flow_fill:  # the geometric warp alone, block by block (in cache)
         T_key_target = [np.linalg.inv(k.T_world_camera) @ T_world_target for k in keys]
@@ -142,21 +141,24 @@ def _aligned_votes(
     clean = np.where(usable, depth, np.float32(0.0)).astype(np.float32)
     warp_depth = fill_depth(clean) if flow_fill else clean
     hole = ~usable & ~mixed & (warp_depth > 0)  # pixels voting with a filled depth
-    gray = to_gray(target_color) if target_color is not None else None
-    u = np.arange(W, dtype=np.float32)[None, :]
-    v = np.arange(H, dtype=np.float32)[:, None]
     labs, ws = [], []
     for key in keys:
         T = np.linalg.inv(key.T_world_camera) @ T_world_target
-        lab = np.empty((H, W), np.uint8)
-        w = np.empty((H, W), np.float32)
-        for r0 in range(0, H, BLOCK_ROWS):
-            r1 = min(H, r0 + BLOCK_ROWS)
-            lab[r0:r1], w[r0:r1] = warp_votes(warp_depth[r0:r1], u, v[r0:r1], camera, T, key, target - key.index,
-                                              params.depth_tol)
-        if gray is not None:
-            flow, ok = residual_flow(gray, key.gray, warp_depth, camera, T)
-            lab, w, _ = gather_votes(lab, w, flow, ok, clean, usable, params.depth_tol)
+        if target_color is None:  # the geometric warp alone, block by block (in cache)
+            u = np.arange(W, dtype=np.float32)[None, :]
+            lab = np.empty((H, W), np.uint8)
+            w = np.empty((H, W), np.float32)
+            for r0 in range(0, H, BLOCK_ROWS):
+                r1 = min(H, r0 + BLOCK_ROWS)
+                v = np.arange(r0, r1, dtype=np.float32)[:, None]
+                lab[r0:r1], w[r0:r1] = warp_votes(warp_depth[r0:r1], u, v, camera, T, key, target - key.index,
+                                                  params.depth_tol)
+        else:
+            z_key, gx, gy = key_coordinates(warp_depth, camera, T)
+            x, y, moved = refine_correspondence(target_color, key.color, gx, gy, key.depth, params.depth_tol,
+                                                params.residual_resolution)
+            tol = np.where(moved, np.float32(CONFIRMED_TOL_FACTOR * params.depth_tol), np.float32(params.depth_tol))
+            lab, w = votes_at(z_key, x, y, key, target - key.index, tol)
         w = np.where(usable, w, np.where(hole, w * np.float32(HOLE_VOTE_FACTOR), np.float32(0.0)))
         labs.append(lab)
         ws.append(w.astype(np.float32))

@@ -84,22 +84,26 @@ class KeyFrame:
     depth: np.ndarray
     flags: np.ndarray
     T_world_camera: np.ndarray
-    gray: np.ndarray | None = None
-    """(H, W) uint8 grey image of the key (for residual alignment), or None."""
+    color: np.ndarray | None = None
+    """(H, W, 3) uint8 RGB image of the key (for residual alignment), or None."""
 
     @classmethod
     def build(cls, index: int, label: np.ndarray, depth: np.ndarray, T_world_camera: np.ndarray,
-              color: np.ndarray | None = None, depth_tol: float | None = None) -> KeyFrame:
-        """The key prepared for lookups; ``color`` (H, W, 3) RGB keeps its grey image for residual alignment;
+              color: np.ndarray | None = None, depth_tol: float | None = None, fill_all: bool = False) -> KeyFrame:
+        """The key prepared for lookups; ``color`` (H, W, 3) RGB is kept for residual alignment;
         ``depth_tol`` given: its mixed pixels (:func:`ctem.labels.propagation.residual.mixed_pixels`) lose
-        their depth and stay without (a target pixel landing there gets no vote from this key)."""
-        from ctem.labels.propagation.residual import mixed_pixels, to_gray
+        their depth and stay without (a target pixel landing there gets no vote from this key). Small holes are
+        filled from their neighbours (:func:`fill_holes`); ``fill_all`` (``fill="flow"``) fills every other hole
+        too (push-pull, :func:`ctem.labels.propagation.residual.fill_depth`), flagged as filled either way."""
+        from ctem.labels.propagation.residual import fill_depth, mixed_pixels
 
         depth = np.ascontiguousarray(depth, np.float32)
         mixed = mixed_pixels(depth, depth_tol) if depth_tol is not None else None
         if mixed is not None:
             depth = np.where(mixed, np.float32(0.0), depth)
         filled = fill_holes(depth, hole_radius(depth.shape[1]))
+        if fill_all:
+            filled = fill_depth(filled)
         if mixed is not None:
             filled[mixed] = 0.0
         flags = np.zeros(label.shape, np.uint8)
@@ -107,7 +111,8 @@ class KeyFrame:
         flags[(depth <= 0) & (filled > 0)] |= FLAG_FILLED
         flags[label == 255] |= FLAG_UNLABELLED
         return cls(index, label, label.ravel().copy(), filled.ravel(), flags.ravel(),
-                   np.asarray(T_world_camera, np.float64), None if color is None else to_gray(color))
+                   np.asarray(T_world_camera, np.float64),
+                   None if color is None else np.ascontiguousarray(color, np.uint8))
 
 
 __all__ = ["FLAG_EDGE", "FLAG_FILLED", "FLAG_UNLABELLED", "HOLE_RADIUS", "HOLE_SUPPORT", "KeyFrame", "fill_holes",

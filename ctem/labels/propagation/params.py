@@ -9,6 +9,7 @@ from typing import Any
 from ctem.stage import ParamError, Params, param
 
 FILLS = ("flow", "none", "splat")
+RESIDUAL_RESOLUTIONS = ("full", "half")
 AUTO = "auto"
 """``time_offset="auto"``: estimate the clock offset first (:mod:`ctem.labels.clock`), without storing it."""
 
@@ -52,17 +53,21 @@ class PropagationParams(Params):
     window: int = param(20, "Use key frames at most this many frames away.", ge=1)
     max_keys: int = param(2, "Key frames fused per target (nearest before and after first).", ge=1)
     depth_tol: float = param(0.03, "Relative depth tolerance of the visibility test.", gt=0, lt=1)
-    fill: str = param("none", "Pixels without depth: flow (from their residual-corrected correspondence, at lower "
+    fill: str = param("flow", "Pixels without depth: flow (from their residual-corrected correspondence, at lower "
                       "confidence), splat (by splatting key points) or none (unknown).", choices=FILLS)
     time_offset: float | str | None = param(
         None, "Clock offset for the poses, seconds (mocap = camera + offset), or auto (estimate it first, as "
         "ctem estimate-clock-offset); default: the recording's.", optional=True)
     pose_smoothing: float | str = param(
-        0.2, "Half-window (s) of the fit that denoises the mocap at each frame, 0 = plain interpolation, or auto "
+        AUTO, "Half-window (s) of the fit that denoises the mocap at each frame, 0 = plain interpolation, or auto "
         "(chosen from the pose stream by cross-validation).", ge=0, le=1)
-    residual_align: bool = param(False, "Correct each correspondence by the small residual motion (DIS flow) "
+    residual_align: bool = param(True, "Correct each correspondence by the small residual motion (DIS flow) "
                                  "between the warped key image and the target image.")
-    reject_mixed: bool = param(False, "Give no label to mixed ('flying') pixels between two surfaces, and use none "
+    residual_resolution: str = param(
+        "full", "Resolution of the residual flow: full (finest; on 7-Scenes it beats optical flow at 5 and 10 "
+        "frames, at one optical-flow pass per key) or half (about 4x cheaper, agreement 0.1-0.4 points lower).",
+        choices=RESIDUAL_RESOLUTIONS)
+    reject_mixed: bool = param(True, "Give no label to mixed ('flying') pixels between two surfaces, and use none "
                                "of a key's (a local depth range beyond MIXED_RANGE times the depth tolerance).")
     workers: int = param(1, "Processes (frames are split into chunks).", ge=1, record=False)
     cluster: str | None = param(None, "Dask scheduler address (or local:N for a local cluster); default: "
@@ -73,4 +78,4 @@ class PropagationParams(Params):
         object.__setattr__(self, "pose_smoothing", pose_smoothing_value("pose_smoothing", self.pose_smoothing))
 
 
-__all__ = ["AUTO", "FILLS", "PropagationParams", "pose_smoothing_value", "time_offset_value"]
+__all__ = ["AUTO", "FILLS", "RESIDUAL_RESOLUTIONS", "PropagationParams", "pose_smoothing_value", "time_offset_value"]

@@ -1,20 +1,28 @@
 """Residual alignment after the geometric warp, and labels for pixels without depth.
 
-Real RGB-D is not the geometry's ideal: depth is registered to colour with a calibration error of about a
-pixel, the streams are exposed a few milliseconds apart while the camera moves, poses carry millimetres of
-bias. The warp through 3D then lands a pixel or two beside the right key pixel. This module measures that
-residual motion directly: the key's grey image is warped into the target by the geometric correspondence
-(target pixel -> key pixel through the target's depth), and DIS optical flow between the target image and
-that warped key image gives, per target pixel p, a small displacement f(p) with target(p) ~ warped(p + f).
-The key point that p really sees is then the geometric correspondence of q = p + f, so p takes the vote of q
-(:func:`gather_votes`): its label *and* its depth test, which still decides occlusion: the residual only
-moves a correspondence. It is used only where it is small (``MAX_RESIDUAL`` px), forward-backward consistent
-(``FB_TOL`` px) and stays on the same surface of the target (q's depth within the depth tolerance of p's, q not
-a mixed pixel), so it never carries a label across an occluding edge.
+Real RGB-D is not the geometry's ideal: depth is registered to colour with a calibration error of a pixel or
+more, the streams are exposed a few milliseconds apart while the camera moves, intrinsics and poses carry
+errors. The warp through 3D then lands beside the right key pixel, by a pixel or two on a calibrated rig, by
+many on an uncalibrated one (7-Scenes: up to 20 px at 20 frames). This module corrects each correspondence
+with the images themselves (:func:`refine_correspondence`):
+
+1. The geometric correspondence (target pixel p -> key position g(p), through the target's depth) is the
+   initial flow of OpenCV's DIS optical flow from the target image to the key image, which refines it at
+   full resolution (finest scale 0, the ultrafast preset's few iterations: a good initial flow needs no
+   search). Initialising flow with the geometry, rather than aligning the target with the key image warped
+   into it, keeps the flow on real images: the warped key is garbled wherever the depth is off at an edge,
+   and (measured on 7-Scenes, 5/10/20 frames) the warped-image residual reached agreement 0.926/0.871/0.738,
+   the geometry-initialised flow 0.954/0.913/0.829.
+2. The refined position r(p) is kept only where (a) it is within ``MAX_RESIDUAL`` px of g(p), (b) it matches
+   the target better than g(p) does: the grey-level difference summed over a ``PHOTO_WINDOW`` square is lower
+   (a photometric test, one flow instead of a forward-backward pair), and (c) it stays on the surface the
+   key sees at g(p): the key's depth there is within the depth tolerance of its depth at g(p). So the
+   residual only moves a correspondence along a surface; it never crosses an occluding edge, and the depth
+   test at r(p) still decides occlusion.
 
 Pixels without depth of their own (holes) are warped with a depth filled from their surroundings
-(:func:`fill_depth`, push-pull on inverse depth) and take the vote of their residual-corrected correspondence
-at ``HOLE_VOTE_FACTOR`` times its weight (``fill="flow"``).
+(:func:`fill_depth`, push-pull on inverse depth), refined the same way, and vote at ``HOLE_VOTE_FACTOR`` times
+their weight (``fill="flow"``).
 
 Mixed ("flying") pixels: where a pixel's depth lies between the near and the far surface of its 5x5
 neighbourhood, more than ``MIXED_RANGE`` times the depth tolerance from both, it belongs to neither surface:
@@ -26,30 +34,35 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from ctem.geometry.camera import PinholeCamera
-from ctem.labels.propagation.warp import pixel_homography
-
 MIXED_RANGE = 2.0
 """A pixel is mixed where its depth differs by more than ``MIXED_RANGE * depth_tol`` times itself from both the
 nearest and the farthest valid depth of its 5x5 neighbourhood: twice the depth test's tolerance, so that a
 surface the test accepts as one (noise, slopes) stays unflagged while a depth between two surfaces is flagged."""
-MAX_RESIDUAL = 12.0
-"""Largest residual displacement (px at full resolution) applied. Registration and pose errors move a
-correspondence by a pixel or two on the yard; on 7-Scenes (dense-tracking poses, 640x480) the residual grows
-with the distance to the key to several pixels (4 px admitted: agreement 0.795 at 10 frames, 12 px: 0.865)."""
-FB_TOL = 1.5
-"""Forward-backward consistency (px at full resolution): |f(p) + b(p + f(p))| below this."""
-FLOW_SCALE = 0.5
-"""The residual flow is computed at this share of the resolution (a few-pixel motion needs no finer grid)."""
+MAX_RESIDUAL = 24.0
+"""Largest correction (px at full resolution) of a geometric correspondence. Registration and pose errors move
+a correspondence by a pixel or two on the yard; on 7-Scenes (uncalibrated depth-to-colour registration) the
+correction grows with the distance to the key to well over 12 px at 20 frames (12 px admitted: agreement
+0.725 at 20 frames, unbounded: 0.831)."""
+CONFIRMED_TOL_FACTOR = 2.0
+"""The depth test of a correspondence the images confirmed (moved by :func:`refine_correspondence`) admits this
+many times the depth tolerance: on an uncalibrated rig the point's predicted depth in the key is off by a few
+per cent where the correction was large (7-Scenes, 10 frames: 3 % of the pixels have a residual between one and
+two tolerances, agreement 0.917 there, as the rest). An occluder is still rejected: it is nearer by far more,
+and the correction never moved onto it (same-surface test)."""
+PHOTO_WINDOW = 5
+"""Side (px) of the square over which the photometric test sums the colour difference."""
 HOLE_VOTE_FACTOR = 0.5
 """Vote weight factor for a pixel without depth of its own (its depth filled from the surroundings)."""
 PUSH_PULL_LEVELS = 12
 
 
-def _dis() -> cv2.DISOpticalFlow:
-    """A fresh DIS flow object: one reused across calls gives results that depend on the earlier calls (seen:
-    4 pixels of a frame's confidence differed between one and two workers), so every call makes its own."""
-    return cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_FAST)
+def _dis(finest_scale: int = 0) -> cv2.DISOpticalFlow:
+    """A fresh DIS flow object (ultrafast preset, refined down to ``finest_scale``: 0 = full resolution, 1 = half):
+    one reused across calls gives results that depend on the earlier calls (seen: 4 pixels of a frame's confidence
+    differed between one and two workers), so every call makes its own."""
+    dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST)
+    dis.setFinestScale(finest_scale)
+    return dis
 
 
 def to_gray(color: np.ndarray) -> np.ndarray:
@@ -102,81 +115,46 @@ def fill_depth(depth: np.ndarray) -> np.ndarray:
     return out
 
 
-def key_map(depth: np.ndarray, camera: PinholeCamera, T_key_target: np.ndarray, scale: float) -> tuple[np.ndarray,
-                                                                                                          np.ndarray]:
-    """Geometric correspondence at ``scale``: (map_x, map_y) (h, w) float32 key pixel coordinates (at that scale)
-    of the target grid's pixels with depth ``depth`` (full resolution, resized here); NaN behind the key."""
-    H, W = depth.shape
-    h, w = max(1, int(round(H * scale))), max(1, int(round(W * scale)))
-    z = cv2.resize(depth, (w, h), interpolation=cv2.INTER_NEAREST).astype(np.float64)
-    sx, sy = W / w, H / h
-    u = (np.arange(w) + 0.5) * sx - 0.5
-    v = (np.arange(h) + 0.5) * sy - 0.5
-    M, m = pixel_homography(camera, T_key_target)
-    ray = M[:, 0, None, None] * u[None, None, :] + M[:, 1, None, None] * v[None, :, None] + M[:, 2, None, None]
-    p = ray * z[None] + m[:, None, None]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ok = p[2] > 1e-6
-        mx = np.where(ok, (p[0] / p[2] + 0.5) / sx - 0.5, np.nan).astype(np.float32)
-        my = np.where(ok, (p[1] / p[2] + 0.5) / sy - 0.5, np.nan).astype(np.float32)
-    return mx, my
+def _photo_error(target_gray: np.ndarray, key_gray: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """(H, W) uint16 grey difference between the target and the key sampled at (x, y) (bilinear), summed over a
+    ``PHOTO_WINDOW`` square."""
+    sampled = cv2.remap(key_gray, x, y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    diff = cv2.absdiff(target_gray, sampled).astype(np.uint16)
+    return cv2.boxFilter(diff, -1, (PHOTO_WINDOW, PHOTO_WINDOW), normalize=False, borderType=cv2.BORDER_REPLICATE)
 
 
-def residual_flow(target_gray: np.ndarray, key_gray: np.ndarray, warp_depth: np.ndarray, camera: PinholeCamera,
-                  T_key_target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The residual displacement of every target pixel after the geometric warp into the key.
+def refine_correspondence(target_color: np.ndarray, key_color: np.ndarray, gx: np.ndarray, gy: np.ndarray,
+                          key_depth: np.ndarray, depth_tol: float, resolution: str = "full",
+                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Correct the geometric correspondence of every target pixel by the images (see the module's doc).
 
-    Returns (flow (H, W, 2) float32 px at full resolution: the target pixel p looks at what the geometric
-    warp gives for p + flow; ok (H, W) bool: small (``MAX_RESIDUAL``) and forward-backward consistent
-    (``FB_TOL``)). ``warp_depth``: the target depth used for the warp (holes filled, :func:`fill_depth`).
+    target_color, key_color: (H, W, 3) uint8 RGB; gx, gy: (H, W) float32 key pixel coordinates of each target
+    pixel from the geometry (NaN: none); key_depth: (H*W,) float32 the key's depth (0 = none). Returns (x, y,
+    moved): the corrected coordinates (the geometric ones where not moved) and (H, W) bool where corrected.
     """
-    H, W = target_gray.shape
-    s = FLOW_SCALE
-    mx, my = key_map(warp_depth, camera, T_key_target, s)
-    h, w = mx.shape
-    key_small = cv2.resize(key_gray, (max(1, int(round(key_gray.shape[1] * s))),
-                                      max(1, int(round(key_gray.shape[0] * s)))), interpolation=cv2.INTER_AREA)
-    inside = np.isfinite(mx) & (mx >= 0) & (mx <= key_small.shape[1] - 1) & (my >= 0) & (my <= key_small.shape[0] - 1)
-    mxf = np.where(inside, mx, -1).astype(np.float32)
-    myf = np.where(inside, my, -1).astype(np.float32)
-    tgt_small = cv2.resize(target_gray, (w, h), interpolation=cv2.INTER_AREA)
-    warped = cv2.remap(key_small, mxf, myf, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    warped = np.where(inside, warped, tgt_small)  # outside the key: nothing to align, zero flow there
-    dis = _dis()
-    f = dis.calc(tgt_small, warped, None)  # tgt(p) ~ warped(p + f)
-    b = dis.calc(warped, tgt_small, None)  # warped(x) ~ tgt(x + b)
-    gx, gy = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
-    bq = cv2.remap(b, gx + f[..., 0], gy + f[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    fb = np.hypot(f[..., 0] + bq[..., 0], f[..., 1] + bq[..., 1]) / s
-    mag = np.hypot(f[..., 0], f[..., 1]) / s
-    ok = inside & (fb < FB_TOL) & (mag <= MAX_RESIDUAL)
-    flow = cv2.resize(f, (W, H), interpolation=cv2.INTER_LINEAR) * np.float32(1.0 / s)
-    ok_full = cv2.resize(ok.astype(np.uint8), (W, H), interpolation=cv2.INTER_NEAREST) > 0
-    return flow, ok_full
+    H, W = gx.shape
+    u = np.arange(W, dtype=np.float32)[None, :]
+    v = np.arange(H, dtype=np.float32)[:, None]
+    known = np.isfinite(gx) & np.isfinite(gy)
+    init = np.zeros((H, W, 2), np.float32)
+    init[..., 0] = np.where(known, gx - u, 0.0)
+    init[..., 1] = np.where(known, gy - v, 0.0)
+    tg, kg = to_gray(target_color), to_gray(key_color)
+    flow = _dis(0 if resolution == "full" else 1).calc(tg, kg, init)
+    rx = u + flow[..., 0]
+    ry = v + flow[..., 1]
+    sx = np.where(known, gx, np.float32(-1e4)).astype(np.float32)
+    sy = np.where(known, gy, np.float32(-1e4)).astype(np.float32)
+    inside = (rx >= -0.5) & (rx < W - 0.5) & (ry >= -0.5) & (ry < H - 0.5)
+    small = known & inside & (np.hypot(rx - sx, ry - sy) <= MAX_RESIDUAL)
+    better = _photo_error(tg, kg, rx, ry) < _photo_error(tg, kg, sx, sy)
+    kd = key_depth.reshape(H, W)
+    at_r = cv2.remap(kd, rx, ry, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
+    at_g = cv2.remap(kd, sx, sy, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
+    same = (at_r > 0) & (at_g > 0) & (np.abs(at_r - at_g) <= np.float32(depth_tol) * at_g)
+    moved = small & better & same
+    return np.where(moved, rx, sx), np.where(moved, ry, sy), moved
 
 
-def gather_votes(label: np.ndarray, weight: np.ndarray, flow: np.ndarray, ok: np.ndarray, depth: np.ndarray,
-                 usable: np.ndarray, depth_tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Move each target pixel's vote to its residual-corrected correspondence: p takes the vote (label, weight)
-    of q = round(p + flow(p)) where ``ok`` and q is ``usable`` (valid, not mixed) with depth within
-    ``depth_tol`` of p's ``depth`` (p without depth: any usable q). Elsewhere p keeps its own vote.
-
-    label, weight: (H, W) one key's geometric votes; returns (label, weight, moved (H, W) bool).
-    """
-    H, W = label.shape
-    gx = np.arange(W, dtype=np.float32)[None, :]
-    gy = np.arange(H, dtype=np.float32)[:, None]
-    qx = np.floor(gx + flow[..., 0] + 0.5).astype(np.int64)
-    qy = np.floor(gy + flow[..., 1] + 0.5).astype(np.int64)
-    inb = (qx >= 0) & (qx < W) & (qy >= 0) & (qy < H)
-    q = np.where(inb, qy * W + qx, 0)
-    zq = depth.ravel()[q]
-    same = np.where(depth > 0, np.abs(zq - depth) <= np.float32(depth_tol) * depth, True)
-    move = ok & inb & usable.ravel()[q] & same & (weight.ravel()[q] > 0)
-    lab = np.where(move, label.ravel()[q], label)
-    w = np.where(move, weight.ravel()[q], weight)
-    return lab, w, move
-
-
-__all__ = ["FB_TOL", "FLOW_SCALE", "HOLE_VOTE_FACTOR", "MAX_RESIDUAL", "MIXED_RANGE", "fill_depth", "gather_votes",
-           "key_map", "mixed_pixels", "residual_flow", "to_gray"]
+__all__ = ["CONFIRMED_TOL_FACTOR", "HOLE_VOTE_FACTOR", "MAX_RESIDUAL", "MIXED_RANGE", "PHOTO_WINDOW", "fill_depth",
+           "mixed_pixels", "refine_correspondence", "to_gray"]

@@ -107,7 +107,8 @@ def load_key(plan: TrialPlan, rec: Recording, classes: ClassMap, k: int) -> KeyF
                         f"(missing depth frame?)")
     color = _read_color(plan, rec, k) if plan.params.residual_align else None
     return KeyFrame.build(k, label, depth, plan.poses[k], color=color,
-                          depth_tol=plan.params.depth_tol if plan.params.reject_mixed else None)
+                          depth_tol=plan.params.depth_tol if plan.params.reject_mixed else None,
+                          fill_all=plan.params.fill == "flow" and plan.params.residual_align)
 
 
 def _read_color(plan: TrialPlan, rec: Recording, i: int) -> np.ndarray:
@@ -253,7 +254,8 @@ def _prepare(trial: Trial, params: PropagationParams, classes: ClassMap,
     parameters = {"window": params.window, "max_keys": params.max_keys, "depth_tol": params.depth_tol,
                   "fill": params.fill, "time_offset": offset, "time_offset_source": source,
                   "pose_smoothing": smoothing, "pose_smoothing_source": smoothing_source,
-                  "residual_align": params.residual_align, "reject_mixed": params.reject_mixed}
+                  "residual_align": params.residual_align, "residual_resolution": params.residual_resolution,
+                  "reject_mixed": params.reject_mixed}
     report = TrialPropagationReport(1, trial.id, __version__, parameters, keys, n)
     plan = TrialPlan(trial.id, str(trial.dir), str(trial.recording_path), "", tuple(keys), poses, params, classes_path)
     return plan, report

@@ -113,6 +113,41 @@ def vote_table(distance: int) -> np.ndarray:
     return lut
 
 
+def key_coordinates(z: np.ndarray, camera: PinholeCamera, T_key_target: np.ndarray) -> tuple[np.ndarray, np.ndarray,
+                                                                                             np.ndarray]:
+    """Where each target pixel's point lies in the key: (z_key, x, y), each (H, W) float32 for the target
+    z-depth ``z`` (H, W): its z-depth in the key and its key pixel coordinates (pixel centres at integers); x, y
+    NaN where the point has no depth or is not in front of the key."""
+    H, W = z.shape
+    M, m = pixel_homography(camera, T_key_target)
+    u = np.arange(W, dtype=np.float64)[None, :]
+    v = np.arange(H, dtype=np.float64)[:, None]
+    zf = z.astype(np.float64)
+    p = [(M[i, 0] * u + M[i, 1] * v + M[i, 2]) * zf + m[i] for i in range(3)]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        front = (z > 0) & (p[2] > 1e-6)
+        x = np.where(front, p[0] / p[2], np.nan).astype(np.float32)
+        y = np.where(front, p[1] / p[2], np.nan).astype(np.float32)
+    return p[2].astype(np.float32), x, y
+
+
+def votes_at(z_key: np.ndarray, x: np.ndarray, y: np.ndarray, key: KeyFrame, distance: int,
+             depth_tol: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One key's votes for points at key pixel coordinates (x, y) (any shape S, NaN = none) with predicted key
+    depth ``z_key``: the nearest key pixel's label and the weight of its depth test, as :func:`warp_votes`
+    (``depth_tol`` a number or one per point)."""
+    H, W = key.label.shape
+    with np.errstate(invalid="ignore"):
+        inside = (x >= -0.5) & (x < W - 0.5) & (y >= -0.5) & (y < H - 0.5)
+    ui = np.floor(np.where(inside, x, 0) + 0.5).astype(np.int64)
+    vi = np.floor(np.where(inside, y, 0) + 0.5).astype(np.int64)
+    idx = np.where(inside, vi * W + ui, 0)
+    step = residual_step(z_key, key.depth[idx], depth_tol)
+    step |= (~inside).view(np.uint8) * np.uint8(STEP_HIDDEN)
+    step += key.flags[idx]
+    return key.label_flat[idx], cv2.LUT(step, vote_table(distance))
+
+
 def warp_votes(
     z: np.ndarray, u: np.ndarray, v: np.ndarray, camera: PinholeCamera, T_key_target: np.ndarray, key: KeyFrame,
     distance: int, depth_tol: float
@@ -127,5 +162,5 @@ def warp_votes(
 
 
 __all__ = ["DEPTH_DECAY", "EDGE_FACTOR", "HOLE_FACTOR", "STEP_HIDDEN", "TIME_DECAY", "TIME_WEIGHT_FLOOR",
-           "pixel_homography", "project_to_key", "residual_step", "time_weight", "visibility", "vote_table",
-           "warp_votes"]
+           "key_coordinates", "pixel_homography", "project_to_key", "residual_step", "time_weight", "visibility",
+           "vote_table", "votes_at", "warp_votes"]
