@@ -99,37 +99,71 @@ def test_rocks_occlude_what_lies_behind():
 
 
 def test_same_seed_same_bytes_and_workers_do_not_matter(tmp_path):
-    a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
-    synth_collection(a, params=SynthParams(trials=1, frames=6, height=36, width=64, seed=3, workers=1))
-    synth_collection(b, params=SynthParams(trials=1, frames=6, height=36, width=64, seed=3, workers=2))
+    a, b, c, d = tmp_path / "a", tmp_path / "b", tmp_path / "c", tmp_path / "d"
+    synth_collection(a, params=SynthParams(trials=2, frames=6, height=36, width=64, seed=3, workers=1))
+    synth_collection(b, params=SynthParams(trials=2, frames=6, height=36, width=64, seed=3, workers=2))
     synth_collection(c, params=SynthParams(trials=1, frames=6, height=36, width=64, seed=4, workers=1))
+    # a collection that starts at trial 1 (a second campaign numbered on) holds the same trial_001
+    synth_collection(d, params=SynthParams(trials=1, frames=6, height=36, width=64, seed=3, workers=0,
+                                           first_trial=1))
     files = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file())
     assert files == sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file())
     for f in files:
         assert (a / f).read_bytes() == (b / f).read_bytes(), f
     rec = "trials/trial_000/recording.h5"
     assert (a / rec).read_bytes() != (c / rec).read_bytes()
+    assert Collection.open(d).trial_ids() == ["trial_001"]
+    one = sorted(p.relative_to(d / "trials") for p in (d / "trials").rglob("*") if p.is_file())
+    assert one and one == sorted(p.relative_to(a / "trials") for p in (a / "trials" / "trial_001").rglob("*")
+                                 if p.is_file())
+    for f in one:
+        assert (d / "trials" / f).read_bytes() == (a / "trials" / f).read_bytes(), f
 
 
-def test_colour_only_classifier_stays_below_75_percent(yard):
-    """A Gaussian RGB model per class, trained on one trial, must fail to label another from colour alone."""
-    _, colors_a, labels_a = _load_trial(yard, "trial_000")
-    _, colors_b, labels_b = _load_trial(yard, "trial_001")
-    xa, ya = colors_a.reshape(-1, 3).astype(np.float64), labels_a.ravel()
-    xb, yb = colors_b.reshape(-1, 3).astype(np.float64), labels_b.ravel()
+def _gaussian_iou(train, test, features) -> np.ndarray:
+    """Per-class IoU on ``test`` of one Gaussian per class fitted on ``train`` ((colors, labels) each) over the
+    per-pixel ``features(colors) -> (n, f)``."""
+    (ca, la), (cb, lb) = train, test
+    xa, ya, xb, yb = features(ca), la.ravel(), features(cb), lb.ravel()
     classes = np.unique(ya)
     scores = []
     for c in classes:
         x = xa[ya == c]
-        mu, cov = x.mean(0), np.cov(x.T) + 1e-3 * np.eye(3)
-        inv = np.linalg.inv(cov)
+        mu, cov = x.mean(0), np.cov(x.T) + 1e-3 * np.eye(x.shape[1])
         d = xb - mu
-        scores.append(-0.5 * np.einsum("ij,jk,ik->i", d, inv, d) - 0.5 * np.linalg.slogdet(cov)[1]
+        scores.append(-0.5 * np.einsum("ij,jk,ik->i", d, np.linalg.inv(cov), d) - 0.5 * np.linalg.slogdet(cov)[1]
                       + np.log(np.mean(ya == c)))
     pred = classes[np.argmax(scores, axis=0)]
-    accuracy = float(np.mean(pred == yb))
-    # the same model on its own training trial does better: colour carries some signal, texture the rest
-    assert accuracy < 0.75, accuracy
+    inter = np.array([np.sum((pred == c) & (yb == c)) for c in classes])
+    union = np.array([np.sum((pred == c) | (yb == c)) for c in classes])
+    return inter / np.maximum(union, 1)
+
+
+def _rgb(colors: np.ndarray) -> np.ndarray:
+    return colors.reshape(-1, 3).astype(np.float64)
+
+
+def _rgb_texture(colors: np.ndarray) -> np.ndarray:
+    """RGB and the local grey-level spread (5x5 and 11x11) of each pixel."""
+    import cv2
+
+    out = []
+    for im in colors.astype(np.float32):
+        g = im.mean(-1)
+        spread = [np.sqrt(np.maximum(cv2.blur(g * g, (k, k)) - cv2.blur(g, (k, k)) ** 2, 0)) for k in (5, 11)]
+        out.append(np.concatenate([im, np.log1p(np.stack(spread, -1))], -1))
+    return np.stack(out).reshape(-1, 5).astype(np.float64)
+
+
+def test_colour_alone_does_not_label_another_trial_texture_does(yard):
+    """At 135x240 a Gaussian RGB model per class, fitted on one trial, labels the other poorly (stony soil is the
+    soil's sand with stones); the local grey-level spread, the stones' texture, adds what colour lacks."""
+    a, b = _load_trial(yard, "trial_000")[1:], _load_trial(yard, "trial_001")[1:]
+    stony = yard.classes.id_of("stony soil")
+    colour = (_gaussian_iou(a, b, _rgb) + _gaussian_iou(b, a, _rgb)) / 2
+    texture = (_gaussian_iou(a, b, _rgb_texture) + _gaussian_iou(b, a, _rgb_texture)) / 2
+    assert colour.mean() < 0.6 and colour[stony] < 0.35, colour
+    assert texture.mean() > colour.mean() + 0.05 and texture[stony] > colour[stony] + 0.2, (texture, colour)
 
 
 def test_cli_bad_input(tmp_path, capsys):
@@ -171,3 +205,59 @@ def test_params_check_themselves_and_the_report_says_what_was_written(tmp_path):
     report = synth_collection(tmp_path / "c", params=SynthParams(trials=1, frames=2, height=16, width=16, workers=0))
     assert report.path == tmp_path / "c" and report.trial_ids == ["trial_000"]
     assert report.to_json() == {"trial_ids": ["trial_000"], "frames": 2, "height": 16, "width": 16}
+
+
+# --- issue 18: the rover stays on the yard's traversable terrain -------------------------------------------------
+def test_paths_never_leave_the_yard_however_long():
+    """Random drives of 1 to 10 minutes keep the body SAFE_MARGIN inside the yard (so the wheels 0.35 m), turn no
+    tighter than TURN_RADIUS, and still roam the yard (no endless circling by the edge)."""
+    from ctem.synth.path import SAFE_MARGIN, TURN_RADIUS, RoverPath
+
+    for seed, duration in [(s, 60.0) for s in range(16)] + [(100, 300.0), (101, 600.0)]:
+        path = RoverPath.random(np.random.default_rng([seed, 7]), duration)
+        x, y = path.xy.T
+        clearance = min(x.min(), y.min(), 8.0 - x.max(), 6.0 - y.max())
+        assert clearance >= SAFE_MARGIN - 1e-6, (seed, clearance)
+        ds = np.hypot(*np.diff(path.xy, axis=0).T)
+        curvature = np.abs(np.diff(path.yaw)) / ds
+        assert curvature.max() <= 1.0 / TURN_RADIUS * (1 + 1e-6), (seed, curvature.max())
+        if duration >= 300:
+            assert np.ptp(x) > 3.0 and np.ptp(y) > 2.0, (seed, np.ptp(x), np.ptp(y))
+
+
+def test_turning_circles_fit_only_inside():
+    from ctem.synth.path import SAFE_MARGIN, TURN_RADIUS, RoverPath, turning_circles
+
+    bounds = (0.0, 8.0, 0.0, 6.0)
+    assert [s for s, _ in turning_circles(np.array([4.0, 3.0]), 0.0, bounds)] == [1.0, -1.0]
+    # heading along the lower edge, just inside the margin: only the left turn (away from it) fits
+    edge = np.array([4.0, SAFE_MARGIN + 0.01])
+    assert [s for s, _ in turning_circles(edge, 0.0, bounds)] == [1.0]
+    # the left circle's centre lies TURN_RADIUS above the rover: its bottom touches y = margin + 0.01
+    assert turning_circles(edge, 0.0, bounds)[0][1] == pytest.approx(0.01)
+    assert turning_circles(edge + [0.0, 2.0], 0.0, bounds)[0][1] == pytest.approx(6.0 - 2 * SAFE_MARGIN - 2.01
+                                                                               - 2 * TURN_RADIUS)
+    assert turning_circles(np.array([4.0, SAFE_MARGIN + 0.01]), -np.pi / 2, bounds) == []  # facing the edge
+    with pytest.raises(ValueError, match="too small to turn in"):
+        RoverPath.random(np.random.default_rng(0), 5.0, bounds=(0.0, 3.0, 0.0, 3.0))
+
+
+@pytest.mark.parametrize("seed,index", [(3, 0), (0, 19), (0, 21), (2, 19)])
+def test_long_trials_wheels_stay_on_traversable_terrain(seed, index):
+    """``ctem synth --trials 24 --frames 100`` (and seed 3 at 135x240) failed: the path left the yard and the wheel
+    contacts landed on background. These trials' paths came out 0.18-0.52 m outside the yard then. The wheels
+    drive on soil, stony soil, gravel and bedrock only (never on a rock, never off the yard)."""
+    from ctem.io.classes import default_ctem
+    from ctem.synth.wheels import simulate_wheels
+
+    classes = default_ctem()
+    trial = make_trial(seed, index, 100, 36, 64, classes)
+    t0, t1 = float(trial.times[0]) - 0.5, float(trial.times[-1]) + 0.5
+    log = simulate_wheels(trial.yard, trial.path, classes, np.random.default_rng([seed, index, 3]), t0=t0, t1=t1)
+    drivable = {classes.id_of(n) for n in ("soil", "stony soil", "gravel", "bedrock")}
+    for name, ch in log.wheels.items():
+        assert set(np.unique(ch.truth["truth_class"]).tolist()) <= drivable, name
+    pts = trial.path.wheel_points(np.linspace(t0, t1, 500))
+    for name, xy in pts.items():
+        clearance = min(xy[:, 0].min(), xy[:, 1].min(), 8.0 - xy[:, 0].max(), 6.0 - xy[:, 1].max())
+        assert clearance > 0.0, (name, clearance)

@@ -25,13 +25,15 @@ def synth(
     sensor: str = option(SynthParams, "sensor"),
     workers: int | None = option(SynthParams, "workers"),
     cluster: str | None = option(SynthParams, "cluster"),
+    first_trial: int = option(SynthParams, "first_trial"),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists."),
 ) -> None:
     """Render a synthetic collection with ground truth for every frame."""
     from ctem.synth.generate import synth_collection
 
     params = SynthParams(trials=trials, frames=frames, height=height, width=width, seed=seed, key_every=key_every,
-                         clock_offset=clock_offset, sensor=sensor, workers=workers, cluster=cluster)
+                         clock_offset=clock_offset, sensor=sensor, workers=workers, cluster=cluster,
+                         first_trial=first_trial)
     report = synth_collection(out, params=params, overwrite=overwrite)
     info(f"wrote {len(report.trial_ids)} trial(s) x {report.frames} frame(s) at {report.width}x{report.height} "
          f"to {report.path}")

@@ -23,15 +23,18 @@ from ctem.synth import sensors
 from ctem.synth.params import SynthParams, SynthReport
 from ctem.synth.path import RoverPath
 from ctem.synth.wheels import simulate_wheels
-from ctem.synth.yard import Yard
+from ctem.synth.yard import YARD_X, YARD_Y, Yard
 
 # intrinsics of a 540x960 RGB-D camera (about 70 deg horizontal field of view), scaled to the asked size
 BASE_CAMERA = PinholeCamera(np.array([[690.0, 0.0, 479.5], [0.0, 690.0, 269.5], [0.0, 0.0, 1.0]]), 960, 540)
 MAST_HEIGHT = (0.9, 1.3)  # m
 PITCH_DEG = (20.0, 45.0)  # down
+CAMERA_FORWARD = 0.15  # m ahead of the body origin
+EDGE_ROW = (0.12, 0.35)  # where the yard's far edge shows at the start (fraction of the height, from the top)
+MAX_EDGE_AHEAD = 5.0  # m: the start's distance to the edge ahead, at most (the yard is 8 x 6 m)
 
 
-def mast_transform(height: float, pitch_deg: float, forward: float = 0.15) -> np.ndarray:
+def mast_transform(height: float, pitch_deg: float, forward: float = CAMERA_FORWARD) -> np.ndarray:
     """``T_body_camera`` of a camera on the mast, ``height`` m up, looking forward ``pitch_deg`` down.
 
     Camera axes in the body frame (x forward, y left, z up): x_c = -y, z_c = forward tilted down.
@@ -63,26 +66,67 @@ def trial_id(index: int) -> str:
     return f"trial_{index:03d}"
 
 
+def view_footprint(camera: PinholeCamera, T_world_camera: np.ndarray, grid: tuple[int, int] = (8, 12),
+                   max_range: float = 6.0) -> np.ndarray:
+    """(n, 2) world xy where a ``grid`` of pixels of each view (``T_world_camera`` (m, 4, 4)) meets the ground
+    plane z = 0 inside the yard, at most ``max_range`` m from the camera: the ground the camera sees, nearest
+    (to its camera) first."""
+    rows, cols = grid
+    v, u = np.meshgrid((np.arange(rows) + 0.5) * camera.height / rows, (np.arange(cols) + 0.5) * camera.width / cols,
+                       indexing="ij")
+    pix = np.stack([u.ravel(), v.ravel(), np.ones(u.size)], 0)
+    d_cam = np.linalg.solve(camera.K, pix)  # (3, P)
+    out = []
+    for T in T_world_camera:
+        d = T[:3, :3] @ d_cam
+        o = T[:3, 3]
+        down = d[2] < -1e-6
+        t = np.where(down, -o[2] / np.where(down, d[2], -1.0), np.inf)
+        p = o[:, None] + d * t
+        dist = np.hypot(p[0] - o[0], p[1] - o[1])
+        keep = down & (dist <= max_range) & (p[0] > 0.05) & (p[0] < YARD_X - 0.05) & (p[1] > 0.05) \
+            & (p[1] < YARD_Y - 0.05)
+        out.append(np.concatenate([p[:2, keep].T, dist[keep, None]], 1))
+    if not out:
+        return np.zeros((0, 2))
+    pts = np.concatenate(out)
+    return pts[np.argsort(pts[:, 2], kind="stable"), :2]
+
+
+def edge_ahead(mast: float, pitch_deg: float, row: float, camera: PinholeCamera = BASE_CAMERA) -> float:
+    """How far ahead of the body (m, along the heading, on flat ground) the yard's edge must lie for the camera on a
+    ``mast`` m mast pitched ``pitch_deg`` down to see it at ``row`` (fraction of the image height from the top) in
+    the middle column; at most ``MAX_EDGE_AHEAD`` (the edge then lies lower in the image)."""
+    off = np.degrees(np.arctan((row * camera.height - camera.K[1, 2]) / camera.K[1, 1]))  # below the optical axis
+    depression = pitch_deg + off
+    ground = mast / np.tan(np.radians(depression)) if depression > 1.0 else np.inf
+    return float(min(MAX_EDGE_AHEAD, CAMERA_FORWARD + ground))
+
+
 def make_trial(
     seed: int, index: int, frames: int, height: int, width: int, classes: ClassMap, clock_offset: float = 0.0,
     sensor: str = "ideal",
 ) -> SynthTrial:
     """Draw trial ``index`` of a yard seeded with ``seed`` (independent of how many trials are made);
     ``sensor="realistic"`` draws the realistic sensor's errors from a stream of their own (the yard, the path
-    and the ideal measurements stay the same)."""
+    and the ideal measurements stay the same).
+
+    Every class shows in every trial, however short: the rover starts facing an edge of the yard obliquely, so far
+    from it that the camera sees the hall past it in its upper rows (background; :func:`edge_ahead`), and the yard
+    lays one patch of each terrain type (more on longer trials) and a few rocks on the ground the camera sees along
+    the path (:func:`view_footprint`)."""
     rng = np.random.default_rng([seed, index])
     times = sensors.camera_times(frames, rng)
     duration = max(float(times[-1]), 1.0)
-    path = RoverPath.random(rng, duration, pad=1.0 + abs(clock_offset))
     mast, pitch = rng.uniform(*MAST_HEIGHT), rng.uniform(*PITCH_DEG)
     T_bc = mast_transform(mast, pitch)
-    # rocks, and one patch of each terrain type, are placed preferably where the camera looks: around the
-    # ground point on the optical axis, ahead of the rover
-    look = mast / np.tan(np.radians(pitch))
-    sel = np.linspace(0, len(path.xy) - 1, 40).astype(int)
-    dist = look * rng.uniform(0.7, 1.4, (40, 1))
-    ahead = path.xy[sel] + np.stack([np.cos(path.yaw[sel]), np.sin(path.yaw[sel])], -1) * dist
-    yard = Yard(rng, classes, avoid=path.xy[:: max(1, len(path.xy) // 400)], view_points=ahead)
+    ahead = edge_ahead(mast, pitch, rng.uniform(*EDGE_ROW))
+    path = RoverPath.random(rng, duration, pad=1.0 + abs(clock_offset), edge_ahead=(ahead, ahead))
+    # the ground the camera sees (on a flat yard), from up to 40 frames: where the terrain patches of every type
+    # and most rocks go
+    sel = np.unique(np.linspace(0, frames - 1, min(frames, 40)).round().astype(int))
+    footprint = view_footprint(BASE_CAMERA, path.pose(times[sel]) @ T_bc)
+    yard = Yard(rng, classes, avoid=path.xy[:: max(1, len(path.xy) // 400)], view_points=footprint)
     path.height_at = yard.height_at
     camera = BASE_CAMERA.scaled(width, height)
     real = (sensors.RealisticSensor.draw(np.random.default_rng([seed, index, 4]), camera.fx)
@@ -173,14 +217,15 @@ def synth_collection(out: Path | str, *, params: SynthParams | None = None, over
     classes = default_ctem()
     workers = p.resolved_workers()
     cluster = resolve_cluster(p.cluster)
-    trial_ids = [trial_id(i) for i in range(p.trials)]
+    indices = range(p.first_trial, p.first_trial + p.trials)
+    trial_ids = [trial_id(i) for i in indices]
     with atomic_dir(out, overwrite) as tmp:
         classes.save(tmp / "classes.json")
         (tmp / "trials").mkdir()
         if cluster is None and workers <= 0:
             with make_progress() as progress:
                 task = progress.add_task("synth", total=p.trials * p.frames)
-                for i in range(p.trials):
+                for i in indices:
                     trial = make_trial(p.seed, i, p.frames, p.height, p.width, classes, p.clock_offset, p.sensor)
                     progress.update(task, description=f"synth {trial.trial_id}")
                     write_trial(trial, tmp / "trials" / trial.trial_id, p.seed, i, p.key_every,
@@ -189,12 +234,12 @@ def synth_collection(out: Path | str, *, params: SynthParams | None = None, over
             tasks = [Task(f"trial {trial_id(i)}, frames 0-{p.frames - 1}",
                           (p.seed, i, p.frames, p.height, p.width, p.clock_offset, p.key_every, str(tmp / "trials"),
                            p.sensor),
-                          weight=p.frames) for i in range(p.trials)]
+                          weight=p.frames) for i in indices]
             for _ in run_tasks(_trial_job, tasks, workers=max(1, workers), cluster=cluster, description="synth",
                                shared=[tmp]):
                 pass
     return SynthReport(out, trial_ids, p.frames, p.height, p.width)
 
 
-__all__ = ["SynthParams", "SynthReport", "SynthTrial", "make_trial", "render_frame", "synth_collection",
-           "write_trial"]
+__all__ = ["SynthParams", "SynthReport", "SynthTrial", "edge_ahead", "make_trial", "render_frame", "synth_collection",
+           "view_footprint", "write_trial"]

@@ -33,6 +33,8 @@ class SynthParams(Params):
                                 ge=0, optional=True, record=False)
     cluster: str | None = param(None, "Dask scheduler address (or local:N for a local cluster); default: "
                                 "$CTEM_CLUSTER, else this machine's processes.", optional=True, record=False)
+    first_trial: int = param(0, "Index of the first trial: ids and draws go on from there (trial_NNN is the same "
+                             "trial whatever the first), so that collections of one seed join without clashes.", ge=0)
 
     def resolved_workers(self) -> int:
         """Worker processes to use: ``workers``, or by default some only where their start (about 2 s) pays."""

@@ -21,6 +21,12 @@ For each driving wheel (contact points (0, +-track/2, 0) in the body frame, move
    each with Gaussian sensor noise.
 
 The truth (N, phi, class, slip, load) is recorded per sample as the optional ``truth_*`` datasets.
+
+On the synthetic yard the contact points meet soil, stony soil, gravel and bedrock only: the rover's path keeps
+0.6 m inside the yard however long it drives (:meth:`ctem.synth.path.RoverPath.random`), and rocks keep clear of
+it (:class:`ctem.synth.yard.Yard`). Bedrock is drivable and gets its own class's draw (N about 0.1: the
+forward model sinks micrometres). A class without physical properties under a wheel (background, from another
+yard or path) stays an error rather than a made-up terrain.
 """
 
 from __future__ import annotations

@@ -2,11 +2,22 @@
 
 World frame: z up; the yard spans x in [0, 8] m, y in [0, 6] m; the hall floor lies at ``FLOOR_Z``.
 
-Each trial re-arranges the yard (patches, rocks, light), as the paper's trials do. Appearance comes from
-per-class procedural textures whose colours overlap (grain and ripples for soil, pebbles for stony soil,
-dense stones for gravel, layered and cracked slabs for bedrock), Lambertian shading with cast shadows and a
-per-trial light, so that a network has to learn texture and context rather than read off a colour.
-Rendering casts one ray per pixel centre with Open3D's ``RaycastingScene`` (CPU).
+Each trial re-arranges the yard (patches, rocks) and its light, as the paper's trials do; the materials stay
+the same yard's (a trial only moistens the sand by a percent or two). Every class shows in every trial: one
+patch of each terrain type (one group of four per ~6 m^2 of ground in view) is anchored on the ground the camera
+sees, and a few rocks too (:class:`Yard`'s ``view_points``). Appearance comes from per-class procedural
+materials whose features a 135x240 image still resolves at a few metres: smooth sand with wind ripples 8-15 cm
+apart (soil); the same sand with stones of 2-6 cm over a fifth of it (stony soil); packed stones of 1-4 cm over
+a dark bed (gravel); dark slabs 20-60 cm across, tilted and tinted each, with strata and cracks (bedrock);
+boulders of the bedrock's stone (rock); a hall of grey concrete, walls of their own finish each (one of the
+sand's beige) and equipment (background). Colours overlap where the materials do (the stony soil's sand is the
+soil's, the rocks' stone the bedrock's, the floor's greys the gravel's), so that colour alone does not label a
+trial: texture and context do. Lambertian shading with cast shadows and a per-trial light (direction,
+brightness, ambient, colour). Rendering casts one ray per pixel centre with Open3D's ``RaycastingScene`` (CPU).
+
+The driving wheels never meet a rock (rocks keep clear of the path) nor background (the path keeps inside the
+yard, :mod:`ctem.synth.path`): they drive on soil, stony soil, gravel and bedrock, and bedrock, drivable in the
+class map, gives them its own properties (stiff: N about 0.1).
 """
 
 from __future__ import annotations
@@ -16,6 +27,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 import open3d as o3d
+from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from ctem.geometry.camera import PinholeCamera
 from ctem.io.classes import ClassMap
@@ -31,6 +43,20 @@ HALL = (-3.0, 11.0, -3.0, 9.0, 4.0)  # x0, x1, y0, y1, height
 TERRAIN_NAMES = ("soil", "stony soil", "gravel", "bedrock")
 SOIL, STONY, GRAVEL, BEDROCK = range(4)
 ROCK_NAME, BACKGROUND_NAME = "rock", "background"
+ANCHOR_WEIGHT = 0.6  # m: head start of the anchor patches (those in view) in the weighted Voronoi partition
+ANCHOR_CLEARANCE = 1.0  # m other patches' seeds keep from the anchors
+ROCKS_IN_VIEW = 2  # rocks placed on the ground the camera sees, whatever else happens
+
+# materials: linear albedo (the camera applies its gamma), the same in every trial
+SAND = (0.50, 0.38, 0.25)
+STONES = ((0.24, 0.21, 0.18), (0.32, 0.28, 0.24), (0.18, 0.16, 0.14), (0.40, 0.34, 0.27), (0.28, 0.26, 0.25))
+GRAVEL_BED = (0.16, 0.145, 0.13)
+GRAVEL_STONES = ((0.36, 0.34, 0.31), (0.27, 0.25, 0.23), (0.46, 0.42, 0.36), (0.22, 0.20, 0.18), (0.32, 0.28, 0.24),
+                 (0.45, 0.36, 0.25))
+BEDROCK_RGB = (0.30, 0.245, 0.20)  # the rocks are of the same stone
+HALL_RGB = ((0.36, 0.36, 0.35), (0.62, 0.62, 0.63),  # floor (concrete), ceiling
+            (0.52, 0.53, 0.55), (0.50, 0.40, 0.28), (0.09, 0.08, 0.08), (0.42, 0.44, 0.47))  # the four walls
+EQUIPMENT_RGB = ((0.10, 0.12, 0.18), (0.06, 0.06, 0.06), (0.42, 0.42, 0.42), (0.45, 0.24, 0.08), (0.20, 0.28, 0.18))
 
 
 @dataclass
@@ -78,7 +104,10 @@ class Yard:
     """One arrangement of the yard, drawn from ``rng``.
 
     ``avoid`` is an (n, 2) polyline (the rover's path) that rocks keep clear of, and ``view_points`` (n, 2)
-    points (a few metres ahead of the rover) near which rocks are preferably placed so that they occlude.
+    points of the ground the camera sees, nearest first (:func:`ctem.synth.generate.view_footprint`): the anchor
+    patches, one of each terrain type per group of four, sit at k-means centres of them, ``ROCKS_IN_VIEW`` rocks
+    of 25-50 cm on the nearer half of them and most others near them, so that every class shows and rocks
+    occlude.
     """
 
     def __init__(
@@ -108,37 +137,67 @@ class Yard:
     # terrain patches: a warped, weighted Voronoi partition with irregular boundaries
     def _make_patches(self, view_points: np.ndarray | None) -> None:
         rng = self.rng
-        n = int(rng.integers(11, 17))
-        types = np.concatenate([rng.permutation(4), rng.choice(4, n - 4, p=[0.42, 0.22, 0.18, 0.18])])
-        seeds = np.stack([rng.uniform(0, YARD_X, n), rng.uniform(0, YARD_Y, n)], 1)
-        weight = rng.uniform(0.0, 0.4, n) + np.where(types == SOIL, 0.3, 0.0)
-        if view_points is not None and len(view_points) >= 4:
-            # one patch of every terrain type lies where the rover's camera looks
-            # four seeds around the centre of view, a quadrant each
-            a = rng.uniform(0, 2 * np.pi) + np.arange(4) * np.pi / 2
-            near = np.mean(view_points, axis=0) + 0.6 * np.stack([np.cos(a), np.sin(a)], -1)
-            seeds[:4] = np.clip(near, [0.1, 0.1], [YARD_X - 0.1, YARD_Y - 0.1])
-            weight[:4] = 0.5  # equal weights: none of the four swallows the others
-            for k in range(4, n):  # other patches keep their distance from the four
-                for _ in range(50):
-                    if np.min(np.hypot(*(seeds[:4] - seeds[k]).T)) > 1.0:
-                        break
-                    seeds[k] = rng.uniform([0, 0], [YARD_X, YARD_Y])
         h, w = self.th, self.tw
         ys, xs = (np.mgrid[0:h, 0:w].astype(np.float32) + 0.5) * np.float32(TEXEL)
         warp = 0.35
-        xs += warp * fbm(rng, (h, w), 3, 4)
-        ys += warp * fbm(rng, (h, w), 3, 4)
+        wx = warp * fbm(rng, (h, w), 3, 4)
+        wy = warp * fbm(rng, (h, w), 3, 4)
+        anchors = self._anchors(view_points)
+        k = len(anchors)
+        n_other = int(rng.integers(7, 13))
+        types = np.concatenate([np.concatenate([rng.permutation(4) for _ in range(k // 4)]).astype(np.int64),
+                                rng.choice(4, n_other, p=[0.42, 0.22, 0.18, 0.18])])
+        seeds = np.concatenate([anchors, rng.uniform([0, 0], [YARD_X, YARD_Y], (n_other, 2))])
+        weight = np.concatenate([np.full(k, ANCHOR_WEIGHT),
+                                 rng.uniform(0.0, 0.3, n_other) + np.where(types[k:] == SOIL, 0.25, 0.0)])
+        for j in range(k, len(seeds)):  # other patches keep their distance from the anchors
+            for _ in range(50):
+                if k == 0 or np.min(np.hypot(*(seeds[:k] - seeds[j]).T)) > ANCHOR_CLEARANCE:
+                    break
+                seeds[j] = rng.uniform([0, 0], [YARD_X, YARD_Y])
+        # the partition is taken in warped coordinates: an anchor's seed goes where the warp takes its own texel,
+        # so that the texel (on the ground the camera sees) lies in the anchor's patch, not just near it
+        if k:
+            ti = np.clip((anchors[:, 1] / TEXEL).astype(int), 0, h - 1)
+            tj = np.clip((anchors[:, 0] / TEXEL).astype(int), 0, w - 1)
+            seeds[:k] = anchors + np.stack([wx[ti, tj], wy[ti, tj]], -1)
+        xs += wx
+        ys += wy
         best = np.full((h, w), np.inf, np.float32)
         patch = np.zeros((h, w), np.int32)
-        for k in range(n):
-            d = np.hypot(xs - np.float32(seeds[k, 0]), ys - np.float32(seeds[k, 1])) - np.float32(weight[k])
+        for j in range(len(seeds)):
+            d = np.hypot(xs - np.float32(seeds[j, 0]), ys - np.float32(seeds[j, 1])) - np.float32(weight[j])
             closer = d < best
             best[closer] = d[closer]
-            patch[closer] = k
+            patch[closer] = j
+        self.anchors = anchors  # (k, 2) world xy: one patch of each terrain type per four, in view
         self.patch = patch  # (th, tw) patch index per texel
-        self.patch_types = types.astype(np.int64)  # terrain type per patch
+        self.patch_types = types  # terrain type per patch
         self.terrain = self.patch_types[self.patch].astype(np.uint8)  # (th, tw) terrain type per texel
+
+    def _anchors(self, view_points: np.ndarray | None) -> np.ndarray:
+        """(4 m, 2) points of ``view_points`` spread over them (k-means centres, snapped to the nearest point), one
+        group of four per ~6 m^2 of ground in view (at most three groups); none without view points."""
+        if view_points is None or len(view_points) < 4:
+            return np.zeros((0, 2))
+        pts = np.unique(np.round(np.asarray(view_points, np.float64), 2), axis=0)
+        if len(pts) < 4:
+            return np.zeros((0, 2))
+        try:
+            area = ConvexHull(pts).volume
+        except QhullError:  # all in a line
+            area = 0.0
+        k = min(4 * min(3, 1 + int(area / 6.0)), 4 * (len(pts) // 4))
+        # a few rounds of Lloyd's k-means from a farthest-point start: deterministic, spread over the footprint
+        centres = [pts[int(self.rng.integers(len(pts)))]]
+        for _ in range(k - 1):
+            d = np.min(np.linalg.norm(pts[:, None] - np.asarray(centres)[None], axis=-1), axis=1)
+            centres.append(pts[int(np.argmax(d))])
+        c = np.asarray(centres)
+        for _ in range(10):
+            nearest = np.argmin(np.linalg.norm(pts[:, None] - c[None], axis=-1), axis=1)
+            c = np.stack([pts[nearest == j].mean(0) if np.any(nearest == j) else c[j] for j in range(k)])
+        return pts[np.argmin(np.linalg.norm(pts[:, None] - c[None], axis=-1), axis=0)]
 
     # ------------------------------------------------------------------------------------------
     def _make_heights(self) -> None:
@@ -216,58 +275,77 @@ class Yard:
         rng = np.random.default_rng(self._texture_seed)
         th, tw = self.th, self.tw
         shape = (th, tw)
-        tint = rng.uniform(0.95, 1.05, 3).astype(np.float32)  # per-trial colour cast of the sand
+        # the same materials in every trial (the yard's sand, stones and slabs); a trial only moistens or dries the
+        # sand a little. Light, layout and path are what trials change.
+        tint = rng.uniform(0.98, 1.02, 3).astype(np.float32)
         low = fbm(rng, shape, 6, 4)  # large-scale colour variation
         grain = white(rng, shape)
-        fine = cv2.GaussianBlur(white(rng, shape), (0, 0), 1.0) * 2.0
         yy, xx = np.mgrid[0:th, 0:tw].astype(np.float32) * np.float32(TEXEL)
         t = self.terrain
         albedo = np.zeros((th, tw, 3), np.float32)
         height = np.zeros(shape, np.float32)  # detail relief in metres, for shading only
 
         def palette(rgb, spread, m, extra):
-            base = np.asarray(rgb, np.float32) / 255.0 * tint
+            base = np.asarray(rgb, np.float32) * tint
             return base[None, :] * ((1.0 + spread * low[m]) * (1.0 + extra))[:, None]
 
-        # soil: fine sand grains, wind ripples
+        # soil: fine sand, smooth but for wind ripples 8-15 cm apart, a few millimetres high
         ang = rng.uniform(0, np.pi)
-        wave = np.float32(2 * np.pi / rng.uniform(0.06, 0.10))
+        wave = np.float32(2 * np.pi / rng.uniform(0.08, 0.15))
         ripple_phase = 3.0 * smooth_noise(rng, shape, 20)
+        ripple_amp = 0.003 * (1.0 + 0.35 * smooth_noise(rng, shape, 10))
         m = t == SOIL
-        ripples = 0.0025 * np.sin((np.cos(ang) * xx[m] + np.sin(ang) * yy[m]) * wave + ripple_phase[m])
-        albedo[m] = palette((190, 150, 110), 0.16, m, 0.08 * grain[m] + 0.05 * fine[m])
-        height[m] = ripples + 0.0004 * grain[m]
+        ripples = ripple_amp[m] * np.sin((np.cos(ang) * xx[m] + np.sin(ang) * yy[m]) * wave + ripple_phase[m])
+        albedo[m] = palette(SAND, 0.10, m, 0.03 * grain[m])
+        height[m] = ripples
 
-        # stony soil: sandy base, slightly darker, with scattered pebbles
+        # stony soil: the same sand, flattened by the stones, with stones of 2-6 cm scattered over a fifth of it,
+        # darker and greyer than the sand
         m = t == STONY
-        albedo[m] = palette((186, 146, 108), 0.16, m, 0.08 * grain[m])
-        height[m] = 0.001 * np.sin((np.cos(ang) * xx[m] + np.sin(ang) * yy[m]) * wave + ripple_phase[m])
-        self._stones(rng, albedo, height, m, density=0.30, radius=(1.5, 4.0), relief=0.006,
-                     colors=((150, 120, 95), (205, 175, 140), (120, 100, 85), (185, 150, 115)))
+        albedo[m] = palette(SAND, 0.10, m, 0.03 * grain[m] - 0.04)
+        height[m] = 0.3 * ripple_amp[m] * np.sin((np.cos(ang) * xx[m] + np.sin(ang) * yy[m]) * wave + ripple_phase[m])
+        self._stones(rng, albedo, height, m, density=0.22, radius=(2.5, 7.5), relief=0.012, colors=STONES)
 
-        # gravel: dense stones of mixed colours over a darker bed
+        # gravel: stones of 1-4 cm packed over a dark bed, a mix of the stones' colours and some sandy ones
         m = t == GRAVEL
-        albedo[m] = palette((170, 138, 108), 0.12, m, 0.1 * grain[m])
-        self._stones(rng, albedo, height, m, density=1.6, radius=(1.5, 5.0), relief=0.012,
-                     colors=((185, 150, 118), (140, 120, 105), (205, 170, 132), (120, 98, 80), (170, 140, 112)))
+        albedo[m] = palette(GRAVEL_BED, 0.08, m, 0.05 * grain[m])
+        self._stones(rng, albedo, height, m, density=1.5, radius=(1.5, 5.0), relief=0.010, colors=GRAVEL_STONES)
 
-        # bedrock: layered slabs with strata bands and cracks
+        # bedrock: dark slabs 20-60 cm across, each tilted and tinted a little, with layered bands, parted by
+        # cracks 1-3 cm wide
         m = t == BEDROCK
-        band_ang = rng.uniform(0, np.pi)
-        period = np.float32(2 * np.pi / rng.uniform(0.08, 0.2))
-        wobble = 0.05 * smooth_noise(rng, shape, 8)
-        strata = np.sin((np.cos(band_ang) * xx[m] + np.sin(band_ang) * yy[m] + wobble[m]) * period)
-        crack = (np.abs(smooth_noise(rng, shape, 30)[m]) < 0.05) | (np.abs(smooth_noise(rng, shape, 12)[m]) < 0.03)
-        rock = palette((182, 142, 106), 0.16, m, 0.08 * strata + 0.04 * grain[m])
-        rock[crack] *= 0.55
-        albedo[m] = rock
-        height[m] = 0.002 * strata - 0.006 * crack
+        if np.any(m):
+            ii, jj = np.nonzero(m)
+            area = len(ii) * TEXEL**2
+            count = max(4, int(area / 0.09))
+            box_lo, box_hi = np.array([jj.min(), ii.min()]), np.array([jj.max(), ii.max()]) + 1
+            centres = rng.uniform(box_lo, box_hi, (count, 2))
+            dist, cell = cKDTree(centres).query(np.stack([jj, ii], 1).astype(np.float64), k=2)
+            gap = (dist[:, 1] - dist[:, 0]) * TEXEL  # m from the slab's edge (half the distance between two)
+            width = 0.006 * (1.0 + 0.5 * smooth_noise(rng, shape, 16)[m])  # half-width of a crack
+            crack = gap < width
+            slab = cell[:, 0]
+            slab_tint = rng.uniform(0.85, 1.15, count).astype(np.float32)
+            tilt = rng.normal(0, 0.04, (count, 2)).astype(np.float32)
+            band_ang = rng.uniform(0, np.pi)
+            period = np.float32(2 * np.pi / rng.uniform(0.05, 0.12))
+            wobble = 0.05 * smooth_noise(rng, shape, 8)[m]
+            strata = np.sin((np.cos(band_ang) * xx[m] + np.sin(band_ang) * yy[m] + wobble) * period)
+            rock = palette(BEDROCK_RGB, 0.08, m, 0.06 * strata + 0.02 * grain[m]) * slab_tint[slab, None]
+            rock[crack] *= 0.4
+            albedo[m] = rock
+            cx, cy = centres[slab, 0] * TEXEL, centres[slab, 1] * TEXEL
+            height[m] = (tilt[slab, 0] * (xx[m] - cx) + tilt[slab, 1] * (yy[m] - cy) + 0.0008 * strata
+                         - 0.008 * np.clip(1.0 - gap / (2 * width), 0, 1))
 
         gy, gx = np.gradient(cv2.GaussianBlur(height, (0, 0), 0.8), TEXEL)
         self._slope = np.stack([gx, gy], -1).astype(np.float32)
         self._albedo = np.clip(albedo, 0, 1).astype(np.float32)
 
     def _stones(self, rng, albedo, height, mask, density, radius, relief, colors) -> None:
+        """Scatter ellipses of ``radius`` (min, max) texels over ``density`` times the area of ``mask``, each of
+        one of ``colors`` (linear RGB) and domed up to ``relief`` m high, with a darker rim (the stone's shaded
+        side at a texel or so)."""
         ii, jj = np.nonzero(mask[::4, ::4])
         if len(ii) == 0:
             return
@@ -279,23 +357,25 @@ class Yard:
         cx = jj[pick] * 4 + rng.integers(0, 4, count)
         rad = rng.uniform(radius[0], radius[1], (count, 2))
         rot = rng.uniform(0, 180, count)
-        pal = np.asarray(colors, np.float32) / 255.0
-        col = pal[rng.integers(0, len(pal), count)] * rng.uniform(0.85, 1.15, (count, 1))
-        hgt = relief * rng.uniform(0.5, 1.0, count)
-        layer_a = np.zeros_like(albedo)
-        layer_h = np.zeros_like(height)
-        cover = np.zeros(height.shape, np.uint8)
-        for k in range(count):
-            c = (int(cx[k]), int(cy[k]))
-            axes = (int(rad[k, 0]), int(rad[k, 1]))
-            cv2.ellipse(layer_a, c, axes, rot[k], 0, 360, col[k].tolist(), -1)
-            cv2.ellipse(layer_a, c, axes, rot[k], 0, 360, (col[k] * 0.7).tolist(), 1)  # shaded rim
-            cv2.ellipse(layer_h, c, axes, rot[k], 0, 360, float(hgt[k]), -1)
-            cv2.ellipse(cover, c, axes, rot[k], 0, 360, 1, -1)
-        layer_h = cv2.GaussianBlur(layer_h, (0, 0), 1.2)
-        m = mask & (cover > 0)
-        albedo[m] = layer_a[m]
-        height[mask] = height[mask] + layer_h[mask]
+        pal = np.asarray(colors, np.float32)
+        col = pal[rng.integers(0, len(pal), count)] * rng.uniform(0.8, 1.2, (count, 1)).astype(np.float32)
+        hgt = (relief * rng.uniform(0.5, 1.0, count)).astype(np.float32)
+        ids = np.zeros(height.shape, np.int32)
+        for k in range(count):  # later stones lie on earlier ones
+            cv2.ellipse(ids, (int(cx[k]), int(cy[k])), (int(rad[k, 0]), int(rad[k, 1])), rot[k], 0, 360, k + 1, -1)
+        ids[~mask] = 0
+        # distance to the stone's outline (another stone's edge, the bed, the patch border): a dome and a rim
+        edge = np.zeros(ids.shape, bool)
+        edge[:-1] |= ids[:-1] != ids[1:]
+        edge[1:] |= ids[:-1] != ids[1:]
+        edge[:, :-1] |= ids[:, :-1] != ids[:, 1:]
+        edge[:, 1:] |= ids[:, :-1] != ids[:, 1:]
+        inner = cv2.distanceTransform(((ids > 0) & ~edge).astype(np.uint8), cv2.DIST_L2, 3)
+        on = ids > 0
+        k = ids[on] - 1
+        d = inner[on]
+        albedo[on] = col[k] * np.where(d < 1.0, 0.65, 1.0)[:, None]
+        height[on] = height[on] + hgt[k] * np.sqrt(np.clip(d / np.maximum(rad[k].min(1), 1.0), 0.0, 1.0))
 
     # ------------------------------------------------------------------------------------------
     def _make_rocks(self, avoid: np.ndarray | None, view_points: np.ndarray | None) -> None:
@@ -305,18 +385,27 @@ class Yard:
         verts, faces, tints, centers, radii = [], [], [], [], []
         offset = 0
         tries = 0
+        seen = view_points is not None and len(view_points) > 0
         while len(centers) < n and tries < 2000:
             tries += 1
             size = rng.uniform(0.10, 0.50)  # largest dimension, m
-            if view_points is not None and len(view_points) and rng.random() < 0.75:
+            if seen and len(centers) < ROCKS_IN_VIEW and tries < 1500:
+                # the first ones right where the camera looks, on the nearer half of the ground it sees
+                size = rng.uniform(0.25, 0.50)
+                p = view_points[rng.integers(max(1, len(view_points) // 2))] + rng.normal(0, 0.1, 2)
+            elif seen and rng.random() < 0.75:
                 p = view_points[rng.integers(len(view_points))] + rng.normal(0, 0.8, 2)
             else:
                 p = rng.uniform([0.3, 0.3], [YARD_X - 0.3, YARD_Y - 0.3])
             r = size / 2
             if not (r + 0.05 < p[0] < YARD_X - r - 0.05 and r + 0.05 < p[1] < YARD_Y - r - 0.05):
                 continue
+            # the wheels' contact points (0.25 m either side of the path) never meet a rock: rocks keep 0.45 m + their
+            # half size from the path (their footprint lies within sqrt(2) half sizes of the centre)
             if avoid is not None and len(avoid) and np.min(np.hypot(*(avoid - p).T)) < 0.45 + r:
                 continue
+            if len(self.anchors) and np.min(np.hypot(*(self.anchors - p).T)) < 0.15 + 1.5 * r:
+                continue  # nor hide the anchor patches' own texels
             if centers and np.min(np.hypot(*(np.asarray(centers) - p).T) - np.asarray(radii)) < r + 0.05:
                 continue
             # irregular shape: a sphere displaced by random low-order harmonics, then squashed
@@ -346,7 +435,7 @@ class Yard:
         self.rock_faces = np.concatenate(faces)
         self.rock_face_rock = np.concatenate(tints)
         k = len(centers)
-        self.rock_tints = ((np.asarray([168, 132, 102], np.float32) / 255.0) * rng.uniform(0.75, 1.2, (k, 1))
+        self.rock_tints = (np.asarray(BEDROCK_RGB, np.float32) * rng.uniform(0.75, 1.25, (k, 1))
                            * (1.0 + rng.normal(0, 0.04, (k, 3)))).astype(np.float32)
         # smooth shading: per-vertex normals, interpolated at the hit with the barycentric coordinates
         mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(self.rock_vertices),
@@ -368,9 +457,10 @@ class Yard:
             [4, 6, 5], [4, 7, 6],  # ceiling
             [0, 4, 5], [0, 5, 1], [1, 5, 6], [1, 6, 2], [2, 6, 7], [2, 7, 3], [3, 7, 4], [3, 4, 0],  # walls
         ])
-        verts, faces, kinds = [v], [f], [np.array([0, 0, 1, 1] + [2] * 8)]
+        verts, faces, kinds = [v], [f], [np.array([0, 0, 1, 1, 2, 2, 3, 3, 4, 4, 5, 5])]
         # equipment boxes standing in the hall, outside the yard
-        for _ in range(int(rng.integers(3, 7))):
+        boxes = int(rng.integers(3, 7))
+        for b in range(boxes):
             w, d, h = rng.uniform(0.4, 1.5, 3)
             side = rng.integers(4)
             cx = rng.uniform(x0 + 1, x1 - 1) if side < 2 else (x0 + 0.8 if side == 2 else x1 - 0.8)
@@ -379,15 +469,17 @@ class Yard:
             bv = np.asarray(box.vertices) + [cx - w / 2, cy - d / 2, FLOOR_Z]
             faces.append(np.asarray(box.triangles) + sum(len(a) for a in verts))
             verts.append(bv)
-            kinds.append(np.full(len(box.triangles), 3))
+            kinds.append(np.full(len(box.triangles), 6 + b))
         self.hall_vertices = np.concatenate(verts)
         self.hall_faces = np.concatenate(faces)
-        self.hall_face_kind = np.concatenate(kinds)  # 0 floor, 1 ceiling, 2 wall, 3 box
-        # warm concrete floor, beige walls, equipment: colours within the yard's range, so that the hall must
-        # be told apart by its geometry and texture, not by its colour
-        self.hall_colors = (np.array([[0.72, 0.57, 0.43], [0.8, 0.74, 0.66], [0.76, 0.62, 0.5], [0.62, 0.5, 0.4]],
-                                     np.float32) * rng.uniform(0.85, 1.15, (4, 1))
-                            * (1.0 + rng.normal(0, 0.03, (4, 3)))).astype(np.float32)
+        self.hall_face_kind = np.concatenate(kinds)  # 0 floor, 1 ceiling, 2-5 walls (y0, x1, y1, x0), 6 + b box b
+        # grey concrete floor, a light ceiling, walls of their own finish each (one of the sand's beige, one a dark
+        # curtain), equipment of a few colours: the hall is told from the yard partly by its colour, partly by its
+        # geometry and texture (the floor's greys are the gravel's, the beige wall's the sand's)
+        equipment = np.asarray(EQUIPMENT_RGB, np.float32)[rng.integers(0, len(EQUIPMENT_RGB), boxes)]
+        self.hall_colors = (np.concatenate([np.asarray(HALL_RGB, np.float32), equipment])
+                            * rng.uniform(0.9, 1.1, (6 + boxes, 1))
+                            * (1.0 + rng.normal(0, 0.02, (6 + boxes, 3)))).astype(np.float32)
         tile = 1.0 + 0.08 * fbm(rng, (512, 512), 16, 4) + 0.04 * white(rng, (512, 512))
         self.hall_tile = tile.astype(np.float32)
 
@@ -395,9 +487,9 @@ class Yard:
         rng = self.rng
         el, az = np.radians(rng.uniform(35, 75)), rng.uniform(0, 2 * np.pi)
         self.light_dir = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
-        self.brightness = float(rng.uniform(0.8, 1.2))
+        self.brightness = float(rng.uniform(0.85, 1.15))
         self.ambient = float(rng.uniform(0.3, 0.45))
-        self.light_color = rng.uniform(0.96, 1.04, 3).astype(np.float32)
+        self.light_color = rng.uniform(0.97, 1.03, 3).astype(np.float32)
 
     def _build_scenes(self) -> None:
         rows, cols = len(self.gy), len(self.gx)
@@ -429,25 +521,43 @@ class Yard:
             cache[key] = (d, np.linalg.norm(d, axis=1))
         return cache[key]
 
-    def render(self, camera: PinholeCamera, T_world_camera: np.ndarray, shadows: bool = True) -> Render:
-        """Render the view of ``camera`` at pose ``T_world_camera`` (camera-to-world)."""
-        H, W = camera.height, camera.width
+    def _cast_view(self, camera: PinholeCamera, T_world_camera: np.ndarray):
         R = T_world_camera[:3, :3].astype(np.float32)
         t = T_world_camera[:3, 3].astype(np.float32)
         d_cam, d_norm = self._rays(camera)  # z = 1: t_hit is the z-depth
         d_world = d_cam @ R.T
         hit = self.raycast(np.broadcast_to(t, d_world.shape), d_world)
+        missed = ~np.isfinite(hit["t_hit"])
+        p = t + d_world * np.where(missed, np.float32(0.0), hit["t_hit"])[:, None]
+        return t, d_world, d_norm, hit, missed, p
+
+    def _labels(self, gid: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """Class ids of the ray hits: the terrain's type at the texel hit, rock, else background."""
+        label = np.full(len(gid), self.background_id, np.uint8)
+        m = gid == self.gid_terrain
+        i, j, inside = self._texel(p[m, :2])
+        label[m] = np.where(inside, self.class_ids[self.terrain[i, j]], self.background_id)
+        label[gid == self.gid_rocks] = self.rock_id
+        return label
+
+    def label_view(self, camera: PinholeCamera, T_world_camera: np.ndarray) -> np.ndarray:
+        """(H, W) uint8 class ids of the view of ``camera`` at ``T_world_camera``: the labels of :meth:`render`,
+        without the textures and the shading (cheap)."""
+        _, _, _, hit, _, p = self._cast_view(camera, T_world_camera)
+        return self._labels(hit["geometry_ids"], p).reshape(camera.height, camera.width)
+
+    def render(self, camera: PinholeCamera, T_world_camera: np.ndarray, shadows: bool = True) -> Render:
+        """Render the view of ``camera`` at pose ``T_world_camera`` (camera-to-world)."""
+        H, W = camera.height, camera.width
+        t, d_world, d_norm, hit, missed, p = self._cast_view(camera, T_world_camera)
         t_hit = hit["t_hit"]
         gid = hit["geometry_ids"]
         prim = hit["primitive_ids"]
         normal = hit["primitive_normals"]
-        missed = ~np.isfinite(t_hit)
-        t_safe = np.where(missed, np.float32(0.0), t_hit)
-        p = t + d_world * t_safe[:, None]
         n_px = H * W
 
         albedo = np.zeros((n_px, 3), np.float32)
-        label = np.full(n_px, self.background_id, np.uint8)
+        label = self._labels(gid, p)
 
         # terrain
         m = m_terrain = gid == self.gid_terrain
@@ -458,12 +568,10 @@ class Yard:
             v = (xy[:, 1] / TEXEL - 0.5).astype(np.float32)
             a = _sample(self.albedo, u, v, cv2.BORDER_REPLICATE)
             s = _sample(self.slope, u, v, cv2.BORDER_REPLICATE)
-            i, j, inside = self._texel(xy)
-            cls = np.where(inside, self.class_ids[self.terrain[i, j]], self.background_id)
+            _, _, inside = self._texel(xy)
             floor_like = ~inside  # the skirt at the yard's edge looks like the hall floor
             a[floor_like] = self.hall_colors[0]
             albedo[m] = a
-            label[m] = cls
             nm = normal[m].copy()
             nm[:, 0] -= s[:, 0] * inside
             nm[:, 1] -= s[:, 1] * inside
@@ -478,7 +586,6 @@ class Yard:
             tv = ((pr[:, 2] + 0.3 * pr[:, 1]) * 200.0 % 256).astype(np.float32)
             tex = _sample(self.rock_tile, tu, tv, cv2.BORDER_WRAP)
             albedo[m] = self.rock_tints[rock] * (0.6 + 0.8 * tex[:, None])
-            label[m] = self.rock_id
             tri = self.rock_faces[prim[m]]
             uv = hit["primitive_uvs"][m]
             vn = self.rock_vertex_normals
