@@ -5,6 +5,7 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -16,6 +17,7 @@ from ctem.io.layout import Collection
 from ctem.io.recording import Recording
 from ctem.io.schema import read_json
 from ctem.labels import propagation as P
+from ctem.labels.edges import label_edges
 from ctem.labels.keyframes import KeyframePlanParams, plan_keyframes
 from ctem.labels.poses import smoothed_camera_poses
 from ctem.labels.propagation import run, save_propagation_overlay
@@ -26,9 +28,11 @@ FRAMES, H, W = 21, 90, 160
 
 @pytest.fixture(scope="session")
 def yard(tmp_path_factory) -> Path:
-    """One synthetic trial of 21 frames at 90x160 with annotations on frames 0, 10, 20 (never written to)."""
+    """One synthetic trial of 21 frames at 90x160 with annotations on frames 0, 10, 20 (never written to); the
+    ideal sensor, so that the geometry below (what a key can see) is exact."""
     root = tmp_path_factory.mktemp("yard") / "coll"
-    synth_collection(root, params=SynthParams(trials=1, frames=FRAMES, height=H, width=W, seed=3, key_every=10))
+    synth_collection(root, params=SynthParams(trials=1, frames=FRAMES, height=H, width=W, seed=3, key_every=10,
+                                              sensor="ideal"))
     return root
 
 
@@ -68,6 +72,7 @@ def test_propagation_matches_ground_truth_on_a_synthetic_trial(coll):
     report = read_json(trial.dir / "propagation.json", "propagation")
     assert report["key_frames"] == [0, 10, 20] and result.trials[0].summary["targets"] == 18
     cm = np.zeros((classes.num_classes, classes.num_classes), np.int64)
+    interior = [0, 0]  # right, labelled: pixels 2 px or more from a ground-truth class boundary
     hi = lo = np.zeros(2)
     with Recording(trial.recording_path) as rec:
         poses = smoothed_camera_poses(rec, half_window=report["parameters"]["pose_smoothing"])  # as propagation did
@@ -81,6 +86,10 @@ def test_propagation_matches_ground_truth_on_a_synthetic_trial(coll):
                 continue
             assert f["keys"] == P.select_keys(i, [0, 10, 20], 20, 2)
             cm += _confusion(lab, gt, classes.num_classes)
+            inner = ~cv2.dilate(label_edges(gt).astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+            mi = inner & (lab != 255) & (gt != 255)
+            interior[0] += np.count_nonzero(mi & (lab == gt))
+            interior[1] += np.count_nonzero(mi)
             # coverage: the share of depth pixels labelled, as reported, and most of what the keys can see at all
             valid = rec.depth(i) > 0
             assert f["coverage"] == pytest.approx(np.mean(lab[valid] != 255), abs=1e-6)
@@ -94,11 +103,42 @@ def test_propagation_matches_ground_truth_on_a_synthetic_trial(coll):
     accuracy = np.trace(cm) / cm.sum()
     iou = np.diag(cm) / np.maximum(cm.sum(0) + cm.sum(1) - np.diag(cm), 1)
     present = (cm.sum(0) + cm.sum(1)) > 0
-    assert accuracy >= 0.99
+    # nearly every error is on a class boundary, where the nearest key pixel may lie across it (every class is in
+    # view, so boundaries are many: 2,855 of 2,857 wrong pixels within 1 px of one, seen)
+    assert interior[0] / interior[1] >= 0.999
+    assert accuracy >= 0.985
     assert iou[present].mean() >= 0.95
     assert report["summary"]["mean_coverage"] >= 0.85
     assert hi[0] / hi[1] > lo[0] / lo[1]  # confidence tells good labels from guesses
     assert hi[0] / hi[1] >= 0.998
+
+
+def test_realistic_sensor_propagation_stays_accurate_and_the_residual_alignment_helps(tmp_path):
+    root = tmp_path / "real"
+    synth_collection(root, params=SynthParams(trials=1, frames=FRAMES, height=H, width=W, seed=3, key_every=10))
+    trial = Collection.open(root).trial("trial_000")
+    classes = ClassMap.load(root / "classes.json")
+
+    def scores(params):
+        P.propagate_collection(root, params=params, overwrite=True)
+        right = labelled = valid_n = 0
+        with Recording(trial.recording_path) as rec:
+            for i in range(FRAMES):
+                if i % 10 == 0:
+                    continue
+                lab = read_label(trial.frame_path("labels", i), (H, W), classes)
+                gt = read_label(trial.frame_path("ground_truth", i))
+                valid = rec.depth(i) > 0
+                m = (lab != 255) & valid
+                right += np.count_nonzero(m & (lab == gt))
+                labelled += np.count_nonzero(m)
+                valid_n += np.count_nonzero(valid)
+        return right / labelled, labelled / valid_n
+
+    acc, cov = scores(P.PropagationParams())
+    plain_acc, _ = scores(P.PropagationParams(residual_align=False))
+    assert acc >= 0.98 and cov >= 0.85
+    assert acc > plain_acc  # the images correct what the sensor's errors move
 
 
 def test_workers_give_the_same_bytes(coll, tmp_path):

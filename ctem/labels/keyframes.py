@@ -8,7 +8,8 @@ set of key frames S then gives frame t the coverage ``|union of its visible samp
 propagation would pick for t (select_keys)| / |valid samples of t|``, 1 for a key frame itself (a key is
 assumed annotated in full). The plan is a greedy set cover: repeatedly add the frame that most increases
 ``sum_t min(coverage_t, goal)`` until every frame reaches the goal, then drop keys that have become
-redundant (latest first). The same model scores the usual alternative, a key every N frames, for comparison.
+redundant (latest first). The same model scores the usual alternative, a key every N frames, for comparison;
+where that alternative (its redundant keys dropped) reaches the goal with fewer keys, it is the plan.
 """
 
 from __future__ import annotations
@@ -193,11 +194,33 @@ def greedy_plan(model: VisibilityModel, goal: float) -> list[int]:
         keys = sorted(keys + [best])
         lo, hi, new = best_cov
         cov[lo:hi] = new
-    for c in sorted(keys, reverse=True):  # drop keys the others have made redundant
+    return drop_redundant(model, keys, goal)
+
+
+def drop_redundant(model: VisibilityModel, keys: Sequence[int], goal: float) -> list[int]:
+    """``keys`` without those the others have made redundant (latest first) for ``goal``."""
+    keys = sorted(keys)
+    for c in sorted(keys, reverse=True):
         rest = [k for k in keys if k != c]
         if rest and np.all(model.coverages(rest) >= goal):
             keys = rest
     return keys
+
+
+def best_plan(model: VisibilityModel, goal: float, alternatives: Sequence[Sequence[int]] = ()) -> list[int]:
+    """The greedy plan, or an alternative (redundant keys dropped) that reaches ``goal`` with fewer keys, or as
+    few with a higher least coverage: greedy set cover is not optimal, and the plan should never need more
+    keys than a key every N frames where that already suffices."""
+    plans = [greedy_plan(model, goal)]
+    for alt in alternatives:  # coverages are reported to 6 decimals: a goal given so is met when they round to it
+        if alt and np.all(np.round(model.coverages(alt), 6) >= goal):
+            plans.append(drop_redundant(model, alt, goal))
+
+    def rank(keys: list[int]) -> tuple[int, float, float]:
+        cov = model.coverages(keys)
+        return len(keys), -float(cov.min()), -float(cov.mean())
+
+    return min(plans, key=rank)
 
 
 def every_nth(num_frames: int, every: int) -> list[int]:
@@ -217,9 +240,9 @@ def _plan_trial(trial: Trial, params: KeyframePlanParams) -> KeyframePlan:
         except CtemError as e:
             raise CtemError(f"trial {trial.id}: {e}") from None
     goal = float(params.coverage)
-    keys = greedy_plan(model, goal)
-    cov = model.coverages(keys)
     base_keys = every_nth(model.num_frames, params.compare_every)
+    keys = best_plan(model, goal, [base_keys])
+    cov = model.coverages(keys)
     base = model.coverages(base_keys)
     return KeyframePlan(
         version=1,
@@ -286,5 +309,5 @@ def plan_keyframes(
     return KeyframePlanReport(plans)
 
 
-__all__ = ["KeyframePlan", "KeyframePlanParams", "KeyframePlanReport", "VisibilityModel", "build_model",
-           "every_nth", "greedy_plan", "plan_keyframes", "sample_camera", "sample_stride"]
+__all__ = ["KeyframePlan", "KeyframePlanParams", "KeyframePlanReport", "VisibilityModel", "best_plan", "build_model",
+           "drop_redundant", "every_nth", "greedy_plan", "plan_keyframes", "sample_camera", "sample_stride"]

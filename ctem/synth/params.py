@@ -23,7 +23,7 @@ class SynthParams(Params):
     width: int = param(960, "Image width in pixels.", ge=16)
     seed: int = param(0, "Random seed: same seed, same bytes.", ge=0)
     key_every: int = param(10, "Write an annotation (key frame) every N frames.", ge=1)
-    sensor: str = param("ideal", "realistic (depth camera beside the colour camera, registration error, mixed "
+    sensor: str = param("realistic", "realistic (depth camera beside the colour camera, registration error, mixed "
                         "pixels, exposure skew, calibration error) or ideal (exact registration).",
                         choices=("realistic", "ideal"))
     clock_offset: float = param(0.0, "Camera clock lag behind mocap, seconds (within +-0.5).", ge=-MAX_CLOCK_OFFSET,
