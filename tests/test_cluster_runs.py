@@ -4,7 +4,8 @@
 benchmark-models: every file is byte-identical except the timings, which no two runs share (local or not):
 ``train_seconds``, ``loader_share``, ``latency_ms`` and ``fps`` in ``benchmark.json`` and the FPS columns of
 ``table.md``; the per-epoch ``seconds``, ``images_per_second``, ``data_seconds``, ``compute_seconds`` and
-``loader_share`` of the history in ``train.json`` and ``checkpoint.pt``; and ``checkpoint.pt`` itself, a zip
+``loader_share`` of the history in ``train.json`` and ``checkpoint.pt``, and the ``loader``'s ``decode_seconds`` in
+``train.json``; and ``checkpoint.pt`` itself, a zip
 whose record names come from the temporary file's name (torch.save), so it is compared by content: every
 tensor of the model, optimiser and scheduler exactly, the rest as data."""
 
@@ -83,6 +84,8 @@ def same_benchmark(local: Path, other: Path) -> None:
         elif name.endswith("train.json"):
             ja, jb = json.loads(a[name]), json.loads(b[name])
             ja["history"], jb["history"] = _history(ja["history"]), _history(jb["history"])
+            for j in (ja, jb):  # how long the decoding of the train split took
+                j.get("loader", {}).pop("decode_seconds", None)
             assert ja == jb, name
         elif name.endswith("checkpoint.pt"):
             ca, cb = (torch.load(io.BytesIO(x[name]), weights_only=False) for x in (a, b))

@@ -93,9 +93,11 @@ def train_cmd(
     batch_size: int = option(TrainConfig, "batch_size"),
     size: str | None = option(TrainConfig, "size", default=None, help="Training size HxW (default: the images' own)."),
     device: str = option(TrainConfig, "device"),
-    workers: int = option(TrainConfig, "workers"),
+    workers: int | None = option(TrainConfig, "workers"),
     threads: int | None = option(TrainConfig, "threads"),
     seed: int = option(TrainConfig, "seed"),
+    memory_budget: float = option(TrainConfig, "memory_budget"),
+    amp: str = option(TrainConfig, "amp"),
     no_augment: bool = typer.Option(False, "--no-augment", help="No scale/flip/brightness augmentation."),
     no_validate: bool = typer.Option(False, "--no-validate", help="Do not evaluate the val split each epoch."),
     resume: bool = typer.Option(False, "--resume", help="Continue from OUT/checkpoint.pt."),
@@ -108,6 +110,7 @@ def train_cmd(
     config = TrainConfig(
         model=model, options=options, epochs=epochs, batch_size=batch_size, size=_size(size), device=device,
         workers=workers, threads=threads, seed=seed, augment=not no_augment, validate=not no_validate,
+        memory_budget=memory_budget, amp=amp,
     )
     train(dataset, out, config=config, resume=resume, overwrite=overwrite)
 
@@ -148,7 +151,7 @@ def benchmark_cmd(
     device: str = option(BenchmarkConfig, "device"),
     study: str = option(BenchmarkConfig, "study"),
     batch_size: int = option(BenchmarkConfig, "batch_size"),
-    workers: int = option(BenchmarkConfig, "workers"),
+    workers: int | None = option(BenchmarkConfig, "workers"),
     threads: int | None = option(BenchmarkConfig, "threads"),
     seed: int = option(BenchmarkConfig, "seed"),
     ratio_images: int = option(BenchmarkConfig, "ratio_images"),

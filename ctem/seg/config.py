@@ -10,6 +10,8 @@ from typing import Any
 from ctem.stage import ParamError, Params, param
 
 STUDIES = ("none", "blocks", "partial-ratio")
+#: TrainConfig.amp: float32, or autocast to bfloat16 / float16 on CUDA
+AMP_MODES = ("off", "bf16", "fp16")
 #: Table IV: (M, N, batch size)
 BLOCKS_GRID: tuple[tuple[int, int, int], ...] = ((3, 6, 4), (2, 4, 4), (2, 2, 4), (2, 2, 8))
 RATIOS: tuple[float, ...] = (0, 10, 20, 40, 60, 80, 100)
@@ -34,16 +36,27 @@ class TrainConfig(Params):
     augment: bool = param(True, "Scale, flip and brightness augmentation.")
     seed: int = param(0, "Seed of the weights, the shuffling and the augmentation.", ge=0)
     device: str = param("cpu", "cpu or cuda (or cuda:N).")
-    workers: int = param(2, "Data-loader worker processes.", ge=0)
+    workers: int | None = param(None, "Data-loader worker processes; default: 0 on CPU when the train split is "
+                                "held in memory (see memory_budget), 2 when it is read from disk, up to 4 on CUDA.",
+                                ge=0, optional=True)
     threads: int | None = param(None, "Torch CPU threads; default: every core this process may use.", ge=1,
                                 optional=True)
     class_weight_c: float = param(1.1, "Constant c of the class weights 1 / ln(p_k + c) (eq. 3).", gt=1)
     validate: bool = param(True, "Evaluate the val split after each epoch (when it has samples).")
     eval_batch_size: int = param(4, "Batch size of the validation.", ge=1)
+    memory_budget: float = param(4096.0, "MiB that the decoded train split (uint8 images and labels, at their own "
+                                 "size; at the training size without augmentation) may take in memory, per training "
+                                 "process; a larger split is read from disk every epoch (0: always). Same results "
+                                 "either way.", ge=0)
+    amp: str = param("off", "Mixed precision on CUDA: off (float32), bf16 or fp16 (autocast of the forward pass and "
+                     "loss; fp16 with a gradient scaler). CPU training is float32 only.", choices=AMP_MODES)
 
     def cross_check(self) -> None:
         if self.size is not None and (not isinstance(self.size, tuple) or len(self.size) != 2):
             raise ParamError("size", f"must be two numbers (H, W), got {self.size}")
+        if self.amp != "off" and not str(self.device).startswith("cuda"):
+            raise ParamError("amp", f"{self.amp} needs a CUDA device (device is {self.device!r}); training on CPU "
+                                    "is float32 only: leave amp off")
 
 
 @dataclass(frozen=True)
@@ -59,7 +72,8 @@ class BenchmarkConfig(Params):
     device: str = param("cpu", "cpu or cuda (or cuda:N).")
     batch_size: int = param(8, "Batch size of each run (blocks: the grid's own).", ge=1)
     seed: int = param(0, "Seed of the training and of the partial-ratio selection.", ge=0)
-    workers: int = param(2, "Data-loader worker processes.", ge=0)
+    workers: int | None = param(None, "Data-loader worker processes; default: as training chooses (0 on CPU with "
+                                "the train split in memory).", ge=0, optional=True)
     threads: int | None = param(None, "Torch CPU threads for training; default: every core this process may use.",
                                 ge=1, optional=True)
     augment: bool = param(True, "Scale, flip and brightness augmentation.")
@@ -82,4 +96,4 @@ class BenchmarkConfig(Params):
                 raise ParamError(name, f"must be two numbers (H, W), got {v}")
 
 
-__all__ = ["BLOCKS_GRID", "EPOCH_SEED_STRIDE", "RATIOS", "STUDIES", "BenchmarkConfig", "TrainConfig"]
+__all__ = ["AMP_MODES", "BLOCKS_GRID", "EPOCH_SEED_STRIDE", "RATIOS", "STUDIES", "BenchmarkConfig", "TrainConfig"]

@@ -11,24 +11,36 @@ Layout (see ``ctem build-splits``)::
 Training samples are resized to the training size (image area/bilinear, label nearest) and augmented
 (:mod:`ctem.seg.augment`); evaluation samples resize only the image and keep the label at its own
 resolution (the logits are resized to it, labels never are). Each item's randomness is drawn from
-``(seed, epoch, index)``, so runs are reproducible whatever the number of loader workers.
+``(seed, epoch, index)``, so runs are reproducible whatever the number of loader workers, and whether the
+split is read from disk or held in memory (:mod:`ctem.seg.memory_split`).
 """
 
 from __future__ import annotations
 
 import json
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 import torch
-from torch.utils.data import Dataset
+from torch.utils.data import Dataset, Sampler, default_collate, get_worker_info
 
 from ctem.errors import CtemError
 from ctem.io.classes import ClassMap
 from ctem.io.labels import read_label, read_rgb
-from ctem.seg.augment import AugmentConfig, augment_pair, normalize, resize_image, resize_label
+from ctem.seg.augment import (
+    MEAN_RGB,
+    AugmentConfig,
+    Placed,
+    finish_batch,
+    finish_pair,
+    normalize,
+    place_pair,
+    resize_image,
+)
 
 SPLITS = ("train", "val", "test")
 
@@ -207,9 +219,18 @@ def _item_rng(seed: int, epoch: int, index: int) -> np.random.Generator:
 
 
 class TrainSet(Dataset):
-    """Training pairs ``(image path, label path)`` -> ``{"image": (3, h, w) float32, "label": (h, w) int64,
-    "index": int}`` at ``size = (h, w)``, augmented unless ``augment`` is None. Call :meth:`set_epoch` before
-    each epoch (the loader's workers are started anew each epoch and pick it up)."""
+    """Training pairs ``(image path, label path)`` at ``size = (h, w)``, augmented unless ``augment`` is None,
+    read from ``memory`` (a :class:`ctem.seg.memory_split.MemorySplit` of the same items) when given, else from
+    disk. Items are keyed by ``index`` (at the epoch of :meth:`set_epoch`) or by ``(epoch, index)``
+    (:class:`EpochSampler`, which lets loader workers live across epochs).
+
+    One item (``dataset[key]``) is ``{"image": (h, w, 3) uint8, "label": (h, w) uint8, "rows", "cols", "flip",
+    "brightness", "index"}``: the geometry done (:func:`ctem.seg.augment.place_pair`), the arithmetic left to
+    :func:`to_network`. A batch (``dataset.__getitems__(keys)``, what the DataLoader asks for; collate it with
+    :func:`collate_train`) is built in place, its pairs in threads (cv2 and numpy release the GIL) when in the
+    training process; with ``finish_here`` its arithmetic is done too (``"image"`` (B, 3, h, w) float32, by
+    table look-up, :func:`ctem.seg.augment.finish_pair`): for training on CPU. Without it the batch stays
+    uint8 and :func:`to_network` finishes it on the device (a quarter of the bytes to move to a GPU)."""
 
     def __init__(
         self,
@@ -218,6 +239,8 @@ class TrainSet(Dataset):
         classes: ClassMap,
         augment: AugmentConfig | None = AugmentConfig(),
         seed: int = 0,
+        memory: Any = None,
+        finish_here: bool = False,
     ) -> None:
         self.items = list(items)
         self.size = (int(size[0]), int(size[1]))
@@ -225,6 +248,15 @@ class TrainSet(Dataset):
         self.augment = augment
         self.seed = int(seed)
         self.epoch = 0
+        if memory is not None and len(memory) != len(self.items):
+            raise ValueError(f"the memory split holds {len(memory)} items, not {len(self.items)}")
+        self.memory = memory
+        self.finish_here = bool(finish_here)
+        self.fill = augment.fill if augment is not None else MEAN_RGB
+        self._pool: ThreadPoolExecutor | None = None
+
+    def __getstate__(self) -> dict[str, Any]:  # a loader worker gets no thread pool
+        return {**self.__dict__, "_pool": None}
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = int(epoch)
@@ -232,20 +264,109 @@ class TrainSet(Dataset):
     def __len__(self) -> int:
         return len(self.items)
 
-    def __getitem__(self, index: int) -> dict[str, Any]:
+    def pair(self, index: int) -> tuple[np.ndarray, np.ndarray]:
+        """Item ``index`` as read: (H, W, 3) uint8 image and (H, W) uint8 label (from memory: possibly resized
+        to the training size already, when not augmenting)."""
+        if self.memory is not None:
+            return self.memory.pair(index)
         img_path, lab_path = self.items[index]
         image = read_rgb(img_path)
-        label = read_label(lab_path, image.shape[:2], self.classes)
-        h, w = self.size
-        if self.augment is not None:
-            image, label = augment_pair(image, label, self.size, self.augment, _item_rng(self.seed, self.epoch, index))
-        else:
-            image, label = resize_image(image, h, w), resize_label(label, h, w)
+        return image, read_label(lab_path, image.shape[:2], self.classes)
+
+    def _key(self, key: int | tuple[int, int]) -> tuple[int, int]:
+        return (int(key[0]), int(key[1])) if isinstance(key, tuple) else (self.epoch, int(key))
+
+    def _place(self, key: int | tuple[int, int], out: tuple[np.ndarray, np.ndarray] | None = None) -> Placed:
+        epoch, index = self._key(key)
+        image, label = self.pair(index)
+        rng = _item_rng(self.seed, epoch, index) if self.augment is not None else None
+        return place_pair(image, label, self.size, self.augment, rng, out)
+
+    def __getitem__(self, key: int | tuple[int, int]) -> dict[str, Any]:
+        p = self._place(key)
         return {
-            "image": torch.from_numpy(normalize(image)),
-            "label": torch.from_numpy(label.astype(np.int64)),
-            "index": index,
+            "image": torch.from_numpy(p.image),
+            "label": torch.from_numpy(p.label),
+            "rows": p.rows,
+            "cols": p.cols,
+            "flip": p.flip,
+            "brightness": torch.tensor(p.brightness, dtype=torch.float32),
+            "index": self._key(key)[1],
         }
+
+    def __getitems__(self, keys: list) -> dict[str, Any]:
+        h, w = self.size
+        n = len(keys)
+        images = np.empty((n, h, w, 3), np.uint8)
+        labels = np.empty((n, h, w), np.uint8)
+        finished = np.empty((n, 3, h, w), np.float32) if self.finish_here else None
+
+        def one(i: int) -> Placed:
+            p = self._place(keys[i], (images[i], labels[i]))
+            if finished is not None:
+                finish_pair(p, finished[i], self.fill)
+            return p
+
+        threads = torch.get_num_threads() if get_worker_info() is None else 1
+        if threads > 1 and n > 1:
+            if self._pool is None:
+                self._pool = ThreadPoolExecutor(threads)
+            cv2_threads = cv2.getNumThreads()
+            cv2.setNumThreads(1)  # a pair a thread: cv2's own threads on top only compete (1.6 vs 1.2 ms a resize)
+            try:
+                placed = list(self._pool.map(one, range(n)))
+            finally:
+                cv2.setNumThreads(cv2_threads)
+        else:
+            placed = [one(i) for i in range(n)]
+        return {
+            "image": torch.from_numpy(finished if finished is not None else images),
+            "label": torch.from_numpy(labels),
+            "rows": torch.tensor([p.rows for p in placed], dtype=torch.int64),
+            "cols": torch.tensor([p.cols for p in placed], dtype=torch.int64),
+            "flip": torch.tensor([p.flip for p in placed], dtype=torch.bool),
+            "brightness": torch.tensor([p.brightness for p in placed], dtype=torch.float32),
+            "index": torch.tensor([self._key(k)[1] for k in keys], dtype=torch.int64),
+        }
+
+
+def collate_train(batch: Any) -> dict[str, Any]:
+    """The DataLoader's collate of :class:`TrainSet`: its batches come built (``__getitems__``), lists of
+    items are stacked."""
+    return batch if isinstance(batch, dict) else default_collate(batch)
+
+
+def to_network(batch: dict[str, Any], device: torch.device | str = "cpu", fill: tuple[float, float, float] = MEAN_RGB,
+               non_blocking: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+    """A batch of :class:`TrainSet` -> ((B, 3, h, w) float32 normalised images, (B, h, w) int64 labels) on
+    ``device``: a finished batch is moved; a uint8 one is moved and finished there
+    (:func:`ctem.seg.augment.finish_batch`)."""
+    images = batch["image"].to(device, non_blocking=non_blocking)
+    labels = batch["label"].to(device, non_blocking=non_blocking).long()
+    if images.dtype == torch.float32:
+        return images, labels
+    x = finish_batch(images, batch["rows"], batch["cols"], batch["flip"], batch["brightness"], fill)
+    return x, labels
+
+
+class EpochSampler(Sampler):
+    """Yields ``(epoch, index)`` keys of the order ``make_order(epoch)`` gives (an iterable of indices) at the
+    epoch of :meth:`set_epoch`: the items then carry their epoch to loader workers that outlive it."""
+
+    def __init__(self, length: int, make_order: Any) -> None:
+        self.length = int(length)
+        self.make_order = make_order
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def __iter__(self):
+        epoch = self.epoch
+        return ((epoch, int(i)) for i in self.make_order(epoch))
+
+    def __len__(self) -> int:
+        return self.length
 
 
 class EvalSet(Dataset):
@@ -288,15 +409,17 @@ def collate_eval(batch: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
-def loader_options(workers: int) -> dict[str, Any]:
-    """DataLoader keyword arguments for ``workers`` loader processes.
+def loader_options(workers: int, persistent: bool = False) -> dict[str, Any]:
+    """DataLoader keyword arguments for ``workers`` loader processes (``persistent``: kept from one pass over
+    the loader to the next, for a loader made once per run).
 
     Workers are spawned, not forked: a child forked after torch's OpenMP pool has run can hang in its first
     OpenMP call (seen here in ``torch.set_num_threads`` of the worker set-up).
     """
     if workers <= 0:
         return {"num_workers": 0}
-    return {"num_workers": workers, "worker_init_fn": worker_init, "multiprocessing_context": "spawn"}
+    return {"num_workers": workers, "worker_init_fn": worker_init, "multiprocessing_context": "spawn",
+            "persistent_workers": persistent}
 
 
 def worker_init(_worker_id: int) -> None:

@@ -5,15 +5,33 @@ Outputs in ``OUT``: ``checkpoint.pt`` (the latest epoch: weights, optimiser and 
 replaced atomically after each epoch) and ``train.json`` (schema ``train``: configuration and per-epoch loss,
 learning rate, throughput, the share of time spent waiting for the data loader, validation mIoU).
 
-Data are loaded in worker processes (``workers``); each item's augmentation is drawn from
-``(seed, epoch, index)`` and the shuffling from ``(seed, epoch)``, so a resumed run continues exactly as an
-uninterrupted one would. Under ``torchrun`` (``WORLD_SIZE`` > 1) training runs through
-DistributedDataParallel (NCCL on CUDA, gloo on CPU); ``batch_size`` is the global batch, split evenly over
-the processes; only rank 0 writes, validates and shows progress.
+Data: a train split that fits ``memory_budget`` is decoded once into uint8 tensors
+(:mod:`ctem.seg.memory_split`), else read from disk every epoch; the loader (``workers`` processes, kept for the
+whole run, or the training process itself, then in threads) builds each batch in place: the pairs' geometry on
+uint8, and on CPU their arithmetic by table look-up; for CUDA the batch stays uint8 (pinned) and its arithmetic
+runs on the GPU (:class:`ctem.seg.data.TrainSet`, :func:`ctem.seg.data.to_network`). Each item's augmentation
+is drawn from ``(seed, epoch, index)`` and the shuffling from ``(seed, epoch)``, so the weights do not depend on
+the number of workers nor on where the split is held, and a resumed run continues exactly as an uninterrupted
+one would.
+On 2 CPU cores, loader processes take cores from torch's threads: with the split in memory, ``workers = 0``
+(the default there) trains fastest (``tools/bench_training.py``).
+
+Mixed precision (``amp``, CUDA only): ``bf16`` or ``fp16`` autocast of the forward pass and the loss
+(convolutions and matrix products in 16 bits, batch norm, softmax and the loss in float32; weights, gradients
+and Adam's state stay float32; ``fp16`` scales the loss against gradient underflow). It is exact enough for
+training these networks, where the step's noise (batch, augmentation) dwarfs a 16-bit rounding (bf16 keeps
+8 significant bits, fp16 11), but not for comparing runs bit for bit: an amp run is reproducible on one GPU
+model and software stack, yet differs from the float32 run and from amp on other hardware. Keep ``off`` for
+the determinism checks and for numbers to be compared with float32 ones.
+
+Under ``torchrun`` (``WORLD_SIZE`` > 1) training runs through DistributedDataParallel (NCCL on CUDA, gloo on
+CPU); ``batch_size`` is the global batch, split evenly over the processes; only rank 0 writes, validates and
+shows progress.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
 from dataclasses import dataclass, field, replace
@@ -34,16 +52,20 @@ from ctem.io.schema import write_json
 from ctem.seg.augment import AugmentConfig
 from ctem.seg.config import EPOCH_SEED_STRIDE, TrainConfig
 from ctem.seg.data import (
+    EpochSampler,
     EvalSet,
     SegDataset,
     TrainSet,
     collate_eval,
+    collate_train,
     loader_options,
     native_size,
     open_dataset,
+    to_network,
     training_items,
 )
 from ctem.seg.losses import WeightedCrossEntropy, class_weights
+from ctem.seg.memory_split import MIB, MemoryPlan, MemorySplit, plan_memory
 from ctem.seg.metrics import evaluate, scores
 from ctem.seg.profile import resolve_device
 from ctem.stage import ParamError
@@ -140,6 +162,7 @@ def train(
             workers=config.workers,
             threads=config.threads,
             validate=config.validate,
+            memory_budget=config.memory_budget,
         )
     elif ckpt_path.exists() or (out_dir / METADATA).exists():
         check_overwrite(ckpt_path if ckpt_path.exists() else out_dir / METADATA, overwrite)
@@ -156,8 +179,12 @@ def train(
     if config.batch_size % world:
         raise ParamError("batch_size", f"{config.batch_size} is not divisible by the {world} torchrun processes")
 
-    # --- device, threads, processes ---------------------------------------------------------------------
+    # --- device, threads, processes, where the data live -------------------------------------------------
     device = resolve_device(config.device)
+    if config.amp == "bf16" and not torch.cuda.is_bf16_supported():
+        raise ParamError("amp", f"bf16: {torch.cuda.get_device_name(device)} has no bfloat16; use fp16")
+    plan, workers = _plan_data(config, train_items, device)
+    config = replace(config, workers=workers)
     if device.type == "cuda" and world > 1:
         device = torch.device("cuda", local_rank)
         torch.cuda.set_device(device)
@@ -175,7 +202,7 @@ def train(
                 (out_dir / name).unlink(missing_ok=True)
 
     try:
-        run = _Run.start(_Setup(ds, out_dir, config, device, world, rank), ckpt)
+        run = _Run.start(_Setup(ds, out_dir, config, device, world, rank, plan), ckpt)
         return run.train(train_items, val_items)
     except BaseException:
         if rank == 0 and created and out_dir.is_dir() and not any(out_dir.iterdir()):
@@ -184,6 +211,22 @@ def train(
     finally:
         if own_group:
             dist.destroy_process_group()
+
+
+def _plan_data(config: TrainConfig, items: list[tuple[Path, Path]], device: torch.device) -> tuple[MemoryPlan, int]:
+    """Whether the train split is held in memory, and the loader workers (``config.workers``, or the default:
+    0 on CPU with the split in memory, 2 reading from disk, min(4, cores - 1) on CUDA)."""
+    assert config.size is not None
+    if config.workers is not None:
+        workers = config.workers
+        plan = plan_memory(items, config.size, config.augment, config.memory_budget, workers)
+    elif device.type == "cuda":
+        workers = max(0, min(4, available_cpus() - 1))
+        plan = plan_memory(items, config.size, config.augment, config.memory_budget, workers)
+    else:
+        plan = plan_memory(items, config.size, config.augment, config.memory_budget, 0)
+        workers = 0 if plan.in_memory else 2
+    return plan, workers
 
 
 @dataclass(frozen=True)
@@ -196,6 +239,7 @@ class _Setup:
     device: torch.device
     world: int  #: torchrun processes
     rank: int  #: this process's
+    plan: MemoryPlan  #: whether the train split is held in memory
 
     @property
     def main(self) -> bool:
@@ -213,8 +257,10 @@ class _Run:
     optimizer: torch.optim.Optimizer
     scheduler: Any
     weights: np.ndarray
+    scaler: Any = None  #: the gradient scaler of amp fp16
     history: list[dict[str, Any]] = field(default_factory=list)
     start_epoch: int = 0
+    loading: dict[str, Any] = field(default_factory=dict)  #: train.json's field loader
 
     @classmethod
     def start(cls, setup: _Setup, ckpt: dict[str, Any] | None) -> _Run:
@@ -226,11 +272,14 @@ class _Run:
         criterion = WeightedCrossEntropy(weights, classes.ignore_index).to(setup.device)
         optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
         scheduler = torch.optim.lr_scheduler.ExponentialLR(optimizer, gamma=config.lr_decay)
-        run = cls(setup, model, criterion, optimizer, scheduler, weights)
+        scaler = grad_scaler() if config.amp == "fp16" else None
+        run = cls(setup, model, criterion, optimizer, scheduler, weights, scaler)
         if ckpt is not None:
             model.load_state_dict(ckpt["model_state"])
             optimizer.load_state_dict(ckpt["optimizer_state"])
             scheduler.load_state_dict(ckpt["scheduler_state"])
+            if scaler is not None and ckpt.get("scaler_state"):
+                scaler.load_state_dict(ckpt["scaler_state"])
             run.history = list(ckpt["history"])
             run.start_epoch = int(ckpt["epoch"])
             if setup.main:
@@ -245,11 +294,23 @@ class _Run:
             net = nn.parallel.DistributedDataParallel(
                 self.model, device_ids=[setup.device.index] if setup.device.type == "cuda" else None)
         augment = AugmentConfig(ignore_index=classes.ignore_index) if config.augment else None
-        train_set = TrainSet(train_items, config.size, classes, augment, config.seed)
+        plan = setup.plan
+        t0 = time.perf_counter()
+        memory = None
+        if plan.in_memory and self.start_epoch < config.epochs:
+            memory = MemorySplit.load(train_items, classes, None if config.augment else config.size,
+                                      threads=config.threads, progress=setup.main)
+        self.loading = {"in_memory": memory is not None, "decoded_mib": plan.bytes / MIB,
+                        "decode_seconds": time.perf_counter() - t0, "workers": config.workers}
+        if setup.main:
+            info(f"train split: {plan.reason}; {config.workers} loader worker(s)")
+        train_set = TrainSet(train_items, config.size, classes, augment, config.seed, memory,
+                             finish_here=setup.device.type == "cpu")
         val_set = EvalSet(val_items, config.size, classes) if val_items else None
+        loader, sampler = self._loader(train_set)
         t_all = time.perf_counter()
         for epoch in range(self.start_epoch, config.epochs):
-            record = self._epoch(net, train_set, epoch)
+            record = self._epoch(net, loader, sampler, epoch)
             if setup.main and val_set is not None:
                 record["val_miou"] = self._validate(val_set)
             self.history.append(record)
@@ -266,28 +327,48 @@ class _Run:
         self.model.eval()
         return TrainResult(self.model, self.history, setup.out_dir, config, time.perf_counter() - t_all)
 
-    def _epoch(self, net: nn.Module, train_set: TrainSet, epoch: int) -> dict[str, Any]:
-        """Train one epoch; its history record (``val_miou`` None)."""
+    def _loader(self, train_set: TrainSet) -> tuple[DataLoader, EpochSampler]:
+        """The run's train loader (its workers kept from epoch to epoch) and its sampler (call ``set_epoch``):
+        the shuffling of each epoch as before, one ``(epoch, index)`` key an item."""
         setup, config = self.setup, self.setup.config
-        world, device = setup.world, setup.device
-        train_set.set_epoch(epoch)
-        if world > 1:
-            sampler: Any = torch.utils.data.distributed.DistributedSampler(
-                train_set, num_replicas=world, rank=setup.rank, shuffle=True, seed=config.seed
+        n = len(train_set)
+        if setup.world > 1:
+            dsampler = torch.utils.data.distributed.DistributedSampler(
+                train_set, num_replicas=setup.world, rank=setup.rank, shuffle=True, seed=config.seed
             )
-            sampler.set_epoch(epoch)
+
+            def order(epoch: int) -> Any:
+                dsampler.set_epoch(epoch)
+                return iter(dsampler)
+
+            sampler = EpochSampler(len(dsampler), order)
         else:
-            generator = torch.Generator().manual_seed(config.seed * EPOCH_SEED_STRIDE + epoch)
-            sampler = RandomSampler(train_set, generator=generator)
-        pin = device.type == "cuda"
+            def order(epoch: int) -> Any:
+                generator = torch.Generator().manual_seed(config.seed * EPOCH_SEED_STRIDE + epoch)
+                return iter(RandomSampler(range(n), generator=generator))
+
+            sampler = EpochSampler(n, order)
+        pin = setup.device.type == "cuda"
         loader = DataLoader(
             train_set,
-            batch_size=config.batch_size // world,
+            batch_size=config.batch_size // setup.world,
             sampler=sampler,
-            **loader_options(config.workers),
+            **loader_options(config.workers or 0, persistent=True),
+            collate_fn=collate_train,
             pin_memory=pin,
             drop_last=False,
         )
+        return loader, sampler
+
+    def _epoch(self, net: nn.Module, loader: DataLoader, sampler: EpochSampler, epoch: int) -> dict[str, Any]:
+        """Train one epoch; its history record (``val_miou`` None)."""
+        setup, config = self.setup, self.setup.config
+        world, device = setup.world, setup.device
+        sampler.set_epoch(epoch)
+        loader.dataset.set_epoch(epoch)  # type: ignore[attr-defined]
+        pin = device.type == "cuda"
+        fill = loader.dataset.fill  # type: ignore[attr-defined]
+        autocast = autocast_context(config.amp, device)
         net.train()
         loss_sum, n_images, data_s, compute_s = 0.0, 0, 0.0, 0.0
         t_epoch = time.perf_counter()
@@ -300,15 +381,20 @@ class _Run:
             )
             t_wait = time.perf_counter()
             for batch in loader:
+                images, labels = to_network(batch, device, fill, non_blocking=pin)  # the batch's arithmetic
                 t_got = time.perf_counter()
                 data_s += t_got - t_wait
-                images = batch["image"].to(device, non_blocking=pin)
-                labels = batch["label"].to(device, non_blocking=pin)
-                logits = net(images)
-                loss = self.criterion(logits, labels)
+                with autocast:
+                    logits = net(images)
+                    loss = self.criterion(logits, labels)
                 self.optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                self.optimizer.step()
+                if self.scaler is not None:
+                    self.scaler.scale(loss).backward()
+                    self.scaler.step(self.optimizer)
+                    self.scaler.update()
+                else:
+                    loss.backward()
+                    self.optimizer.step()
                 loss_value = float(loss.detach())  # synchronises, so compute time is real
                 t_wait = time.perf_counter()
                 compute_s += t_wait - t_got
@@ -367,6 +453,8 @@ class _Run:
             "scheduler_state": self.scheduler.state_dict(),
             "history": self.history,
         }
+        if self.scaler is not None:
+            ckpt["scaler_state"] = self.scaler.state_dict()
         with atomic_file(setup.out_dir / CHECKPOINT) as tmp:
             torch.save(ckpt, tmp)
         meta = {
@@ -384,8 +472,24 @@ class _Run:
             "config": cfg,
             "history": self.history,
             "checkpoint": CHECKPOINT,
+            "loader": self.loading,
         }
         write_json(setup.out_dir / METADATA, meta, "train")
 
 
-__all__ = ["CHECKPOINT", "CHECKPOINT_FORMAT", "METADATA", "TrainConfig", "TrainResult", "load_checkpoint", "train"]
+def autocast_context(amp: str, device: torch.device) -> Any:
+    """The autocast context of ``amp`` on ``device`` (a no-op context for ``off``)."""
+    if amp == "off":
+        return contextlib.nullcontext()
+    return torch.autocast(device_type=device.type, dtype=torch.bfloat16 if amp == "bf16" else torch.float16)
+
+
+def grad_scaler() -> Any:
+    """A CUDA gradient scaler (``torch.amp.GradScaler`` where torch has it, else its older home)."""
+    if hasattr(torch.amp, "GradScaler"):
+        return torch.amp.GradScaler("cuda")
+    return torch.cuda.amp.GradScaler()  # pragma: no cover - torch < 2.3
+
+
+__all__ = ["CHECKPOINT", "CHECKPOINT_FORMAT", "METADATA", "TrainConfig", "TrainResult", "autocast_context",
+           "grad_scaler", "load_checkpoint", "train"]
