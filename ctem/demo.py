@@ -41,11 +41,30 @@ class DemoStage:
 class DemoReport:
     out: Path
     stages: list[DemoStage] = field(default_factory=list)
+    #: the command (and its time) that gives the figures of docs/results.md, where the toy budget gives a glimpse
+    results_command: str = ""
 
     @property
     def page(self) -> Path:
         """The HTML report of everything (``ctem report``)."""
         return self.out / "report" / "index.html"
+
+    @property
+    def learning_curve(self) -> Path:
+        """The toy training's loss and validation mIoU per epoch (``learning_curve.png``)."""
+        return self.out / LEARNING_CURVE
+
+
+LEARNING_CURVE = "learning_curve.png"
+
+
+def learning_curve_picture(train_json: Path, out_png: Path, title: str) -> Path:
+    """The loss and validation mIoU per epoch of a training run (its ``train.json``) as a picture."""
+    from ctem.io.schema import read_json
+    from ctem.seg.plots import plot_learning_curve
+
+    plot_learning_curve(read_json(train_json, "train")["history"], out_png, title)
+    return out_png
 
 
 def overview_picture(collection: Path, out_png: Path, frames_per_trial: int = 3, trials: int = 2) -> Path:
@@ -100,13 +119,14 @@ def run_demo(out: Path | str = "ctem-demo", *, seed: int = 0, overwrite: bool = 
     from ctem.labels.propagation import PropagationParams, propagate_collection, save_propagation_overlay
     from ctem.properties.demo import demo_properties
     from ctem.seg.benchmark import run_demo_benchmark
+    from ctem.seg.studies import full_budget_hint
     from ctem.splits import SplitParams, build_splits
     from ctem.stage import check_value
     from ctem.synth.generate import SynthParams, synth_collection
 
     check_value("seed", seed, {"ge": 0})
     out = Path(out)
-    report = DemoReport(out)
+    report = DemoReport(out, results_command=full_budget_hint())
 
     def _stage(name: str, where: str, fn: Callable[[], object], key: str = "picture") -> None:
         """Run one stage; ``where`` is its output, relative to the demo folder."""
@@ -153,7 +173,10 @@ def run_demo(out: Path | str = "ctem-demo", *, seed: int = 0, overwrite: bool = 
                                     params=SplitParams(partial_trials=(DEMO_PARTIAL_TRIAL,), seed=seed)), "splits")
         _stage("benchmark-models (toy budget: DABNet-Lite, 135x240, 6 epochs)", "benchmark",
                lambda: run_demo_benchmark(tmp / "dataset", tmp / "benchmark", models=("dabnet-lite",), epochs=6,
-                                          size=(135, 240), seed=seed), "benchmark")
+                                          size=(135, 240), seed=seed, validate=True), "benchmark")
+        _stage("learning-curve picture (the toy training's loss and validation mIoU per epoch)", LEARNING_CURVE,
+               lambda: learning_curve_picture(tmp / "benchmark" / "runs" / "dabnet-lite" / "train.json",
+                                              tmp / LEARNING_CURVE, "DABNet-Lite, toy budget: 6 epochs at 135x240"))
         _stage("terrain properties: fit per class, dense maps, routes", "properties",
                lambda: demo_properties(col, tmp / "benchmark" / "runs" / "dabnet-lite" / "checkpoint.pt",
                                        tmp / "properties"), "properties")

@@ -65,6 +65,17 @@ def test_demo_runs_every_stage(tmp_path, capsys):
     assert "route metrics" in err and "terrain properties per class" in err
     assert any((out / "properties" / "routes").iterdir())
     assert "everything is in" in err
+    # the toy training's learning curve: a PNG with the loss (red) and validation mIoU (blue) lines of its 6 epochs
+    curve = out / "learning_curve.png"
+    assert curve.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and f"learning curve of the toy training: {curve}" in err
+    history = read_json(out / "benchmark" / "runs" / "dabnet-lite" / "train.json", "train")["history"]
+    assert len(history) == 6 and all(h["val_miou"] is not None for h in history)
+    rgb = np.asarray(Image.open(curve).convert("RGB")).astype(int)
+    band = rgb[:, int(0.2 * rgb.shape[1]):int(0.6 * rgb.shape[1])]  # inside the axes, clear of labels and legend
+    for colour in ((214, 39, 40), (31, 119, 180)):  # matplotlib's tab:red (loss) and tab:blue (validation mIoU)
+        assert (np.abs(band - colour).sum(axis=2) < 60).any(axis=0).mean() > 0.9, colour  # a line across the band
+    # and the command (and time) that reach the figures of docs/results.md
+    assert "figures of docs/results.md" in err and "python tools/run_studies.py DATASET" in err
     # the HTML report, its path printed last
     assert (out / "report" / "index.html").is_file()
     assert captured.out.strip().splitlines()[-1] == str(out / "report" / "index.html")

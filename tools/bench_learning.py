@@ -27,58 +27,10 @@ from rich.table import Table
 
 from ctem.io.labels import read_label, read_rgb
 from ctem.seg.augment import resize_image, resize_label
+from ctem.seg.colour_baseline import GaussianColourClassifier
 from ctem.seg.data import EvalSet, collate_eval, native_size, open_dataset, worker_init
 from ctem.seg.metrics import confusion_matrix, evaluate, scores
 from ctem.seg.train import TrainConfig, train
-
-
-class GaussianColourClassifier:
-    """Per-class RGB Gaussians with class priors; ``predict((H, W, 3) uint8) -> (H, W) class ids``."""
-
-    def __init__(self, num_classes: int, max_pixels_per_class: int = 200_000, seed: int = 0) -> None:
-        self.k = num_classes
-        self.max_pixels = max_pixels_per_class
-        self.rng = np.random.default_rng(seed)
-
-    def fit(self, pairs: list[tuple[np.ndarray, np.ndarray]], ignore_index: int = 255) -> GaussianColourClassifier:
-        per_class: list[list[np.ndarray]] = [[] for _ in range(self.k)]
-        counts = np.zeros(self.k, np.int64)
-        for image, label in pairs:
-            keep = label != ignore_index
-            px, lab = image[keep].astype(np.float64), label[keep]
-            for c in range(self.k):
-                sel = px[lab == c]
-                counts[c] += len(sel)
-                if len(sel) > 20_000:  # bound memory: a random subset of each image's pixels of the class
-                    sel = sel[self.rng.choice(len(sel), 20_000, replace=False)]
-                if len(sel):
-                    per_class[c].append(sel)
-        self.mean = np.zeros((self.k, 3))
-        self.inv = np.tile(np.eye(3), (self.k, 1, 1))
-        self.logdet = np.zeros(self.k)
-        self.log_prior = np.full(self.k, -np.inf)
-        total = counts.sum()
-        for c in range(self.k):
-            if not per_class[c]:
-                continue
-            x = np.concatenate(per_class[c])
-            if len(x) > self.max_pixels:
-                x = x[self.rng.choice(len(x), self.max_pixels, replace=False)]
-            cov = np.cov(x.T) + np.eye(3) * 1.0  # +1 grey level^2: regularise flat classes
-            self.mean[c] = x.mean(0)
-            self.inv[c] = np.linalg.inv(cov)
-            self.logdet[c] = np.linalg.slogdet(cov)[1]
-            self.log_prior[c] = np.log(counts[c] / total)
-        return self
-
-    def predict(self, image: np.ndarray) -> np.ndarray:
-        x = image.reshape(-1, 3).astype(np.float64)
-        score = np.empty((len(x), self.k))
-        for c in range(self.k):
-            d = x - self.mean[c]
-            maha = np.einsum("ni,ij,nj->n", d, self.inv[c], d)
-            score[:, c] = -0.5 * (maha + self.logdet[c]) + self.log_prior[c]
-        return score.argmax(1).reshape(image.shape[:2]).astype(np.uint8)
 
 
 def _row(name: str, s: dict, budget: str) -> list[str]:

@@ -46,6 +46,10 @@ def show_summary(report) -> None:
         for s in report.stages:
             table.add_row(s.name, f"{s.seconds:.1f}", str(s.where))
         console.print(table)
+    info(f"learning curve of the toy training: {report.learning_curve}")
+    if report.results_command:
+        info(f"the figures of docs/results.md (the paper's studies at a stated budget) come from: "
+             f"{report.results_command}")
     typer.echo(str(report.page))
 
 

@@ -157,8 +157,9 @@ class _Runner:
     """Trains, evaluates and profiles the runs of one benchmark."""
 
     def __init__(self, ds: SegDataset, out: Path, config: BenchmarkConfig, size: tuple[int, int],
-                 devices: tuple[str, ...]) -> None:
+                 devices: tuple[str, ...], validate: bool = False) -> None:
         self.ds, self.out, self.config, self.size = ds, out, config, size
+        self.validate = validate  #: validation mIoU after each epoch (in each run's history)
         self.test = ds.split("test")
         self.test_set = EvalSet([(s.image, s.annotation) for s in self.test], size, ds.classes)
         self.profiles: dict[str, dict[str, Any]] = {}
@@ -197,10 +198,11 @@ class _Runner:
         info(f"run {name}: {model} {options or ''} batch {batch_size}, {cfg.epochs} epoch(s) at "
              f"{self.size[0]}x{self.size[1]} on {cfg.device}", style="bold")
         workers = cfg.workers
-        if workers and multiprocessing.current_process().daemon:
+        if workers != 0 and multiprocessing.current_process().daemon:
             # a Dask worker (a daemonic process) may not start loader processes; the batches, and so the bytes,
             # do not depend on the number of loader workers
-            info(f"run {name}: loading in the worker process itself (it may not start loader processes)")
+            if workers:
+                info(f"run {name}: loading in the worker process itself (it may not start loader processes)")
             workers = 0
         tc = TrainConfig(
             model=model,
@@ -213,13 +215,13 @@ class _Runner:
             device=cfg.device,
             workers=workers,
             threads=cfg.threads,
-            validate=False,
+            validate=self.validate,
         )
         result = train(self.ds, self.out / "runs" / name, config=tc, items=items)
         loader = DataLoader(
             self.test_set,
             batch_size=4,
-            **loader_options(workers),
+            **loader_options(workers or 0),
             collate_fn=collate_eval,
         )
         cm, kept = evaluate(result.model, loader, self.ds.classes.num_classes, resolve_device(cfg.device),
@@ -273,9 +275,9 @@ class _Runner:
 
 
 def _run_task(dataset: str, out: str, config: BenchmarkConfig, size: tuple[int, int], devices: tuple[str, ...],
-              spec: _RunSpec, profile: bool) -> dict[str, Any]:
+              spec: _RunSpec, profile: bool, validate: bool = False) -> dict[str, Any]:
     """A cluster task: one run, its outputs written into ``out`` (the benchmark's temporary folder, shared)."""
-    runner = _Runner(open_dataset(dataset), Path(out), config, size, devices)
+    runner = _Runner(open_dataset(dataset), Path(out), config, size, devices, validate)
     return runner.run(spec, profile)
 
 
@@ -292,7 +294,7 @@ def _run_all(runner: _Runner, specs: list[_RunSpec]) -> list[dict[str, Any]]:
         return [runner.run(s) for s in specs]
     gpu = {"GPU": 1} if config.device.startswith("cuda") else None
     tasks = [Task(f"run {s.name}", (str(runner.ds.root), str(runner.out), config, runner.size, runner.devices, s,
-                                    first[s.profile_key] == i), resources=gpu)
+                                    first[s.profile_key] == i, runner.validate), resources=gpu)
              for i, s in enumerate(specs)]
     rows = list(run_tasks(_run_task, tasks, cluster=cluster, description="benchmark runs",
                           shared=[runner.out, runner.ds.root]))
@@ -316,10 +318,12 @@ def _run_name(model: str, options: dict[str, Any], batch: int | None = None, rat
 
 
 def benchmark_models(
-    dataset_dir: Path | str, out_dir: Path | str, *, config: BenchmarkConfig, overwrite: bool = False
+    dataset_dir: Path | str, out_dir: Path | str, *, config: BenchmarkConfig, overwrite: bool = False,
+    validate: bool = False,
 ) -> BenchmarkReport:
     """Run the benchmark ``config.study`` on the dataset at ``dataset_dir``; write ``out_dir``; return the
-    report (the content of ``benchmark.json``)."""
+    report (the content of ``benchmark.json``). ``validate``: each run's history (``runs/<run>/train.json``) has
+    the validation mIoU of every epoch."""
     models = tuple(config.models) if config.models else default_models(config.study)
     check_models(models)
     if config.study == "blocks":
@@ -342,7 +346,7 @@ def benchmark_models(
     size = (int(size[0]), int(size[1]))
 
     with atomic_dir(out_dir, overwrite) as tmp:
-        runner = _Runner(ds, tmp, config, size, profile_devices(config.device))
+        runner = _Runner(ds, tmp, config, size, profile_devices(config.device), validate)
         if config.study == "none":
             rows = _run_all(runner, [_RunSpec(_run_name(m, {}), m, {}, config.batch_size) for m in models])
             pictures = _pictures(rows)
@@ -433,6 +437,7 @@ def run_demo_benchmark(
     seed: int = 0,
     profile_size: tuple[int, int] = (540, 960),
     fresh_process: bool = True,
+    validate: bool = False,
 ) -> BenchmarkReport:
     """The demo's tiny benchmark: a few models, one or two epochs at a small size, no loader workers, FPS
     from 3 repeats at ``profile_size``; writes ``table.md``, ``benchmark.json`` and both pictures per model
@@ -444,7 +449,7 @@ def run_demo_benchmark(
         fps_warmup=1, fps_repeats=3, overlays=3, note=note, profile_size=profile_size,
         fresh_process=fresh_process,
     )
-    return benchmark_models(dataset_dir, out_dir, config=config, overwrite=overwrite)
+    return benchmark_models(dataset_dir, out_dir, config=config, overwrite=overwrite, validate=validate)
 
 
 __all__ = [

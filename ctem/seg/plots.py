@@ -2,7 +2,11 @@
 
 * :func:`plot_confusion`: the row-normalised confusion matrix (recall on the diagonal), like the paper's Fig. 8;
 * :func:`plot_predictions`: raw image, ground truth and prediction side by side, like Fig. 9;
-* :func:`plot_ratio_curve`: test mIoU against the share of fully labelled training images, like Fig. 11.
+* :func:`plot_ratio_curve`: test mIoU against the share of fully labelled training images, like Fig. 11 (with
+  an optional dashed reference, e.g. the paper's curve as its text describes it);
+* :func:`plot_learning_curve`: training loss and validation mIoU per epoch of one run (with an optional fitted
+  extrapolation and a goal line);
+* :func:`plot_val_curves`: validation mIoU per epoch of several runs on one axis.
 """
 
 from __future__ import annotations
@@ -94,11 +98,17 @@ def plot_predictions(
 
 
 def plot_ratio_curve(
-    curves: dict[str, tuple[Sequence[float], Sequence[float]]], path: Path | str, title: str = ""
+    curves: dict[str, tuple[Sequence[float], Sequence[float]]],
+    path: Path | str,
+    title: str = "",
+    reference: dict[str, tuple[Sequence[float], Sequence[float]]] | None = None,
 ) -> None:
-    """``{model: (full-label shares in %, test mIoU in %)}`` -> one line per model."""
+    """``{model: (full-label shares in %, test mIoU in %)}`` -> one line per model; ``reference`` (same form):
+    dashed grey lines without value labels."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6.0, 4.0))
+    for name, (ratios, mious) in (reference or {}).items():
+        ax.plot(ratios, mious, linestyle="--", marker="s", markersize=4, color="0.55", label=name)
     for name, (ratios, mious) in curves.items():
         ax.plot(ratios, mious, marker="o", label=name)
         for x, y in zip(ratios, mious, strict=True):
@@ -107,6 +117,69 @@ def plot_ratio_curve(
     ax.set_ylabel("test mIoU (%)")
     ax.set_xlim(-5, 105)
     ax.grid(alpha=0.3)
-    ax.legend()
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.15), fontsize=8)  # below the axes: clear of the data
     ax.set_title(title or "full vs partial annotation")
+    _save(fig, Path(path))
+
+
+def plot_learning_curve(
+    history: Sequence[dict],
+    path: Path | str,
+    title: str = "",
+    extrapolation: tuple[Sequence[float], Sequence[float], str] | None = None,
+    goal: tuple[float, str] | None = None,
+) -> None:
+    """Loss (left axis) and validation mIoU in % (right axis) per epoch, from a training history (the records of
+    ``train.json``: ``epoch``, ``loss``, ``val_miou`` as a fraction or None). ``extrapolation``: (epochs, mIoU
+    in %, label) drawn dashed; ``goal``: (mIoU in %, label) drawn as a dotted horizontal line."""
+    plt = _pyplot()
+    epochs = [int(h["epoch"]) for h in history]
+    loss = [float(h["loss"]) for h in history]
+    val = [(int(h["epoch"]), 100.0 * float(h["val_miou"])) for h in history if h.get("val_miou") is not None]
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    ax.plot(epochs, loss, marker="o", markersize=3, color="tab:red", label="training loss")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("training loss (weighted cross-entropy)", color="tab:red")
+    ax.tick_params(axis="y", labelcolor="tab:red")
+    ax.grid(alpha=0.3)
+    ax2 = ax.twinx()
+    handles = ax.get_lines()[:1]
+    if val:
+        (line,) = ax2.plot([e for e, _ in val], [v for _, v in val], marker="o", markersize=3, color="tab:blue",
+                           label="validation mIoU")
+        handles.append(line)
+    if extrapolation is not None:
+        xs, ys, label = extrapolation
+        (line,) = ax2.plot(xs, ys, linestyle="--", color="tab:blue", alpha=0.6, label=label)
+        handles.append(line)
+    if goal is not None:
+        handles.append(ax2.axhline(goal[0], linestyle=":", color="0.3", label=goal[1]))
+    ax2.set_ylabel("validation mIoU (%)", color="tab:blue")
+    ax2.tick_params(axis="y", labelcolor="tab:blue")
+    ax2.set_ylim(0, 100)
+    ax.set_xlim(0.5, max(epochs + [int(x) for x in (extrapolation[0] if extrapolation else [])] + [1]) + 0.5)
+    from matplotlib.ticker import MaxNLocator
+
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.legend(handles=handles, labels=[h.get_label() for h in handles], loc="center right", fontsize=8)
+    ax.set_title(title or "learning curve")
+    _save(fig, Path(path))
+
+
+def plot_val_curves(curves: dict[str, tuple[Sequence[float], Sequence[float]]], path: Path | str,
+                    title: str = "") -> None:
+    """``{run: (epochs, validation mIoU in %)}`` -> one line per run."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    for name, (epochs, mious) in curves.items():
+        ax.plot(epochs, mious, marker="o", markersize=3, label=name)
+    ax.set_xlabel("epoch")
+    from matplotlib.ticker import MaxNLocator
+
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_ylabel("validation mIoU (%)")
+    ax.set_ylim(0, 100)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, ncol=2)
+    ax.set_title(title or "validation mIoU per epoch")
     _save(fig, Path(path))

@@ -1,0 +1,235 @@
+"""tools/run_studies.py (ctem.seg.studies): the paper's studies at a budget, resumable run by run, and the
+results document made from the kept JSON alone.
+
+The dataset is the session's small yard (3 trials at 90x160) with partial masks cut from its ground truth, split by
+trial; the budget is tiny (a fraction of a second per run, so every run trains its one guaranteed epoch) with two
+Table V models and two Fig. 11 shares: seven runs.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ctem.cli import main as ctem_main
+from ctem.errors import CtemError
+from ctem.io.labels import read_label
+from ctem.io.schema import read_json
+from ctem.seg.colour_baseline import GaussianColourClassifier
+from ctem.seg.data import open_dataset
+from ctem.seg.studies import (
+    HEADLINE,
+    StudiesParams,
+    git_commit,
+    plan_runs,
+    run_studies,
+    saturating_fit,
+    write_results,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = dict(budget_minutes=0.001, max_epochs=3, size=(45, 80), models=("dabnet-lite", "contextnet"), ratios=(0, 100),
+            workers=0, threads=1, profile_size=(36, 64), profile_threads=1, fps_warmup=0, fps_repeats=1, overlays=2,
+            fresh_process=False)
+RUNS = ["dabnet-lite", "contextnet", "dabnet-m3n6-b4", "dabnet-m2n4-b4", "dabnet-m2n2-b4", "dabnet-lite-full0",
+        "dabnet-lite-full100"]
+
+
+def _tool():
+    spec = importlib.util.spec_from_file_location("run_studies", ROOT / "tools" / "run_studies.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory, small_yard) -> Path:
+    base = tmp_path_factory.mktemp("studies")
+    coll = base / "coll"
+    shutil.copytree(small_yard, coll)
+    assert ctem_main(["-q", "make-partial", str(coll), "--source", "ground_truth"]) == 0
+    assert ctem_main(["-q", "build-splits", str(coll), str(base / "ds"), "--label-source", "ground_truth",
+                      "--ratios", "0.34,0.33,0.33"]) == 0
+    return base / "ds"
+
+
+def test_plan_shares_the_budget_a_third_to_the_headline_run():
+    plans = plan_runs(StudiesParams())
+    names = [p.name for p in plans]
+    assert names[0] == HEADLINE and plans[0].headline and plans[0].tables == ("table5", "table4")
+    # Table V: ten models, Table IV: three more (its (2, 2) batch-8 row is the headline run), Fig. 11: seven ratios
+    assert len(plans) == 10 + 3 + 7 and len(set(names)) == len(names)
+    assert sorted(p.model for p in plans if "table5" in p.tables) == sorted(
+        ["esnet", "espnetv2", "fast-scnn", "lednet", "contextnet", "edanet", "cgnet", "enet", "dabnet", HEADLINE])
+    assert [(p.modules, p.batch_size) for p in plans if "table4" in p.tables] == [
+        ((2, 2), 8), ((3, 6), 4), ((2, 4), 4), ((2, 2), 4)]
+    assert [p.ratio for p in plans if p.ratio is not None] == [0, 10, 20, 40, 60, 80, 100]
+    assert plans[0].time_limit_s == pytest.approx(60 * 60)
+    assert all(p.time_limit_s == pytest.approx(120 * 60 / 19) for p in plans[1:])
+    assert sum(p.time_limit_s for p in plans) == pytest.approx(180 * 60)
+    # on CUDA the paper's budget: epochs, no time limit; an explicit budget still applies
+    assert all(p.time_limit_s is None for p in plan_runs(StudiesParams(device="cuda")))
+    assert plan_runs(StudiesParams(device="cuda", budget_minutes=30))[0].time_limit_s == pytest.approx(600)
+    assert StudiesParams().training_size((540, 960)) == (135, 240)
+    assert StudiesParams(device="cuda").training_size((540, 960)) == (540, 960)
+
+
+def test_saturating_fit_recovers_a_known_curve():
+    a, b, tau = 0.9, 0.6, 3.0
+    hist = [{"epoch": e, "val_miou": a - b * np.exp(-(e - 1) / tau)} for e in range(1, 13)]
+    fit = saturating_fit(hist)
+    assert fit is not None and fit.determined
+    assert fit.a == pytest.approx(a, abs=1e-4) and fit.tau == pytest.approx(tau, rel=1e-3)
+    e85 = fit.epochs_to(0.85)
+    assert e85 == pytest.approx(1 - tau * np.log(0.05 / b), rel=1e-3)
+    assert fit.epochs_to(0.95) is None  # above the asymptote
+    # a straight rise has not begun to saturate: no asymptote is claimed
+    line = [{"epoch": e, "val_miou": 0.05 * e} for e in range(1, 7)]
+    fit = saturating_fit(line)
+    assert fit is None or not fit.determined
+    assert saturating_fit(hist[:3]) is None
+
+
+def test_colour_classifier_table_is_the_per_pixel_decision():
+    rng = np.random.default_rng(0)
+    # two classes of clearly different colours, a third of mixed noise
+    label = rng.integers(0, 3, (40, 60)).astype(np.uint8)
+    centres = np.array([[200, 60, 40], [40, 90, 210], [120, 120, 120]], np.float64)
+    image = np.clip(centres[label] + rng.normal(0, 25, (40, 60, 3)), 0, 255).astype(np.uint8)
+    label[:2] = 255  # ignored rows take no part in the fit
+    clf = GaussianColourClassifier(4).fit([(image, label)])
+    assert clf.log_prior[3] == -np.inf  # a class without pixels is never predicted
+    probe = rng.integers(0, 256, (50, 70, 3)).astype(np.uint8)
+    direct = clf.predict(probe)  # no table yet: pixel by pixel
+    clf.lut()
+    assert np.array_equal(clf.predict(probe), direct) and np.array_equal(clf.predict(image), clf.predict_direct(image))
+    keep = label != 255
+    assert (clf.predict(image)[keep] == label[keep]).mean() > 0.9
+    assert set(np.unique(clf.lut())) <= {0, 1, 2}
+
+
+def test_git_commit_reads_head_refs_and_packed_refs(tmp_path):
+    sha1, sha2 = "a" * 40, "0123456789abcdef0123456789abcdef01234567"
+    repo = tmp_path / "repo"
+    (repo / ".git" / "refs" / "heads").mkdir(parents=True)
+    (repo / "sub" / "deeper").mkdir(parents=True)
+    (repo / ".git" / "HEAD").write_text("ref: refs/heads/main\n")
+    (repo / ".git" / "refs" / "heads" / "main").write_text(sha1 + "\n")
+    assert git_commit(repo / "sub" / "deeper") == sha1
+    (repo / ".git" / "refs" / "heads" / "main").unlink()
+    (repo / ".git" / "packed-refs").write_text(f"# pack-refs with: peeled\n{sha2} refs/heads/main\n")
+    assert git_commit(repo) == sha2
+    (repo / ".git" / "HEAD").write_text(sha1 + "\n")  # detached
+    assert git_commit(repo) == sha1
+    assert git_commit(tmp_path / "elsewhere") is None or (tmp_path / ".git").exists()
+
+
+def test_studies_tables_resume_and_report_only(dataset, tmp_path):
+    results, work, doc = tmp_path / "results", tmp_path / "work", tmp_path / "results.md"
+    params = StudiesParams(**TINY)
+
+    # an invocation interrupted after its third run keeps those three
+    class Interrupted(Exception):
+        pass
+
+    finished: list[str] = []
+
+    def stop_after_three(record, ran):
+        finished.append(record["name"])
+        if len(finished) == 3:
+            raise Interrupted
+
+    with pytest.raises(Interrupted):
+        run_studies(dataset, results, params=params, work=work, doc=doc, command="run 1", on_run=stop_after_three)
+    kept = sorted(p.stem for p in (results / "runs").iterdir())
+    assert kept == sorted(RUNS[:3])
+    mtimes = {n: (results / "runs" / f"{n}.json").stat().st_mtime_ns for n in RUNS[:3]}
+
+    # the next invocation skips them and runs the rest
+    report = run_studies(dataset, results, params=params, work=work, doc=doc, command="python tools/run_studies.py X")
+    assert report.skipped == RUNS[:3] and report.ran == RUNS[3:]
+    assert {n: (results / "runs" / f"{n}.json").stat().st_mtime_ns for n in RUNS[:3]} == mtimes
+    recs = {n: read_json(results / "runs" / f"{n}.json", "studies_run") for n in RUNS}
+    # tiny budget: every run trained its one guaranteed epoch and stopped by time
+    assert all(r["epochs"] == 1 and r["stopped_by"] == "time" and len(r["history"]) == 1 for r in recs.values())
+
+    # scores are those of the confusion matrix; every test pixel is counted, by the network and the colour classifier
+    ds = open_dataset(dataset)
+    labelled = sum(int((read_label(s.annotation, classes=ds.classes) != 255).sum()) for s in ds.split("test"))
+    for r in recs.values():
+        cm = np.asarray(r["confusion"], np.float64)
+        assert cm.sum() == labelled and np.asarray(r["colour"]["confusion"]).sum() == labelled
+        tp = np.diag(cm)
+        union = cm.sum(0) + cm.sum(1) - tp
+        iou = [tp[k] / union[k] if union[k] else None for k in range(len(tp))]
+        assert r["iou"] == pytest.approx(iou)
+        assert r["miou"] == pytest.approx(np.mean([v for v in iou if v is not None]))
+    assert recs["dabnet-lite-full0"]["n_full"] == 0 and recs["dabnet-lite-full100"]["n_partial"] == 0
+    assert recs["dabnet-lite"]["params"] == 394_748 and recs["dabnet-m3n6-b4"]["params"] == 753_276
+
+    text = doc.read_text()
+    for heading in ("## Goals", "## Table V", "## Table IV", "## Fig. 11", "## Runs and their budget"):
+        assert heading in text
+    assert "`python tools/run_studies.py X`" in text
+    commit = git_commit(ROOT)
+    assert f"commit `{commit or 'unknown'}`" in text and report.commit == commit
+    head = recs["dabnet-lite"]
+    assert f"test mIoU **{100 * head['miou']:.1f} %**" in text
+    t4 = next(ln for ln in text.splitlines() if ln.startswith("| 2 | 2 | 8 |"))
+    assert t4.split(" | ")[3] == f"{100 * head['miou']:.1f}" and t4.split(" | ")[4] == "93.0"  # ours, paper's
+    t5 = next(ln for ln in text.splitlines() if ln.startswith("| ContextNet |"))
+    assert t5.split(" | ")[1:3] == [f"{100 * recs['contextnet']['miou']:.1f}", "90.7"]
+    for name in RUNS:
+        assert f"| {name} |" in text
+    for ref in ("results/learning_curve.png", "results/ratio_curve.png", "results/confusion_dabnet-lite.png",
+                "results/predictions_dabnet-lite.png"):
+        assert f"]({ref})" in text
+        assert (tmp_path / ref).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+    # the document again from the kept JSON alone: identical text, by the library and by the command
+    assert write_results(results, doc) == text
+    doc.unlink()
+    assert _tool().main(["-q", "--report-only", "--results", str(results), "--doc", str(doc)]) == 0
+    assert doc.read_text() == text
+
+    # another plan is refused without --overwrite
+    with pytest.raises(CtemError, match="recorded under another plan.*--overwrite"):
+        run_studies(dataset, results, params=StudiesParams(**{**TINY, "max_epochs": 2}), work=work, doc=doc)
+
+
+def test_a_half_trained_run_resumes_from_its_checkpoint(dataset, tmp_path):
+    """A run stored after one epoch, asked for two under --overwrite, trains only the second: its first epoch is the
+    checkpoint's. (Only the headline run: Table V of one model, no Table IV or Fig. 11.)"""
+    results, work, doc = tmp_path / "results", tmp_path / "work", tmp_path / "results.md"
+    one = {**TINY, "models": ("dabnet-lite",), "studies": ("table5",), "budget_minutes": 1000.0, "max_epochs": 1}
+    first = run_studies(dataset, results, params=StudiesParams(**one), work=work, doc=doc)
+    assert first.ran == [HEADLINE]
+    rec1 = read_json(results / "runs" / f"{HEADLINE}.json", "studies_run")
+    assert (rec1["epochs"], rec1["stopped_by"], rec1["time_limit_s"]) == (1, "max_epochs", 60_000)
+    second = run_studies(dataset, results, params=StudiesParams(**{**one, "max_epochs": 2}), work=work, doc=doc,
+                         overwrite=True)
+    assert second.ran == [HEADLINE]
+    rec2 = read_json(results / "runs" / f"{HEADLINE}.json", "studies_run")
+    assert (rec2["resumed_from_epoch"], rec2["epochs"], rec2["stopped_by"]) == (1, 2, "max_epochs")
+    assert rec2["history"][0] == rec1["history"][0]  # the kept epoch, not a new one
+    assert rec2["train_seconds"] > rec1["train_seconds"]  # the first epoch's time counts in the run's budget
+    text = doc.read_text()
+    assert "| 2 | max epochs | 1 |" in text
+    assert "| 3 | 6 | 4 | not planned |" in text and "Not planned" in text.split("## Fig. 11")[1]
+
+
+def test_tool_rejects_bad_input(dataset, tmp_path, capsys):
+    tool = _tool()
+    assert tool.main(["--results", str(tmp_path / "r")]) == 1
+    assert "DATASET is needed" in capsys.readouterr().err
+    assert tool.main([str(dataset), "--results", str(tmp_path / "r"), "--budget-minutes", "-1"]) == 1
+    assert "--budget-minutes must be > 0, got -1" in capsys.readouterr().err
+    assert tool.main([str(dataset), "--results", str(tmp_path / "r"), "--models", "nonet"]) == 1
+    assert "unknown model(s) nonet" in capsys.readouterr().err
+    assert tool.main(["--report-only", "--results", str(tmp_path / "none")]) == 1
+    assert "studies.json: file not found" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
