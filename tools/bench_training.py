@@ -38,7 +38,7 @@ from ctem.seg.augment import AugmentConfig
 from ctem.seg.data import TrainSet, open_dataset, to_network, training_items
 from ctem.seg.losses import WeightedCrossEntropy, class_weights
 from ctem.seg.models import build
-from ctem.seg.train import TrainConfig, autocast_context, grad_scaler, train
+from ctem.seg.train import TrainConfig, autocast_context, grad_scaler, optimizer_step, train
 
 STEPS = {135 * 240: 4, 270 * 480: 2, 540 * 960: 1}  #: steps per epoch of ctem's loop, by size (else 2)
 
@@ -76,14 +76,7 @@ class BareStep:
     def step(self) -> None:
         with autocast_context(self.amp, self.device):
             loss = self.loss(self.model(self.x), self.y)
-        self.opt.zero_grad(set_to_none=True)
-        if self.scaler is not None:
-            self.scaler.scale(loss).backward()
-            self.scaler.step(self.opt)
-            self.scaler.update()
-        else:
-            loss.backward()
-            self.opt.step()
+        optimizer_step(loss, self.opt, self.scaler)
         float(loss.detach())
 
     def time(self, n: int) -> list[float]:

@@ -229,6 +229,18 @@ def _plan_data(config: TrainConfig, items: list[tuple[Path, Path]], device: torc
     return plan, workers
 
 
+def optimizer_step(loss: torch.Tensor, optimizer: torch.optim.Optimizer, scaler: Any | None) -> None:
+    """Gradients of ``loss`` and one optimiser step, through the fp16 gradient scaler when there is one."""
+    optimizer.zero_grad(set_to_none=True)
+    if scaler is not None:
+        scaler.scale(loss).backward()
+        scaler.step(optimizer)
+        scaler.update()
+    else:
+        loss.backward()
+        optimizer.step()
+
+
 @dataclass(frozen=True)
 class _Setup:
     """Where and how one training run works: its dataset, output folder, configuration and processes."""
@@ -387,14 +399,7 @@ class _Run:
                 with autocast:
                     logits = net(images)
                     loss = self.criterion(logits, labels)
-                self.optimizer.zero_grad(set_to_none=True)
-                if self.scaler is not None:
-                    self.scaler.scale(loss).backward()
-                    self.scaler.step(self.optimizer)
-                    self.scaler.update()
-                else:
-                    loss.backward()
-                    self.optimizer.step()
+                optimizer_step(loss, self.optimizer, self.scaler)
                 loss_value = float(loss.detach())  # synchronises, so compute time is real
                 t_wait = time.perf_counter()
                 compute_s += t_wait - t_got
