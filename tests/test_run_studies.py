@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from ctem.cli import main as ctem_main
 from ctem.errors import CtemError
@@ -220,6 +221,38 @@ def test_a_half_trained_run_resumes_from_its_checkpoint(dataset, tmp_path):
     text = doc.read_text()
     assert "| 2 | max epochs | 1 |" in text
     assert "| 3 | 6 | 4 | not planned |" in text and "Not planned" in text.split("## Fig. 11")[1]
+
+
+def test_a_run_interrupted_mid_training_resumes_from_its_last_epoch(dataset, tmp_path, monkeypatch):
+    """Training stopped after its first of two epochs (the checkpoint saved, the record not): the next invocation
+    goes on from that checkpoint and trains only the second epoch."""
+    from ctem.seg.train import _Run
+
+    results, work, doc = tmp_path / "results", tmp_path / "work", tmp_path / "results.md"
+    two = {**TINY, "models": ("dabnet-lite",), "studies": ("table5",), "budget_minutes": 1000.0, "max_epochs": 2}
+
+    class Interrupted(Exception):
+        pass
+
+    save = _Run._save
+
+    def save_then_stop(self, epoch):
+        save(self, epoch)
+        raise Interrupted
+
+    with monkeypatch.context() as m:
+        m.setattr(_Run, "_save", save_then_stop)
+        with pytest.raises(Interrupted):
+            run_studies(dataset, results, params=StudiesParams(**two), work=work, doc=doc)
+    assert not (results / "runs" / f"{HEADLINE}.json").exists()
+    kept = torch.load(work / HEADLINE / "checkpoint.pt", weights_only=True)
+    assert kept["epoch"] == 1
+    report = run_studies(dataset, results, params=StudiesParams(**two), work=work, doc=doc)
+    assert report.ran == [HEADLINE]
+    rec = read_json(results / "runs" / f"{HEADLINE}.json", "studies_run")
+    assert (rec["resumed_from_epoch"], rec["epochs"], rec["stopped_by"]) == (1, 2, "max_epochs")
+    assert rec["history"][0] == kept["history"][0]
+    assert rec["train_seconds"] == pytest.approx(sum(h["wall_seconds"] for h in rec["history"]))
 
 
 def test_tool_rejects_bad_input(dataset, tmp_path, capsys):

@@ -73,6 +73,31 @@ def test_resume_continues_from_the_checkpoint_epoch(dataset, tmp_path):
     assert len(again.history) == 2
 
 
+def test_time_limit_stops_before_an_epoch_that_would_end_past_it(dataset, tmp_path):
+    """A limit shorter than one epoch: one epoch (the guaranteed one), stopped by time, with the weights of a plain
+    one-epoch run; resuming counts the epochs already trained and takes its limit from the new configuration."""
+    limited = train(dataset, tmp_path / "t", config=TrainConfig(epochs=3, seed=2, time_limit_s=1e-6, **FAST))
+    assert limited.stopped_by == "time" and [h["epoch"] for h in limited.history] == [1]
+    assert limited.history[0]["wall_seconds"] > 0
+    meta = read_json(tmp_path / "t" / "train.json", "train")
+    assert meta["config"]["time_limit_s"] == 1e-6 and meta["config"]["epochs"] == 3 and meta["epochs_done"] == 1
+    plain = train(dataset, tmp_path / "p", config=TrainConfig(epochs=1, seed=2, **FAST))
+    assert plain.stopped_by == "epochs"
+    assert limited.history[0]["loss"] == plain.history[0]["loss"]
+    ref = plain.model.state_dict()
+    for k, v in limited.model.state_dict().items():
+        assert torch.equal(v, ref[k]), k
+    # resumed under the same limit: the first epoch's time already fills it, nothing more is trained
+    again = train(dataset, tmp_path / "t", config=TrainConfig(epochs=3, time_limit_s=1e-6, **FAST), resume=True)
+    assert again.stopped_by == "time" and len(again.history) == 1
+    # resumed with a generous limit: on to the epoch count
+    longer = train(dataset, tmp_path / "t", config=TrainConfig(epochs=2, time_limit_s=1e6, **FAST), resume=True)
+    assert longer.stopped_by == "epochs" and [h["epoch"] for h in longer.history] == [1, 2]
+    assert read_json(tmp_path / "t" / "train.json", "train")["config"]["time_limit_s"] == 1e6
+    with pytest.raises(ParamError, match="^time_limit_s must be > 0, got 0$"):
+        TrainConfig(time_limit_s=0)
+
+
 def test_existing_run_needs_overwrite_or_resume(dataset, tmp_path):
     train(dataset, tmp_path / "r", config=TrainConfig(epochs=1, validate=False, **FAST))
     with pytest.raises(CtemError, match="--overwrite"):

@@ -50,6 +50,10 @@ class TrainConfig(Params):
                                  "either way.", ge=0)
     amp: str = param("off", "Mixed precision on CUDA: off (float32), bf16 or fp16 (autocast of the forward pass and "
                      "loss; fp16 with a gradient scaler). CPU training is float32 only.", choices=AMP_MODES)
+    time_limit_s: float | None = param(None, "Stop before an epoch that would end past this many seconds of training "
+                                       "in all (wall time of the epochs with their validation, earlier resumed calls "
+                                       "included), at the mean pace so far; at least one epoch; none = no limit.",
+                                       gt=0, optional=True)
 
     def cross_check(self) -> None:
         if self.size is not None and (not isinstance(self.size, tuple) or len(self.size) != 2):

@@ -3,7 +3,12 @@ batch 8, lr x0.96 per epoch, random scale 0.5-2 with crop/pad, horizontal flip, 
 
 Outputs in ``OUT``: ``checkpoint.pt`` (the latest epoch: weights, optimiser and scheduler state, history;
 replaced atomically after each epoch) and ``train.json`` (schema ``train``: configuration and per-epoch loss,
-learning rate, throughput, the share of time spent waiting for the data loader, validation mIoU).
+learning rate, throughput, the share of time spent waiting for the data loader, validation mIoU, wall time).
+
+Length: ``epochs`` in all, or fewer under ``time_limit_s``: before each epoch (after the first), training stops when
+that epoch, at the mean wall time per epoch so far, would end past the limit; the epochs' wall times (training,
+validation, saving) of earlier resumed calls count too, so a run resumed after an interruption keeps its budget.
+Stopping early changes nothing else: a run stopped by time after k epochs has the weights of a k-epoch run.
 
 Data: a train split that fits ``memory_budget`` is decoded once into uint8 tensors
 (:mod:`ctem.seg.memory_split`), else read from disk every epoch; the loader (``workers`` processes, kept for the
@@ -82,6 +87,13 @@ class TrainResult:
     out_dir: Path
     config: TrainConfig
     seconds: float  #: wall time of the epochs run by this call
+    stopped_by: str  #: "epochs" (config.epochs are done) or "time" (the next epoch would end past time_limit_s)
+
+
+def history_seconds(history: list[dict[str, Any]]) -> float:
+    """Training wall time of a history (s): its epochs' ``wall_seconds`` (an older record without it: its
+    ``seconds``, the epoch without validation)."""
+    return float(sum(h.get("wall_seconds", h["seconds"]) for h in history))
 
 
 def _dist_context() -> tuple[int, int, int]:
@@ -140,7 +152,9 @@ def train(
     write ``checkpoint.pt`` and ``train.json`` to ``out_dir``.
 
     ``resume``: continue from ``out_dir/checkpoint.pt`` up to ``config.epochs`` epochs in all (the
-    checkpoint's recipe is kept; epochs, device, workers and threads come from ``config``).
+    checkpoint's recipe is kept; epochs, time limit, device, workers and threads come from ``config``).
+    ``config.time_limit_s``: stop earlier, before an epoch that would end past it (see the module docstring;
+    ``TrainResult.stopped_by`` says which).
     """
     from ctem.seg.models import check_names
 
@@ -158,6 +172,7 @@ def train(
         config = replace(
             _config_from_json(ckpt["config"]),
             epochs=config.epochs,
+            time_limit_s=config.time_limit_s,
             device=config.device,
             workers=config.workers,
             threads=config.threads,
@@ -309,7 +324,8 @@ class _Run:
         plan = setup.plan
         t0 = time.perf_counter()
         memory = None
-        if plan.in_memory and self.start_epoch < config.epochs:
+        out_of_time = self._out_of_time()
+        if plan.in_memory and self.start_epoch < config.epochs and not out_of_time:
             memory = MemorySplit.load(train_items, classes, None if config.augment else config.size,
                                       threads=config.threads, progress=setup.main)
         self.loading = {"in_memory": memory is not None, "decoded_mib": plan.bytes / MIB,
@@ -321,10 +337,21 @@ class _Run:
         val_set = EvalSet(val_items, config.size, classes) if val_items else None
         loader, sampler = self._loader(train_set)
         t_all = time.perf_counter()
+        t_mark = t_all  # an epoch's wall time runs from here: this call's start, else the end of the last record
+        stopped_by = "epochs"
         for epoch in range(self.start_epoch, config.epochs):
+            if out_of_time:
+                stopped_by = "time"
+                if setup.main:
+                    info(f"stopping after epoch {epoch}: another epoch, at the mean pace so far, would end past the "
+                         f"time limit ({history_seconds(self.history):.0f} s of {config.time_limit_s:g} s trained)")
+                break
             record = self._epoch(net, loader, sampler, epoch)
             if setup.main and val_set is not None:
                 record["val_miou"] = self._validate(val_set)
+            now = time.perf_counter()
+            record["wall_seconds"] = now - t_mark  # training, validation and the previous epoch's save
+            t_mark = now
             self.history.append(record)
             if setup.main:
                 val = f", val mIoU {100 * record['val_miou']:.1f} %" if record["val_miou"] is not None else ""
@@ -336,8 +363,23 @@ class _Run:
                 self._save(epoch + 1)
             if setup.world > 1:
                 dist.barrier()
+            out_of_time = self._out_of_time()
         self.model.eval()
-        return TrainResult(self.model, self.history, setup.out_dir, config, time.perf_counter() - t_all)
+        return TrainResult(self.model, self.history, setup.out_dir, config, time.perf_counter() - t_all, stopped_by)
+
+    def _out_of_time(self) -> bool:
+        """Whether another epoch, at the history's mean wall time per epoch, would end past ``time_limit_s``
+        (never before the first epoch; the main process decides for all)."""
+        setup, limit = self.setup, self.setup.config.time_limit_s
+        if limit is None:
+            return False
+        done = history_seconds(self.history)
+        stop = bool(self.history) and done + done / len(self.history) > limit
+        if setup.world > 1:  # the processes' clocks differ: all follow the main one, or they would deadlock
+            flag = torch.tensor([float(stop)], device=setup.device if setup.device.type == "cuda" else "cpu")
+            dist.broadcast(flag, src=0)
+            stop = bool(flag.item())
+        return stop
 
     def _loader(self, train_set: TrainSet) -> tuple[DataLoader, EpochSampler]:
         """The run's train loader (its workers kept from epoch to epoch) and its sampler (call ``set_epoch``):
@@ -497,4 +539,4 @@ def grad_scaler() -> Any:
 
 
 __all__ = ["CHECKPOINT", "CHECKPOINT_FORMAT", "METADATA", "TrainConfig", "TrainResult", "autocast_context",
-           "grad_scaler", "load_checkpoint", "train"]
+           "grad_scaler", "history_seconds", "load_checkpoint", "train"]
