@@ -113,7 +113,7 @@ def test_propagation_matches_ground_truth_on_a_synthetic_trial(coll):
     assert hi[0] / hi[1] >= 0.998
 
 
-def test_realistic_sensor_propagation_stays_accurate_and_the_residual_alignment_helps(tmp_path):
+def test_realistic_sensor_propagation_stays_accurate_and_the_residual_alignment_adds_labels(tmp_path):
     root = tmp_path / "real"
     synth_collection(root, params=SynthParams(trials=1, frames=FRAMES, height=H, width=W, seed=3, key_every=10))
     trial = Collection.open(root).trial("trial_000")
@@ -136,9 +136,14 @@ def test_realistic_sensor_propagation_stays_accurate_and_the_residual_alignment_
         return right / labelled, labelled / valid_n
 
     acc, cov = scores(P.PropagationParams())
-    plain_acc, _ = scores(P.PropagationParams(residual_align=False))
+    plain_acc, plain_cov = scores(P.PropagationParams(residual_align=False))
     assert acc >= 0.98 and cov >= 0.85
-    assert acc > plain_acc  # the images correct what the sensor's errors move
+    # the images confirm correspondences that the sensor's errors push past the depth tolerance: more labels, as
+    # right as the geometry's (on the yard the residual changes the accuracy within 10 frames by -0.01 to +0.04
+    # points with its settings, tools/bench_propagation.py: the yard's ~1 px registration error is below what its
+    # textures let the images resolve; on 7-Scenes it adds 6-15 points of agreement)
+    assert cov > plain_cov
+    assert acc >= plain_acc - 5e-4
 
 
 def test_workers_give_the_same_bytes(coll, tmp_path):

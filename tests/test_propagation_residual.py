@@ -12,7 +12,14 @@ from scipy.spatial.transform import Rotation
 from ctem.geometry.camera import PinholeCamera
 from ctem.labels.poses import _loo_errors
 from ctem.labels.propagation import KeyFrame, PropagationParams, propagate_frame
-from ctem.labels.propagation.residual import MAX_RESIDUAL, fill_depth, mixed_pixels, refine_correspondence
+from ctem.labels.propagation.residual import (
+    MAX_RESIDUAL,
+    fill_depth,
+    mixed_pixels,
+    neighbour_search,
+    refine_correspondence,
+    to_gray,
+)
 from ctem.labels.propagation.warp import key_coordinates
 
 NEW_METHOD = PropagationParams(residual_align=True, fill="flow", reject_mixed=True)
@@ -56,6 +63,22 @@ def test_residual_alignment_recovers_a_planted_2px_registration_shift():
     m = inner & (aligned.label != 255)
     assert np.mean(aligned.label[m] == truth[m]) > 0.97
     assert np.mean(plain.label[inner] == truth[inner]) < 0.8
+
+
+def test_neighbour_search_takes_the_neighbour_position_that_matches_and_keeps_its_own_on_ties():
+    H, W = CAM.height, CAM.width
+    big = to_gray(_texture(H + 4, W + 4, 2))
+    key = np.ascontiguousarray(big[2 : 2 + H, 2 : 2 + W])
+    target = np.ascontiguousarray(big[2 : 2 + H, 3 : 3 + W])  # target(p) = key(p + (1, 0))
+    u = np.broadcast_to(np.arange(W, dtype=np.float32)[None, :], (H, W)).copy()
+    v = np.broadcast_to(np.arange(H, dtype=np.float32)[:, None], (H, W)).copy()
+    x, y, err = neighbour_search(target, key, u, v)  # a flow of zero: one pixel short everywhere
+    inner = (slice(3, -3), slice(3, -3))
+    assert np.mean(x[inner] == u[inner] + 1) > 0.99  # the right-hand neighbour's position, exactly
+    assert np.all(y[inner] == v[inner])
+    assert np.median(err[inner]) == 0
+    x0, y0, err0 = neighbour_search(key, key, u, v)  # already right: every pixel keeps its own (ties too)
+    assert np.array_equal(x0, u) and np.array_equal(y0, v) and not err0.any()
 
 
 def test_residual_correction_never_crosses_an_occluding_edge_nor_exceeds_its_bound():

@@ -100,8 +100,8 @@ def main(argv: list[str] | None = None) -> int:
                 BEFORE: (plain, PropagationParams(window=30, max_keys=1, pose_smoothing=0.0, residual_align=False,
                                                   fill="none", reject_mixed=False), False),
                 DEFAULT: (auto, PropagationParams(window=30, max_keys=1), True),
-                "ctem default, --residual-resolution half":
-                    (auto, PropagationParams(window=30, max_keys=1, residual_resolution="half"), True),
+                "ctem default, --residual-resolution full":
+                    (auto, PropagationParams(window=30, max_keys=1, residual_resolution="full"), True),
                 "ctem default, --no-residual-align": (auto, PropagationParams(window=30, max_keys=1,
                                                                               residual_align=False), False),
             }

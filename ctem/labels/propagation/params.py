@@ -64,8 +64,8 @@ class PropagationParams(Params):
     residual_align: bool = param(True, "Correct each correspondence by the small residual motion (DIS flow) "
                                  "between the warped key image and the target image.")
     residual_resolution: str = param(
-        "full", "Resolution of the residual flow: full (finest; on 7-Scenes it beats optical flow at 5 and 10 "
-        "frames, at one optical-flow pass per key) or half (about 4x cheaper, agreement 0.1-0.4 points lower).",
+        "half", "Finest scale of the residual flow: half (then a full-resolution search among the neighbours' "
+        "correspondences) or full (four times the flow's cost; on 7-Scenes 0.1-0.2 points of agreement more).",
         choices=RESIDUAL_RESOLUTIONS)
     reject_mixed: bool = param(True, "Give no label to mixed ('flying') pixels between two surfaces, and use none "
                                "of a key's (a local depth range beyond MIXED_RANGE times the depth tolerance).")

@@ -7,14 +7,20 @@ many on an uncalibrated one (7-Scenes: up to 20 px at 20 frames). This module co
 with the images themselves (:func:`refine_correspondence`):
 
 1. The geometric correspondence (target pixel p -> key position g(p), through the target's depth) is the
-   initial flow of OpenCV's DIS optical flow from the target image to the key image, which refines it at
-   full resolution (finest scale 0, the ultrafast preset's few iterations: a good initial flow needs no
-   search). Initialising flow with the geometry, rather than aligning the target with the key image warped
-   into it, keeps the flow on real images: the warped key is garbled wherever the depth is off at an edge,
-   and (measured on 7-Scenes, 5/10/20 frames) the warped-image residual reached agreement 0.926/0.871/0.738,
-   the geometry-initialised flow 0.954/0.913/0.829.
-2. The refined position r(p) is kept only where (a) it is within ``MAX_RESIDUAL`` px of g(p), (b) it matches
-   the target better than g(p) does: the grey-level difference summed over a ``PHOTO_WINDOW`` square is lower
+   initial flow of OpenCV's DIS optical flow from the target image to the key image (ultrafast preset, refined
+   down to half resolution by default, ``resolution="full"`` to full). Initialising flow with the geometry,
+   rather than aligning the target with the key image warped into it, keeps the flow on real images: the
+   warped key is garbled wherever the depth is off at an edge (7-Scenes, 5/10/20 frames: the warped-image
+   residual reached agreement 0.926/0.871/0.738, the geometry-initialised flow 0.954/0.913/0.829).
+2. One pass of PatchMatch's propagation at full resolution (:func:`neighbour_search`) gives back the
+   precision that the half-resolution flow lacks: each pixel may take the key position of one of its 8
+   neighbours where that matches its ``SEARCH_WINDOW`` square better. Measured on 7-Scenes (5/10/20 frames):
+   half-resolution flow alone 0.950/0.903/0.797, with the pass 0.957/0.918/0.822, full-resolution flow
+   0.953/0.908/0.799 at four times the flow's cost. On the realistic yard (ground truth) the pass changes the
+   accuracy within 10 frames by -0.02 points (99.70 -> 99.68 %): the yard's textures are finer than its
+   registration error.
+3. The refined position r(p) is kept only where (a) it is within ``MAX_RESIDUAL`` px of g(p), (b) it matches
+   the target better than g(p) does: the grey-level difference summed over a ``SEARCH_WINDOW`` square is lower
    (a photometric test, one flow instead of a forward-backward pair), and (c) it stays on the surface the
    key sees at g(p): the key's depth there is within the depth tolerance of its depth at g(p). So the
    residual only moves a correspondence along a surface; it never crosses an occluding edge, and the depth
@@ -49,11 +55,22 @@ many times the depth tolerance: on an uncalibrated rig the point's predicted dep
 per cent where the correction was large (7-Scenes, 10 frames: 3 % of the pixels have a residual between one and
 two tolerances, agreement 0.917 there, as the rest). An occluder is still rejected: it is nearer by far more,
 and the correction never moved onto it (same-surface test)."""
-PHOTO_WINDOW = 5
-"""Side (px) of the square over which the photometric test sums the colour difference."""
 HOLE_VOTE_FACTOR = 0.5
 """Vote weight factor for a pixel without depth of its own (its depth filled from the surroundings)."""
 PUSH_PULL_LEVELS = 12
+SEARCH_RADIUS = 1
+"""Neighbours (px) whose key positions :func:`neighbour_search` tries: the 8 around a pixel."""
+SEARCH_WINDOW = 3
+"""Side (px) of the square over which the grey-level difference is summed, in the search and the photometric
+test (3: on 7-Scenes agreement 0.957/0.918 at 5/10 frames, 5: 0.955/0.914; on the yard the same)."""
+
+
+DIS_ITERATIONS = 8
+DIS_STRIDE = 6
+"""The residual flow's DIS settings beyond the ultrafast preset (16 iterations, stride 4): the geometry's
+initial flow needs fewer. Measured on 7-Scenes at half resolution with the neighbour search (agreement at 5/10/20
+frames; DIS alone at 640x480, one thread): preset 0.957/0.918/0.822 in 17.7 ms, 8 and 6 0.956/0.919/0.824 in 8.6
+ms, 4 and 8 0.954/0.917/0.829 in 5.9 ms; on the realistic yard within 10 frames 99.682, 99.683 and 99.674 %."""
 
 
 def _dis(finest_scale: int = 0) -> cv2.DISOpticalFlow:
@@ -62,6 +79,8 @@ def _dis(finest_scale: int = 0) -> cv2.DISOpticalFlow:
     differed between one and two workers), so every call makes its own."""
     dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST)
     dis.setFinestScale(finest_scale)
+    dis.setGradientDescentIterations(DIS_ITERATIONS)
+    dis.setPatchStride(DIS_STRIDE)
     return dis
 
 
@@ -103,58 +122,89 @@ def fill_depth(depth: np.ndarray) -> np.ndarray:
                     cv2.resize(w, size, interpolation=cv2.INTER_AREA)))
     n, w = pyr[-1]
     est = np.where(w > 0, n / np.maximum(w, 1e-12), 0.0).astype(np.float32)
-    for n, w in reversed(pyr[:-1]):
+    for n, w in reversed(pyr[1:-1]):
         up = cv2.resize(est, (n.shape[1], n.shape[0]), interpolation=cv2.INTER_LINEAR)
         with np.errstate(divide="ignore", invalid="ignore"):
             own = n / w
         a = np.clip(w * 4.0, 0.0, 1.0)  # trust the level's own average where it has support
         est = np.where(w > 0, a * own + (1 - a) * up, up).astype(np.float32)
+    # the finest level: a valid pixel keeps its own depth, a hole (no support of its own) takes the level above
+    up = cv2.resize(est, (d.shape[1], d.shape[0]), interpolation=cv2.INTER_LINEAR)
     out = d.copy()
-    hole = ~valid & (est > 0)
-    out[hole] = np.float32(1.0) / est[hole]
+    hole = ~valid & (up > 0)
+    out[hole] = np.float32(1.0) / up[hole]
     return out
 
 
-def _photo_error(target_gray: np.ndarray, key_gray: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """(H, W) uint16 grey difference between the target and the key sampled at (x, y) (bilinear), summed over a
-    ``PHOTO_WINDOW`` square."""
+def _box_error(target_gray: np.ndarray, sampled: np.ndarray) -> np.ndarray:
+    """(H, W) uint16 grey difference between the target and a key sample, summed over a ``SEARCH_WINDOW``
+    square."""
+    return cv2.boxFilter(cv2.absdiff(target_gray, sampled), cv2.CV_16U, (SEARCH_WINDOW, SEARCH_WINDOW),
+                         normalize=False, borderType=cv2.BORDER_REPLICATE)
+
+
+def neighbour_search(target_gray: np.ndarray, key_gray: np.ndarray, x: np.ndarray, y: np.ndarray,
+                     radius: int = SEARCH_RADIUS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One pass of PatchMatch's propagation at full resolution: every target pixel p takes the key position
+    (x, y)(p + d) of one of its neighbours d in ``[-radius, radius]^2`` (itself included) where the key image
+    sampled there matches the target's grey levels around p best, summed over a ``SEARCH_WINDOW`` square (ties
+    keep p's own, then the nearer neighbour). The key image is sampled once (bilinear at (x, y)); a candidate's
+    error is that sample shifted by d against the target: an image difference and a box sum a candidate.
+
+    x, y: (H, W) float32 key positions of the target pixels. Returns the chosen (x, y), (H, W) float32 each, and
+    their error (H, W) uint16."""
+    H, W = x.shape
+    r = int(radius)
     sampled = cv2.remap(key_gray, x, y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    diff = cv2.absdiff(target_gray, sampled).astype(np.uint16)
-    return cv2.boxFilter(diff, -1, (PHOTO_WINDOW, PHOTO_WINDOW), normalize=False, borderType=cv2.BORDER_REPLICATE)
+    pad = [cv2.copyMakeBorder(np.ascontiguousarray(a), r, r, r, r, cv2.BORDER_REPLICATE) for a in (sampled, x, y)]
+    offsets = sorted(((dx, dy) for dy in range(-r, r + 1) for dx in range(-r, r + 1)),
+                     key=lambda o: (abs(o[0]) + abs(o[1]), o[1], o[0]))
+    best = _box_error(target_gray, sampled)
+    nx, ny = x.copy(), y.copy()
+    for dx, dy in offsets[1:]:  # offsets[0] = (0, 0): the pixel's own position
+        rows, cols = slice(r + dy, r + dy + H), slice(r + dx, r + dx + W)
+        err = _box_error(target_gray, pad[0][rows, cols])
+        won = cv2.compare(err, best, cv2.CMP_LT)
+        cv2.min(err, best, dst=best)
+        cv2.copyTo(pad[1][rows, cols], won, nx)
+        cv2.copyTo(pad[2][rows, cols], won, ny)
+    return nx, ny, best
 
 
 def refine_correspondence(target_color: np.ndarray, key_color: np.ndarray, gx: np.ndarray, gy: np.ndarray,
-                          key_depth: np.ndarray, depth_tol: float, resolution: str = "full",
+                          key_depth: np.ndarray, depth_tol: float, resolution: str = "half",
                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Correct the geometric correspondence of every target pixel by the images (see the module's doc).
 
     target_color, key_color: (H, W, 3) uint8 RGB; gx, gy: (H, W) float32 key pixel coordinates of each target
-    pixel from the geometry (NaN: none); key_depth: (H*W,) float32 the key's depth (0 = none). Returns (x, y,
-    moved): the corrected coordinates (the geometric ones where not moved) and (H, W) bool where corrected.
+    pixel from the geometry (NaN: none); key_depth: (H*W,) float32 the key's depth (0 = none); resolution: of
+    the flow, "half" or "full". Returns (x, y, moved): the corrected coordinates (the geometric ones where not
+    moved; NaN where none) and (H, W) bool where corrected.
     """
     H, W = gx.shape
     u = np.arange(W, dtype=np.float32)[None, :]
     v = np.arange(H, dtype=np.float32)[:, None]
-    known = np.isfinite(gx) & np.isfinite(gy)
-    init = np.zeros((H, W, 2), np.float32)
-    init[..., 0] = np.where(known, gx - u, 0.0)
-    init[..., 1] = np.where(known, gy - v, 0.0)
+    known = np.isfinite(gx)  # x and y are NaN together
+    sx = np.where(known, gx, np.float32(-1e4))  # a sample far outside: the border value, never "better"
+    sy = np.where(known, gy, np.float32(-1e4))
+    init = np.empty((H, W, 2), np.float32)
+    np.subtract(sx, u, out=init[..., 0])
+    np.subtract(sy, v, out=init[..., 1])
+    init[~known] = 0.0
     tg, kg = to_gray(target_color), to_gray(key_color)
     flow = _dis(0 if resolution == "full" else 1).calc(tg, kg, init)
-    rx = u + flow[..., 0]
-    ry = v + flow[..., 1]
-    sx = np.where(known, gx, np.float32(-1e4)).astype(np.float32)
-    sy = np.where(known, gy, np.float32(-1e4)).astype(np.float32)
-    inside = (rx >= -0.5) & (rx < W - 0.5) & (ry >= -0.5) & (ry < H - 0.5)
-    small = known & inside & (np.hypot(rx - sx, ry - sy) <= MAX_RESIDUAL)
-    better = _photo_error(tg, kg, rx, ry) < _photo_error(tg, kg, sx, sy)
+    rx, ry, err_r = neighbour_search(tg, kg, flow[..., 0] + u, flow[..., 1] + v)
+    err_g = _box_error(tg, cv2.remap(kg, sx, sy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE))
+    dx, dy = rx - sx, ry - sy
+    small = (dx * dx + dy * dy <= np.float32(MAX_RESIDUAL**2)) & (rx >= -0.5) & (rx < W - 0.5) & (ry >= -0.5)
+    small &= ry < H - 0.5
     kd = key_depth.reshape(H, W)
     at_r = cv2.remap(kd, rx, ry, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
     at_g = cv2.remap(kd, sx, sy, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
-    same = (at_r > 0) & (at_g > 0) & (np.abs(at_r - at_g) <= np.float32(depth_tol) * at_g)
-    moved = small & better & same
-    return np.where(moved, rx, sx), np.where(moved, ry, sy), moved
+    moved = small & (err_r < err_g) & (at_r > 0) & (at_g > 0)
+    moved &= np.abs(at_r - at_g) <= np.float32(depth_tol) * at_g  # the same surface
+    return np.where(moved, rx, gx), np.where(moved, ry, gy), moved
 
 
-__all__ = ["CONFIRMED_TOL_FACTOR", "HOLE_VOTE_FACTOR", "MAX_RESIDUAL", "MIXED_RANGE", "PHOTO_WINDOW", "fill_depth",
-           "mixed_pixels", "refine_correspondence", "to_gray"]
+__all__ = ["CONFIRMED_TOL_FACTOR", "HOLE_VOTE_FACTOR", "MAX_RESIDUAL", "MIXED_RANGE", "SEARCH_RADIUS", "SEARCH_WINDOW",
+           "fill_depth",           "mixed_pixels", "neighbour_search", "refine_correspondence", "to_gray"]

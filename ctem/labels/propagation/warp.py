@@ -119,16 +119,21 @@ def key_coordinates(z: np.ndarray, camera: PinholeCamera, T_key_target: np.ndarr
     z-depth ``z`` (H, W): its z-depth in the key and its key pixel coordinates (pixel centres at integers); x, y
     NaN where the point has no depth or is not in front of the key."""
     H, W = z.shape
-    M, m = pixel_homography(camera, T_key_target)
-    u = np.arange(W, dtype=np.float64)[None, :]
-    v = np.arange(H, dtype=np.float64)[:, None]
-    zf = z.astype(np.float64)
-    p = [(M[i, 0] * u + M[i, 1] * v + M[i, 2]) * zf + m[i] for i in range(3)]
+    M, m = (a.astype(np.float32) for a in pixel_homography(camera, T_key_target))
+    u = np.arange(W, dtype=np.float32)[None, :]
+    v = np.arange(H, dtype=np.float32)[:, None]
+    z = np.asarray(z, np.float32)
+    p = []
+    for i in range(3):  # float32: pixel coordinates to 1e-4 px for images up to 10^4 px
+        q = (M[i, 0] * u + (M[i, 1] * v + M[i, 2])) * z
+        q += m[i]
+        p.append(q)
     with np.errstate(divide="ignore", invalid="ignore"):
-        front = (z > 0) & (p[2] > 1e-6)
-        x = np.where(front, p[0] / p[2], np.nan).astype(np.float32)
-        y = np.where(front, p[1] / p[2], np.nan).astype(np.float32)
-    return p[2].astype(np.float32), x, y
+        front = (z > 0) & (p[2] > np.float32(1e-6))
+        inv = np.where(front, np.float32(1.0) / p[2], np.float32(np.nan))
+        p[0] *= inv
+        p[1] *= inv
+    return p[2], p[0], p[1]
 
 
 def votes_at(z_key: np.ndarray, x: np.ndarray, y: np.ndarray, key: KeyFrame, distance: int,
