@@ -6,7 +6,7 @@ likelihood times the class's train proportion). It sees colour only: a network t
 margin has learnt texture and context, not just the palette. Both are evaluated on the test split at the
 labels' own resolution, in the mmsegmentation convention (:mod:`ctem.seg.metrics`).
 
-    python tools/bench_learning.py DATASET [--size 135x240] [--epochs 10] [--threads 2] [--workers 2]
+    python tools/bench_learning.py DATASET [--size 135x240] [--epochs 10] [--threads 2] [--workers N]
 
 Prints the budget (epochs, size, wall time), both mIoUs, per-class IoU and the margin, and the share of
 training step time spent waiting for the data loader.
@@ -28,7 +28,7 @@ from rich.table import Table
 from ctem.io.labels import read_label, read_rgb
 from ctem.seg.augment import resize_image, resize_label
 from ctem.seg.colour_baseline import GaussianColourClassifier
-from ctem.seg.data import EvalSet, collate_eval, native_size, open_dataset, worker_init
+from ctem.seg.data import EvalSet, collate_eval, loader_options, native_size, open_dataset
 from ctem.seg.metrics import confusion_matrix, evaluate, scores
 from ctem.seg.train import TrainConfig, train
 
@@ -46,7 +46,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--epochs", type=int, default=10)
     ap.add_argument("--batch-size", type=int, default=8)
     ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--workers", type=int, default=None,
+                    help="loader processes (default: as training chooses, 0 on CPU with the split in memory)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=None, help="training output folder (default: a temporary one)")
     args = ap.parse_args(argv)
@@ -86,8 +87,7 @@ def main(argv: list[str] | None = None) -> int:
         train_s_wall = time.perf_counter() - t0
         items = [(s.image, s.annotation) for s in test_s]
         loader = torch.utils.data.DataLoader(EvalSet(items, (h, w), ds.classes), batch_size=4,
-                                             num_workers=args.workers, collate_fn=collate_eval,
-                                             worker_init_fn=worker_init if args.workers else None)
+                                             collate_fn=collate_eval, **loader_options(args.workers or 0))
         cm_net, _ = evaluate(result.model, loader, k, "cpu", ignore)
 
     s_net, s_colour = scores(cm_net), scores(cm_colour)
@@ -101,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     loader_share = np.mean([r["loader_share"] for r in result.history])
     console.print(f"margin: {100 * (s_net['miou'] - s_colour['miou']):+.1f} mIoU points; final training loss "
                   f"{result.history[-1]['loss']:.4f}; data-loader wait {100 * loader_share:.0f} % of step time "
-                  f"with {args.workers} worker(s). Shared machine: wall times are noisy.")
+                  f"with {result.config.workers} worker(s). Shared machine: wall times are noisy.")
     return 0
 
 
