@@ -3,8 +3,8 @@
 
 benchmark-models: every file is byte-identical except the timings, which no two runs share (local or not):
 ``train_seconds``, ``loader_share``, ``latency_ms`` and ``fps`` in ``benchmark.json`` and the FPS columns of
-``table.md``; the per-epoch ``seconds``, ``images_per_second``, ``data_seconds``, ``compute_seconds`` and
-``loader_share`` of the history in ``train.json`` and ``checkpoint.pt``, and the ``loader``'s ``decode_seconds`` in
+``table.md``; the per-epoch ``seconds``, ``wall_seconds``, ``images_per_second``, ``data_seconds``,
+``compute_seconds`` and ``loader_share`` of the history in ``train.json`` and ``checkpoint.pt``, and the ``loader``'s ``decode_seconds`` in
 ``train.json``; and ``checkpoint.pt`` itself, a zip
 whose record names come from the temporary file's name (torch.save), so it is compared by content: every
 tensor of the model, optimiser and scheduler exactly, the rest as data."""
@@ -27,7 +27,7 @@ from ctem.seg.benchmark import BenchmarkConfig, benchmark_models
 FAST = dict(epochs=1, size=(32, 48), batch_size=4, workers=0, threads=1, profile_size=(32, 48), profile_threads=1,
             fps_warmup=0, fps_repeats=1, fresh_process=False, seed=3)
 RUN_TIMINGS = ("train_seconds", "loader_share", "latency_ms", "fps")
-EPOCH_TIMINGS = ("seconds", "images_per_second", "data_seconds", "compute_seconds", "loader_share")
+EPOCH_TIMINGS = ("seconds", "wall_seconds", "images_per_second", "data_seconds", "compute_seconds", "loader_share")
 
 
 pytestmark = pytest.mark.usefixtures("no_cluster_env")
