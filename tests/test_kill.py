@@ -73,7 +73,9 @@ def reference(tmp_path_factory) -> dict[str, object]:
             "times": {"synth": t_synth, "propagate": t_prop, "partial": t_part, "splits": t_splits}}
 
 
-FRACTIONS = (0.35, 0.7, 0.92)
+FRACTIONS = (0.35, pytest.param(0.7, marks=pytest.mark.slow), 0.92)
+"""When the process is killed, as a share of the stage's uninterrupted time: early and late in CI, the middle one
+too with ``-m slow`` (each case of a stage is a few seconds to half a minute)."""
 
 
 @pytest.mark.parametrize("fraction", FRACTIONS)
