@@ -4,9 +4,9 @@
 benchmark-models: every file is byte-identical except the timings, which no two runs share (local or not):
 ``train_seconds``, ``loader_share``, ``latency_ms`` and ``fps`` in ``benchmark.json`` and the FPS columns of
 ``table.md``; the per-epoch ``seconds``, ``wall_seconds``, ``images_per_second``, ``data_seconds``,
-``compute_seconds`` and ``loader_share`` of the history in ``train.json`` and ``checkpoint.pt``, and the ``loader``'s ``decode_seconds`` in
-``train.json``; and ``checkpoint.pt`` itself, a zip
-whose record names come from the temporary file's name (torch.save), so it is compared by content: every
+``compute_seconds`` and ``loader_share`` of the history in ``train.json`` and ``checkpoint.pt``, and the
+``loader``'s ``decode_seconds`` in ``train.json``; and ``checkpoint.pt`` itself, a zip whose record names come
+from the temporary file's name (torch.save), so it is compared by content: every
 tensor of the model, optimiser and scheduler exactly, the rest as data."""
 
 from __future__ import annotations
