@@ -14,11 +14,12 @@ with the images themselves (:func:`refine_correspondence`):
    residual reached agreement 0.926/0.871/0.738, the geometry-initialised flow 0.954/0.913/0.829).
 2. One pass of PatchMatch's propagation at full resolution (:func:`neighbour_search`) gives back the
    precision that the half-resolution flow lacks: each pixel may take the key position of one of its 8
-   neighbours where that matches its ``SEARCH_WINDOW`` square better. Measured on 7-Scenes (5/10/20 frames):
-   half-resolution flow alone 0.950/0.903/0.797, with the pass 0.957/0.918/0.822, full-resolution flow
-   0.953/0.908/0.799 at four times the flow's cost. On the realistic yard (ground truth) the pass changes the
-   accuracy within 10 frames by -0.02 points (99.70 -> 99.68 %): the yard's textures are finer than its
-   registration error.
+   neighbours where that matches its ``SEARCH_WINDOW`` square better. Measured on 7-Scenes (5/10/20 frames,
+   the ultrafast preset's iterations): half-resolution flow alone 0.950/0.903/0.797, with the pass
+   0.957/0.918/0.822, full-resolution flow alone 0.953/0.908/0.799 at four times the flow's cost; with
+   ``DIS_ITERATIONS`` and ``DIS_STRIDE`` the default gives 0.956/0.919/0.824. On the realistic yard (ground
+   truth, 270x480) the pass changes the accuracy within 10 frames by -0.02 points (99.70 -> 99.68 %): the
+   yard's textures are finer than its registration error.
 3. The refined position r(p) is kept only where (a) it is within ``MAX_RESIDUAL`` px of g(p), (b) it matches
    the target better than g(p) does: the grey-level difference summed over a ``SEARCH_WINDOW`` square is lower
    (a photometric test, one flow instead of a forward-backward pair), and (c) it stays on the surface the
@@ -206,5 +207,6 @@ def refine_correspondence(target_color: np.ndarray, key_color: np.ndarray, gx: n
     return np.where(moved, rx, gx), np.where(moved, ry, gy), moved
 
 
-__all__ = ["CONFIRMED_TOL_FACTOR", "HOLE_VOTE_FACTOR", "MAX_RESIDUAL", "MIXED_RANGE", "SEARCH_RADIUS", "SEARCH_WINDOW",
-           "fill_depth",           "mixed_pixels", "neighbour_search", "refine_correspondence", "to_gray"]
+__all__ = ["CONFIRMED_TOL_FACTOR", "DIS_ITERATIONS", "DIS_STRIDE", "HOLE_VOTE_FACTOR", "MAX_RESIDUAL", "MIXED_RANGE",
+           "SEARCH_RADIUS", "SEARCH_WINDOW", "fill_depth", "mixed_pixels", "neighbour_search", "refine_correspondence",
+           "to_gray"]
