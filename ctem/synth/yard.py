@@ -138,14 +138,15 @@ class Yard:
     def _make_patches(self, view_points: np.ndarray | None) -> None:
         rng = self.rng
         h, w = self.th, self.tw
-        ys, xs = (np.mgrid[0:h, 0:w].astype(np.float32) + 0.5) * np.float32(TEXEL)
+        ys, xs = np.meshgrid((np.arange(h, dtype=np.float32) + 0.5) * np.float32(TEXEL),
+                             (np.arange(w, dtype=np.float32) + 0.5) * np.float32(TEXEL), indexing="ij")
         warp = 0.35
         wx = warp * fbm(rng, (h, w), 3, 4)
         wy = warp * fbm(rng, (h, w), 3, 4)
         anchors = self._anchors(view_points)
         k = len(anchors)
         n_other = int(rng.integers(7, 13))
-        types = np.concatenate([np.concatenate([rng.permutation(4) for _ in range(k // 4)]).astype(np.int64),
+        types = np.concatenate([np.concatenate([np.zeros(0, np.int64)] + [rng.permutation(4) for _ in range(k // 4)]),
                                 rng.choice(4, n_other, p=[0.42, 0.22, 0.18, 0.18])])
         seeds = np.concatenate([anchors, rng.uniform([0, 0], [YARD_X, YARD_Y], (n_other, 2))])
         weight = np.concatenate([np.full(k, ANCHOR_WEIGHT),
@@ -165,11 +166,16 @@ class Yard:
         ys += wy
         best = np.full((h, w), np.inf, np.float32)
         patch = np.zeros((h, w), np.int32)
-        for j in range(len(seeds)):
-            d = np.hypot(xs - np.float32(seeds[j, 0]), ys - np.float32(seeds[j, 1])) - np.float32(weight[j])
-            closer = d < best
-            best[closer] = d[closer]
-            patch[closer] = j
+        dx, dy, d = np.empty_like(xs), np.empty_like(ys), np.empty_like(xs)
+        closer = np.empty((h, w), bool)
+        for j in range(len(seeds)):  # in place: the yard's largest rasters, once per seed
+            np.subtract(xs, np.float32(seeds[j, 0]), out=dx)
+            np.subtract(ys, np.float32(seeds[j, 1]), out=dy)
+            np.hypot(dx, dy, out=d)
+            d -= np.float32(weight[j])
+            np.less(d, best, out=closer)
+            np.copyto(best, d, where=closer)
+            np.copyto(patch, j, where=closer)
         self.anchors = anchors  # (k, 2) world xy: one patch of each terrain type per four, in view
         self.patch = patch  # (th, tw) patch index per texel
         self.patch_types = types  # terrain type per patch
@@ -280,7 +286,8 @@ class Yard:
         tint = rng.uniform(0.98, 1.02, 3).astype(np.float32)
         low = fbm(rng, shape, 6, 4)  # large-scale colour variation
         grain = white(rng, shape)
-        yy, xx = np.mgrid[0:th, 0:tw].astype(np.float32) * np.float32(TEXEL)
+        yy, xx = np.meshgrid(np.arange(th, dtype=np.float32) * np.float32(TEXEL),
+                             np.arange(tw, dtype=np.float32) * np.float32(TEXEL), indexing="ij")
         t = self.terrain
         albedo = np.zeros((th, tw, 3), np.float32)
         height = np.zeros(shape, np.float32)  # detail relief in metres, for shading only
