@@ -19,11 +19,23 @@ from ctem.console import info
 from ctem.io.atomic import atomic_dir
 from ctem.io.layout import Collection, frame_name
 from ctem.io.recording import Recording
+from ctem.stage import Params, param
 
-DEMO_TRIALS = 4  # build-splits needs a trial per split, plus one partially labelled trial
-DEMO_FRAMES = 60  # the route scoring needs the rover to drive onto ground it saw a few seconds before
-DEMO_SIZE = (270, 480)
-DEMO_PARTIAL_TRIAL = "trial_003"
+DEMO_PARTIAL_TRIAL = "trial_003"  #: the partially labelled trial (train only); the others give train, val, test
+
+
+@dataclass(frozen=True)
+class DemoParams(Params):
+    """How big the demo's yard and its toy training are. The defaults are ``ctem demo``'s (a few minutes on 2
+    cores); a smaller demo runs the same stages on less (the test suite's, say)."""
+
+    trials: int = param(4, "Trials of the synthetic yard: one per split, plus the partially labelled one.", ge=4)
+    frames: int = param(60, "Frames per trial: the property fit and the route scoring need the rover to drive "
+                            "onto ground it saw a few seconds before (40 frames are too few).", ge=60)
+    height: int = param(270, "Image height of the yard's camera in pixels.", ge=90)
+    width: int = param(480, "Image width of the yard's camera in pixels.", ge=160)
+    epochs: int = param(6, "Epochs of the toy training (DABNet-Lite at 135x240).", ge=1)
+    seed: int = param(0, "Random seed of the synthetic yard, the partial labels and the splits.", ge=0)
 
 
 @dataclass
@@ -106,10 +118,10 @@ def overview_picture(collection: Path, out_png: Path, frames_per_trial: int = 3,
     return out_png
 
 
-def run_demo(out: Path | str = "ctem-demo", *, seed: int = 0, overwrite: bool = False,
+def run_demo(out: Path | str = "ctem-demo", *, params: DemoParams | None = None, overwrite: bool = False,
              on_stage: Callable[[DemoStage], None] | None = None) -> DemoReport:
-    """Run every stage on a small synthetic yard into ``out``; returns where everything went and what each stage
-    reported (``on_stage`` gets each stage as it finishes)."""
+    """Run every stage on a small synthetic yard (``params``, default :class:`DemoParams`) into ``out``; returns
+    where everything went and what each stage reported (``on_stage`` gets each stage as it finishes)."""
     from ctem.labels.partial import (
         PartialParams,
         make_partial_collection,
@@ -121,10 +133,10 @@ def run_demo(out: Path | str = "ctem-demo", *, seed: int = 0, overwrite: bool = 
     from ctem.seg.benchmark import run_demo_benchmark
     from ctem.seg.studies import full_budget_hint
     from ctem.splits import SplitParams, build_splits
-    from ctem.stage import check_value
     from ctem.synth.generate import SynthParams, synth_collection
 
-    check_value("seed", seed, {"ge": 0})
+    p = params or DemoParams()
+    seed = p.seed
     out = Path(out)
     report = DemoReport(out, results_command=full_budget_hint())
 
@@ -140,9 +152,9 @@ def run_demo(out: Path | str = "ctem-demo", *, seed: int = 0, overwrite: bool = 
 
     with atomic_dir(out, overwrite) as tmp:
         col = tmp / "collection"
-        h, w = DEMO_SIZE
-        _stage(f"synth: {DEMO_TRIALS} trials x {DEMO_FRAMES} frames at {w}x{h}", "collection",
-               lambda: synth_collection(col, params=SynthParams(DEMO_TRIALS, DEMO_FRAMES, h, w, seed)), "synth")
+        h, w = p.height, p.width
+        _stage(f"synth: {p.trials} trials x {p.frames} frames at {w}x{h}", "collection",
+               lambda: synth_collection(col, params=SynthParams(p.trials, p.frames, h, w, seed)), "synth")
         _stage("overview picture (colour, depth, labels)", "overview.png",
                lambda: overview_picture(col, tmp / "overview.png"))
         _stage("propagate-labels from the key frames (every 10th)", "collection/trials/*/labels",
@@ -171,12 +183,13 @@ def run_demo(out: Path | str = "ctem-demo", *, seed: int = 0, overwrite: bool = 
         _stage(f"build-splits by trial ({DEMO_PARTIAL_TRIAL} partially labelled, train only)", "dataset",
                lambda: build_splits(col, tmp / "dataset",
                                     params=SplitParams(partial_trials=(DEMO_PARTIAL_TRIAL,), seed=seed)), "splits")
-        _stage("benchmark-models (toy budget: DABNet-Lite, 135x240, 6 epochs)", "benchmark",
-               lambda: run_demo_benchmark(tmp / "dataset", tmp / "benchmark", models=("dabnet-lite",), epochs=6,
+        _stage(f"benchmark-models (toy budget: DABNet-Lite, 135x240, {p.epochs} epochs)", "benchmark",
+               lambda: run_demo_benchmark(tmp / "dataset", tmp / "benchmark", models=("dabnet-lite",), epochs=p.epochs,
                                           size=(135, 240), seed=seed, validate=True), "benchmark")
         _stage("learning-curve picture (the toy training's loss and validation mIoU per epoch)", LEARNING_CURVE,
                lambda: learning_curve_picture(tmp / "benchmark" / "runs" / "dabnet-lite" / "train.json",
-                                              tmp / LEARNING_CURVE, "DABNet-Lite, toy budget: 6 epochs at 135x240"))
+                                              tmp / LEARNING_CURVE,
+                                              f"DABNet-Lite, toy budget: {p.epochs} epochs at 135x240"))
         _stage("terrain properties: fit per class, dense maps, routes", "properties",
                lambda: demo_properties(col, tmp / "benchmark" / "runs" / "dabnet-lite" / "checkpoint.pt",
                                        tmp / "properties"), "properties")

@@ -5,11 +5,16 @@ path as the last line."""
 from pathlib import Path
 
 import numpy as np
+import pytest
 from PIL import Image
 
 from ctem.cli import main
 from ctem.io.schema import read_json
 from ctem.splits import validate_dataset
+
+SMALL = ["--height", "135", "--width", "240", "--epochs", "2"]
+"""A smaller demo (its every stage on a quarter of the pixels, 2 epochs of training) for CI; ``ctem demo`` as the
+README gives it runs with ``-m slow``."""
 
 
 def _runs(mask: np.ndarray, min_len: int = 15) -> list[tuple[int, int]]:
@@ -35,9 +40,11 @@ def panels(path: Path) -> tuple[tuple[int, int], int, int]:
     return (w, h), len(rows), len(cols)
 
 
-def test_demo_runs_every_stage(tmp_path, capsys):
+@pytest.mark.parametrize("options, epochs", [(SMALL, 2), pytest.param([], 6, marks=pytest.mark.slow)],
+                         ids=["small", "default"])
+def test_demo_runs_every_stage(tmp_path, capsys, options, epochs):
     out = tmp_path / "demo"
-    assert main(["demo", str(out)]) == 0
+    assert main(["demo", str(out), *options]) == 0
     captured = capsys.readouterr()
     err = captured.err
     # pictures: overview (6 frames: colour, depth, labels), propagation overlay (a key and the two frames farthest
@@ -65,13 +72,14 @@ def test_demo_runs_every_stage(tmp_path, capsys):
     assert "route metrics" in err and "terrain properties per class" in err
     assert any((out / "properties" / "routes").iterdir())
     assert "everything is in" in err
-    # the toy training's learning curve: a PNG with the loss (red) and validation mIoU (blue) lines of its 6 epochs
+    # the toy training's learning curve: a PNG with the loss (red) and validation mIoU (blue) lines of its epochs
     curve = out / "learning_curve.png"
     assert curve.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and f"learning curve of the toy training: {curve}" in err
     history = read_json(out / "benchmark" / "runs" / "dabnet-lite" / "train.json", "train")["history"]
-    assert len(history) == 6 and all(h["val_miou"] is not None for h in history)
+    assert len(history) == epochs and all(h["val_miou"] is not None for h in history)
     rgb = np.asarray(Image.open(curve).convert("RGB")).astype(int)
-    band = rgb[:, int(0.2 * rgb.shape[1]):int(0.6 * rgb.shape[1])]  # inside the axes, clear of labels and legend
+    # the middle of the axes: between the first and last epoch's points whatever their number, clear of the legend
+    band = rgb[:, int(0.4 * rgb.shape[1]):int(0.6 * rgb.shape[1])]
     for colour in ((214, 39, 40), (31, 119, 180)):  # matplotlib's tab:red (loss) and tab:blue (validation mIoU)
         assert (np.abs(band - colour).sum(axis=2) < 60).any(axis=0).mean() > 0.9, colour  # a line across the band
     # and the command (and time) that reach the figures of docs/results.md
@@ -80,5 +88,5 @@ def test_demo_runs_every_stage(tmp_path, capsys):
     assert (out / "report" / "index.html").is_file()
     assert captured.out.strip().splitlines()[-1] == str(out / "report" / "index.html")
     # a second run refuses to overwrite, and says so
-    assert main(["demo", str(out)]) == 1
+    assert main(["demo", str(out), *options]) == 1
     assert "already exists; pass --overwrite" in capsys.readouterr().err

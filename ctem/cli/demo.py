@@ -8,7 +8,9 @@ import typer
 from rich.table import Table
 
 from ctem.cli.app import app
+from ctem.cli.options import option
 from ctem.console import console, info, is_quiet
+from ctem.demo import DemoParams
 
 
 def show_stage(stage) -> None:
@@ -56,10 +58,16 @@ def show_summary(report) -> None:
 @app.command("demo")
 def demo(
     out: Path = typer.Argument(Path("ctem-demo"), help="Folder to create with everything the demo makes."),
-    seed: int = typer.Option(0, "--seed", "-s", help="Random seed of the synthetic yard."),
+    trials: int = option(DemoParams, "trials", "-t"),
+    frames: int = option(DemoParams, "frames", "-f"),
+    height: int = option(DemoParams, "height"),
+    width: int = option(DemoParams, "width"),
+    epochs: int = option(DemoParams, "epochs"),
+    seed: int = option(DemoParams, "seed", "-s"),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists."),
 ) -> None:
-    """Run every stage of ctem on a small synthetic yard (a few minutes on 2 cores)."""
+    """Run every stage of ctem on a small synthetic yard (a few minutes on 2 cores with the defaults)."""
     from ctem.demo import run_demo
 
-    show_summary(run_demo(out, seed=seed, overwrite=overwrite, on_stage=show_stage))
+    params = DemoParams(trials=trials, frames=frames, height=height, width=width, epochs=epochs, seed=seed)
+    show_summary(run_demo(out, params=params, overwrite=overwrite, on_stage=show_stage))
