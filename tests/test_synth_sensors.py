@@ -71,11 +71,12 @@ def test_cli_sensor_option_is_recorded_and_checked(tmp_path):
     import h5py
     from conftest import run_ctem
 
-    for sensor in ("realistic", "ideal"):
+    from ctem.cli import main
+
+    for sensor in ("realistic", "ideal"):  # in this process; the refusal below runs the real command
         out = tmp_path / sensor
-        r = run_ctem("synth", out, "--trials", "1", "--frames", "2", "--height", "36", "--width", "64",
-                     "--sensor", sensor)
-        assert r.returncode == 0, r.stderr
+        assert main(["-q", "synth", str(out), "--trials", "1", "--frames", "2", "--height", "36", "--width", "64",
+                     "--sensor", sensor]) == 0
         with h5py.File(out / "trials" / "trial_000" / "recording.h5", "r") as f:
             source = json.loads(f.attrs["source"])
         assert source.get("sensor", "ideal") == sensor
