@@ -22,6 +22,7 @@ from ctem.io.recording import Recording
 from ctem.stage import Params, param
 
 DEMO_PARTIAL_TRIAL = "trial_003"  #: the partially labelled trial (train only); the others give train, val, test
+TRAIN_SIZE = (135, 240)  #: (H, W) the toy training's images are resized to, whatever the yard's size
 
 
 @dataclass(frozen=True)
@@ -34,7 +35,7 @@ class DemoParams(Params):
                             "onto ground it saw a few seconds before (40 frames are too few).", ge=60)
     height: int = param(270, "Image height of the yard's camera in pixels.", ge=90)
     width: int = param(480, "Image width of the yard's camera in pixels.", ge=160)
-    epochs: int = param(6, "Epochs of the toy training (DABNet-Lite at 135x240).", ge=1)
+    epochs: int = param(6, "Epochs of the toy training (DABNet-Lite at 135x240, whatever the yard's size).", ge=1)
     seed: int = param(0, "Random seed of the synthetic yard, the partial labels and the splits.", ge=0)
 
 
@@ -136,7 +137,8 @@ def run_demo(out: Path | str = "ctem-demo", *, params: DemoParams | None = None,
     from ctem.synth.generate import SynthParams, synth_collection
 
     p = params or DemoParams()
-    seed = p.seed
+    seed = p.seed  # of every random stage
+    th, tw = TRAIN_SIZE
     out = Path(out)
     report = DemoReport(out, results_command=full_budget_hint())
 
@@ -183,13 +185,13 @@ def run_demo(out: Path | str = "ctem-demo", *, params: DemoParams | None = None,
         _stage(f"build-splits by trial ({DEMO_PARTIAL_TRIAL} partially labelled, train only)", "dataset",
                lambda: build_splits(col, tmp / "dataset",
                                     params=SplitParams(partial_trials=(DEMO_PARTIAL_TRIAL,), seed=seed)), "splits")
-        _stage(f"benchmark-models (toy budget: DABNet-Lite, 135x240, {p.epochs} epochs)", "benchmark",
+        _stage(f"benchmark-models (toy budget: DABNet-Lite, {th}x{tw}, {p.epochs} epochs)", "benchmark",
                lambda: run_demo_benchmark(tmp / "dataset", tmp / "benchmark", models=("dabnet-lite",), epochs=p.epochs,
-                                          size=(135, 240), seed=seed, validate=True), "benchmark")
+                                          size=TRAIN_SIZE, seed=seed, validate=True), "benchmark")
         _stage("learning-curve picture (the toy training's loss and validation mIoU per epoch)", LEARNING_CURVE,
                lambda: learning_curve_picture(tmp / "benchmark" / "runs" / "dabnet-lite" / "train.json",
                                               tmp / LEARNING_CURVE,
-                                              f"DABNet-Lite, toy budget: {p.epochs} epochs at 135x240"))
+                                              f"DABNet-Lite, toy budget: {p.epochs} epochs at {th}x{tw}"))
         _stage("terrain properties: fit per class, dense maps, routes", "properties",
                lambda: demo_properties(col, tmp / "benchmark" / "runs" / "dabnet-lite" / "checkpoint.pt",
                                        tmp / "properties"), "properties")
