@@ -101,8 +101,8 @@ def test_a_trial_that_produces_nothing_is_named_and_left_out(client, local_run, 
     """make-partial on the cluster: a margin no frame allows is one line naming the trials; nothing written."""
     root = tmp_path / "coll"
     assert main(["-q", "synth", str(root), *SYNTH]) == 0
-    assert main(["-q", "make-partial", str(root), "--source", "ground_truth", "--margin", "300", "--cluster",
-                 client.scheduler.address]) == 1
+    assert main(["-q", "make-partial", str(root), "--source", "ground_truth", "--margin", "300", "--min-margin", "300",
+                 "--cluster", client.scheduler.address]) == 1
     err = " ".join(capsys.readouterr().err.split())
     assert "2 of 2 trial(s) produced nothing" in err and "trial trial_000: no definitive area" in err, err
     for t in ("trial_000", "trial_001"):

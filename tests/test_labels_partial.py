@@ -120,6 +120,31 @@ def test_margin_zero_keeps_every_labelled_pixel_and_largest_margin_is_exact():
     assert widest - 1 <= m < widest
 
 
+def test_small_regions_keep_their_core_large_ones_the_full_margin():
+    """A far rock too small for the 8 px margin keeps the pixels half its inradius (at least min_margin) in from
+    its edge; a rock thinner than min_margin, and the edges of everything, stay unlabelled."""
+    yy, xx = np.mgrid[:200, :300]
+    lab = np.zeros((200, 300), np.uint8)  # soil
+    discs = {"small": (50, 60, 6.0), "big": (120, 200, 25.0), "tiny": (150, 60, 2.0)}
+    for cy, cx, r in discs.values():
+        lab[(yy - cy) ** 2 + (xx - cx) ** 2 <= r * r] = 4  # rock
+    ref = exact_other_distance(lab)
+    fixed = definitive_areas(lab, CLASSES, 8)
+    adaptive = definitive_areas(lab, CLASSES, 8, min_margin=3)
+    assert np.array_equal(definitive_areas(lab, CLASSES, 8, min_margin=8), fixed)
+    near = {k: (yy - cy) ** 2 + (xx - cx) ** 2 <= (r + 1) ** 2 for k, (cy, cx, r) in discs.items()}
+    assert not (fixed[near["small"]] == 4).any()  # the fixed margin erases the small rock ...
+    core = near["small"] & (adaptive == 4)
+    assert 5 <= core.sum() <= 30 and ref[core].min() > 3  # ... the adaptive one keeps its core, 3 px in
+    assert not (adaptive[near["tiny"]] == 4).any()  # inradius under min_margin: nothing trusted
+    big = near["big"] & (adaptive == 4)
+    assert np.array_equal(big, near["big"] & (fixed == 4)) and ref[big].min() > 8  # large: the full margin
+    soil = adaptive == 0
+    assert np.array_equal(soil, fixed == 0)  # the soil around is large too
+    labelled = adaptive != IGN
+    assert np.array_equal(adaptive[labelled], lab[labelled])
+
+
 def test_low_confidence_counts_as_unknown():
     lab = two_region_label()
     conf = np.full(lab.shape, 255, np.uint8)
@@ -135,9 +160,11 @@ def test_low_confidence_counts_as_unknown():
 
 
 # --- one frame ---------------------------------------------------------------------------------------------
-def test_labelled_pixels_equal_full_label_and_respect_margin_over_many_seeds():
+@pytest.mark.parametrize("margin, min_margin", [(4, 4), (6, 3)])  # fixed; adaptive (no pixel within min_margin)
+def test_labelled_pixels_equal_full_label_and_respect_margin_over_many_seeds(margin, min_margin):
     rng = np.random.default_rng(0)
-    params = PartialParams(coverage=(0.05, 0.30), margin=4)
+    params = PartialParams(coverage=(0.05, 0.30), margin=margin, min_margin=min_margin)
+    bound = min(margin, min_margin)
     n_labelled = 0
     for seed in range(40):
         lab = terrain(rng)
@@ -155,10 +182,10 @@ def test_labelled_pixels_equal_full_label_and_respect_margin_over_many_seeds():
             seen[conf < 0.9] = IGN
         ref = exact_other_distance(seen)
         if on.any():
-            assert ref[on].min() > 4, f"seed {seed}: labelled pixel within the margin"
+            assert ref[on].min() > bound, f"seed {seed}: labelled pixel within the margin"
             rows, cols = np.nonzero(on)
-            assert rows.min() >= 4 and cols.min() >= 4
-            assert rows.max() <= lab.shape[0] - 5 and cols.max() <= lab.shape[1] - 5
+            assert rows.min() >= bound and cols.min() >= bound
+            assert rows.max() <= lab.shape[0] - bound - 1 and cols.max() <= lab.shape[1] - bound - 1
         # the report matches the mask
         assert rep["coverage"] == pytest.approx(on.mean(), abs=1e-6)
         counts = np.bincount(mask[on], minlength=256)
@@ -266,7 +293,7 @@ def test_real_marsscapes_labels():
     """Real Mars label maps (their own 8-class map, 255 = stitching gaps): every invariant holds."""
     names = ["soil", "bedrock", "gravel", "sand", "big rock", "steep slope", "sky", "unknown"]
     classes = ClassMap(tuple(ClassInfo(i, n, (30 * i, 255 - 30 * i, 100)) for i, n in enumerate(names)), 255)
-    params = PartialParams(margin=8, per_class=True)
+    params = PartialParams(margin=8, min_margin=8, per_class=True)  # the fixed margin: every pixel more than 8 px in
     for k, name in enumerate(["127_1", "344_1"]):
         lab = read_label(MARSSCAPES / "labels" / f"{name}.png", classes=classes)
         mask, rep = make_partial_mask(lab, None, classes, frame_rng(0, "marsscapes", k), params)
@@ -303,7 +330,7 @@ def test_collection_outputs_schema_and_determinism(tmp_path):
     t1 = Trial(Collection(a), "t1")
     assert t1.frames_in("partial") == t1.frames_in("ground_truth") == [1, 4, 7, 10]
     report = read_json(t1.dir / "partial.json", "partial")
-    assert report["params"] == {"coverage": [0.05, 0.3], "margin": 3, "shapes": list(SHAPE_TYPES),
+    assert report["params"] == {"coverage": [0.05, 0.3], "margin": 3, "min_margin": 3, "shapes": list(SHAPE_TYPES),
                                 "per_class": False, "seed": 5, "confidence_threshold": None}
     for fr in report["frames"]:
         part = read_label(t1.frame_path("partial", fr["frame"]))
@@ -355,7 +382,8 @@ def test_empty_frame_warns_and_others_are_written(tmp_path, capsys):
 
 def test_margin_too_large_for_a_whole_trial(tmp_path, capsys):
     root = build_collection(tmp_path / "c", {"t1": [two_region_label()] * 2})
-    code = main(["make-partial", str(root), "--source", "ground_truth", "--margin", "300"])
+    code = main(["make-partial", str(root), "--source", "ground_truth", "--margin", "300",
+                 "--min-margin", "300"])  # a fixed margin: a small region does not keep its core
     err = " ".join(capsys.readouterr().err.split())
     assert code == 1
     assert "trial t1" in err and "no definitive area in any of its 2 frames" in err
@@ -412,6 +440,7 @@ def test_cli_options_and_overwrite(tmp_path, capsys):
     assert tree_bytes(t2) == before  # same seed, same bytes
     for bad, text in [(["--coverage", "0.3:0.1"], "--coverage"), (["--coverage", "lots"], "--coverage"),
                       (["--shapes", "polygon,heart"], "heart"), (["--margin", "-1"], "--margin"),
+                      (["--min-margin", "0"], "--min-margin must be >= 1"),
                       (["--confidence-threshold", "1.5"], "--confidence-threshold"), (["--seed", "-2"], "--seed"),
                       (["--confidence-threshold", "nan"], "--confidence-threshold"), (["--coverage", "nan:0.2"],
                                                                                       "--coverage"),

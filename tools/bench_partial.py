@@ -169,7 +169,7 @@ def main() -> None:
 
     def definitive(item):
         _, (lab, conf) = item
-        return definitive_areas(lab, classes, params.margin, conf, params.confidence_threshold)
+        return definitive_areas(lab, classes, params.margin, conf, params.confidence_threshold, params.min_margin)
 
     y_items, f_items = list(enumerate(yard)), list(enumerate(frag))
     n_naive = max(3, args.frames // 5)

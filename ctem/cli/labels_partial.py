@@ -35,6 +35,7 @@ def make_partial(
                                                                       PartialParams.default("coverage")),
                            help="LOW:HIGH fraction of each frame to label."),
     margin: int = option(PartialParams, "margin"),
+    min_margin: int = option(PartialParams, "min_margin"),
     shapes: str = option(PartialParams, "shapes", default=",".join(PartialParams.default("shapes")),
                          help="Comma-separated shape types to draw."),
     per_class: bool = option(PartialParams, "per_class"),
@@ -44,7 +45,8 @@ def make_partial(
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace existing partial/ folders and partial.json."),
 ) -> None:
     """Write trials/<t>/partial/<frame>.png (255 = unlabelled) and trials/<t>/partial.json."""
-    params = build(PartialParams, source=source, coverage=_coverage(coverage), margin=margin, shapes=_shapes(shapes),
+    params = build(PartialParams, source=source, coverage=_coverage(coverage), margin=margin, min_margin=min_margin,
+                   shapes=_shapes(shapes),
                    per_class=per_class, confidence_threshold=confidence_threshold, seed=seed, cluster=cluster)
     show_partial(make_partial_collection(collection, params=params, trials=trial or None, overwrite=overwrite))
 

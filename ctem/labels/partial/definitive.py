@@ -51,12 +51,30 @@ def far_from_edges(lab: np.ndarray, margin: int) -> np.ndarray:
     return cv2.distanceTransform(non_edge, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) >= margin
 
 
+def region_margins(lab: np.ndarray, margin: int, min_margin: int) -> np.ndarray:
+    """(H, W) bool: the pixels of ``lab`` (H, W) uint8 that stay definitive when each region's margin follows
+    its size: a region (4-connected pixels of one value that are not edge pixels) whose *inradius* r (the largest
+    distance from any of its pixels to the nearest edge pixel, exact Euclidean) is under ``2 * margin`` keeps
+    the pixels at least ``max(min_margin, floor(r / 2))`` from its edge, a larger region ``margin``; the test
+    is ``distance >= that region's margin`` on the exact distance transform. ``min_margin >= margin`` gives
+    the fixed-margin test of :func:`far_from_edges`."""
+    non_edge = _non_edge(lab)
+    dist = cv2.distanceTransform(non_edge, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    n, comp = cv2.connectedComponents(non_edge, connectivity=4)
+    inradius = np.zeros(n, np.float32)
+    np.maximum.at(inradius, comp.ravel(), dist.ravel())
+    per_region = np.minimum(margin, np.maximum(min_margin, np.floor(inradius / 2.0))).astype(np.float32)
+    per_region[0] = np.inf  # component 0: the edge pixels themselves
+    return dist >= per_region[comp]
+
+
 def definitive_areas(
     label: np.ndarray,
     classes: ClassMap,
     margin: int,
     confidence: np.ndarray | None = None,
     threshold: float = 0.9,
+    min_margin: int | None = None,
 ) -> np.ndarray:
     """(H, W) uint8: the class id where a pixel is definitive, ``classes.ignore_index`` elsewhere.
 
@@ -70,12 +88,21 @@ def definitive_areas(
     ``margin`` px from the frame's outermost pixels; and every pixel at least ``margin + 1`` px from any
     other class, unknown pixel and from outside the frame is definitive. One test serves all classes: the
     per-class erosion up to that one pixel.
+
+    With ``min_margin`` below ``margin`` the margin follows each region's size (:func:`region_margins`): a
+    region too small to keep anything ``margin`` px from its edge (a rock a few metres off) keeps its core, the
+    pixels at least half its inradius (and ``min_margin``) from its edge, instead of vanishing from the partial
+    labels. None (or ``min_margin >= margin``) is the fixed margin.
     """
     ignore = classes.ignore_index
     lab = confident(np.asarray(label, np.uint8), confidence, threshold, ignore)
     if margin <= 0:
         return lab.copy()
-    return np.where(far_from_edges(lab, int(margin)), lab, np.uint8(ignore)).astype(np.uint8)
+    if min_margin is None or min_margin >= margin:
+        keep = far_from_edges(lab, int(margin))
+    else:
+        keep = region_margins(lab, int(margin), max(1, int(min_margin)))
+    return np.where(keep, lab, np.uint8(ignore)).astype(np.uint8)
 
 
 def largest_margin(
@@ -90,4 +117,4 @@ def largest_margin(
     return int(math.floor(float(dist[labelled].max())))
 
 
-__all__ = ["ERODE_MAX_MARGIN", "confident", "definitive_areas", "far_from_edges", "largest_margin"]
+__all__ = ["ERODE_MAX_MARGIN", "confident", "definitive_areas", "far_from_edges", "largest_margin", "region_margins"]

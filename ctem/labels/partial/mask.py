@@ -131,7 +131,8 @@ def make_partial_mask(
     ignore = classes.ignore_index
     H, W = label.shape
     npx = H * W
-    definitive = definitive_areas(label, classes, params.margin, confidence, params.confidence_threshold)
+    definitive = definitive_areas(label, classes, params.margin, confidence, params.confidence_threshold,
+                                  params.min_margin)
     canvas = Canvas(definitive, np.full((H, W), ignore, np.uint8), ignore, rng, tuple(params.shapes))
     flat_def = definitive.ravel()
     candidates = np.flatnonzero(flat_def != ignore)
@@ -147,7 +148,8 @@ def make_partial_mask(
     if candidates.size == 0:
         what = "confidently labelled " if confidence is not None else "labelled "
         report["warning"] = (
-            f"no definitive area: no {what}pixel lies {params.margin} px or more from other classes, "
+            f"no definitive area: no {what}pixel lies {min(params.margin, params.min_margin)} px or more from "
+            f"other classes, "
             f"unknown pixels and the border; the partial label is empty"
         )
         return canvas.mask, report

@@ -23,6 +23,10 @@ class PartialParams(Params):
                         "annotations.", choices=LABEL_SOURCES)
     coverage: tuple[float, float] = param((0.05, 0.30), "(low, high) fraction of each frame to label.", ge=0, le=1)
     margin: int = param(8, "Pixels kept clear of other classes, unknown pixels and the frame border.", ge=0)
+    min_margin: int = param(3, "Smallest margin of a small region: a region too small for the full margin (inradius "
+                            "under 2 x margin, e.g. a far rock) keeps the pixels at least half its inradius from its "
+                            "edge, and at least this many, instead of vanishing; equal to margin: a fixed margin.",
+                            ge=1)
     shapes: tuple[str, ...] = param(SHAPE_TYPES, "Shape types to draw.", choices=SHAPE_TYPES)
     per_class: bool = param(False, "Every class in a frame's definitive areas gets at least one shape.")
     confidence_threshold: float = param(0.9, "Minimum confidence of a definitive pixel (source labels).", ge=0, le=1)
@@ -39,7 +43,8 @@ class PartialParams(Params):
         shapes = (self.shapes,) if isinstance(self.shapes, str) else tuple(self.shapes)
         if not shapes:
             raise ParamError("shapes", f"must name at least one of {', '.join(SHAPE_TYPES)}")
-        for name, value in (("coverage", (lo, hi)), ("margin", _whole("margin", self.margin)), ("shapes", shapes),
+        for name, value in (("coverage", (lo, hi)), ("margin", _whole("margin", self.margin)),
+                            ("min_margin", _whole("min_margin", self.min_margin)), ("shapes", shapes),
                             ("per_class", bool(self.per_class)),
                             ("confidence_threshold", float(self.confidence_threshold)),
                             ("seed", _whole("seed", self.seed))):
