@@ -36,8 +36,8 @@ ROOT = Path(__file__).resolve().parents[1]
 TINY = dict(budget_minutes=0.001, max_epochs=3, size=(45, 80), models=("dabnet-lite", "contextnet"), ratios=(0, 100),
             workers=0, threads=1, profile_size=(36, 64), profile_threads=1, fps_warmup=0, fps_repeats=1, overlays=2,
             fresh_process=False)
-RUNS = ["dabnet-lite", "contextnet", "dabnet-m3n6-b4", "dabnet-m2n4-b4", "dabnet-m2n2-b4", "dabnet-lite-full0",
-        "dabnet-lite-full100"]
+RUNS = ["dabnet-lite", "dabnet-lite-full0", "dabnet-lite-full100", "contextnet", "dabnet-m3n6-b4", "dabnet-m2n4-b4",
+        "dabnet-m2n2-b4"]  # plan order: the goals' runs first
 
 
 def _tool():
@@ -69,6 +69,7 @@ def test_plan_shares_the_budget_a_third_to_the_headline_run():
     assert [(p.modules, p.batch_size) for p in plans if "table4" in p.tables] == [
         ((2, 2), 8), ((3, 6), 4), ((2, 4), 4), ((2, 2), 4)]
     assert [p.ratio for p in plans if p.ratio is not None] == [0, 10, 20, 40, 60, 80, 100]
+    assert [p.ratio for p in plans[1:8]] == [0, 10, 20, 40, 60, 80, 100]  # the goals' runs first
     assert plans[0].time_limit_s == pytest.approx(60 * 60)
     assert all(p.time_limit_s == pytest.approx(120 * 60 / 19) for p in plans[1:])
     assert sum(p.time_limit_s for p in plans) == pytest.approx(180 * 60)

@@ -59,13 +59,19 @@ def table5_models(params: StudiesParams) -> list[str]:
 
 
 def plan_runs(params: StudiesParams) -> list[RunPlan]:
-    """Every run of the set, headline first, then Table V, Table IV and Fig. 11, with its time limit."""
+    """Every run of the set with its time limit: the headline run first, then Fig. 11's ratios, Table V's peers
+    and Table IV's grid. The runs that the goals are judged on come first (an interrupted set has them), and a
+    run's limit does not depend on its place."""
     from ctem.seg.benchmark import _run_name
 
     studies = set(params.studies)
     head_tables = ("table5", "table4") if params.batch_size == 8 and "table4" in studies else ("table5",)
     runs: list[dict[str, Any]] = [dict(name=HEADLINE, model=HEADLINE, options=(), batch_size=params.batch_size,
                                        tables=head_tables, headline=True)]
+    if "fig11" in studies:
+        for r in params.ratios:
+            runs.append(dict(name=_run_name(HEADLINE, {}, ratio=float(r)), model=HEADLINE, options=(),
+                             batch_size=params.batch_size, tables=("fig11",), ratio=float(r)))
     models = table5_models(params)
     if "table5" in studies:
         for m in models:
@@ -78,10 +84,6 @@ def plan_runs(params: StudiesParams) -> list[RunPlan]:
                 continue  # the headline run
             runs.append(dict(name=_run_name("dabnet", {"modules": (m, n)}, b), model="dabnet",
                              options=(("modules", (m, n)),), batch_size=b, tables=("table4",)))
-    if "fig11" in studies:
-        for r in params.ratios:
-            runs.append(dict(name=_run_name(HEADLINE, {}, ratio=float(r)), model=HEADLINE, options=(),
-                             batch_size=params.batch_size, tables=("fig11",), ratio=float(r)))
     budget = params.budget_s()
     others = max(1, len(runs) - 1)
     plans = []
