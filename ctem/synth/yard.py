@@ -9,15 +9,14 @@ sees, and a few rocks too (:class:`Yard`'s ``view_points``). Appearance comes fr
 materials whose features a 135x240 image still resolves at a few metres: smooth sand with wind ripples 8-15 cm
 apart (soil); the same sand with stones of 2-6 cm over a fifth of it (stony soil); packed stones of 1-4 cm over
 a dark bed (gravel); dark slabs 20-60 cm across, tilted and tinted each, with strata and cracks (bedrock);
-boulders of the bedrock's stone (rock); a hall of dusty concrete, walls of their own finish each (one of the
-sand's beige, one a Mars-red backdrop of the bedrock's hue) and equipment (background). Colours overlap where
-the materials do (the stony soil's sand is the soil's, the rocks' stone the bedrock's, the floor's and the
-walls' tones the gravel's, the sand's and the bedrock's), so that colour alone does not label a trial: texture
-and context do (``docs/results.md`` gives the mIoU of a per-pixel colour classifier,
-:mod:`ctem.seg.colour_baseline`, on the CTEM-sized set's test trials). Lambertian shading with cast shadows and a
-per-trial light (direction, brightness within +-30 % and white balance within +-8 %, as the automatic exposure of
-trials recorded on other days gives, ambient). Rendering casts one ray per pixel centre with Open3D's
-``RaycastingScene`` (CPU).
+boulders of the bedrock's stone (rock); a hall of grey concrete, walls of their own finish each (one of the
+sand's beige) and equipment (background). Colours overlap where the materials do (the stony soil's sand is the
+soil's, the rocks' stone the bedrock's, the floor's greys the gravel's), and each trial has its own light, so
+that colour alone does not label a trial: texture and context do (``docs/results.md`` gives the mIoU of a
+per-pixel colour classifier, :mod:`ctem.seg.colour_baseline`, on the CTEM-sized set's test trials). Lambertian
+shading with cast shadows and a per-trial light (direction; brightness within +-40 % and white balance within
++-12 %, as the hall's lamps and the camera's automatic exposure give on other days; ambient). Rendering casts
+one ray per pixel centre with Open3D's ``RaycastingScene`` (CPU).
 
 The driving wheels never meet a rock (rocks keep clear of the path) nor background (the path keeps inside the
 yard, :mod:`ctem.synth.path`): they drive on soil, stony soil, gravel and bedrock, and bedrock, drivable in the
@@ -58,9 +57,8 @@ GRAVEL_BED = (0.16, 0.145, 0.13)
 GRAVEL_STONES = ((0.36, 0.34, 0.31), (0.27, 0.25, 0.23), (0.46, 0.42, 0.36), (0.22, 0.20, 0.18), (0.32, 0.28, 0.24),
                  (0.45, 0.36, 0.25))
 BEDROCK_RGB = (0.30, 0.245, 0.20)  # the rocks are of the same stone
-HALL_RGB = ((0.38, 0.34, 0.29), (0.62, 0.62, 0.63),  # floor (concrete under the yard's dust), ceiling
-            (0.52, 0.53, 0.55), (0.50, 0.40, 0.28), (0.09, 0.08, 0.08), (0.42, 0.31, 0.22))  # the four walls: grey,
-#                                       the sand's beige, a dark curtain, a Mars-red backdrop of the bedrock's hue
+HALL_RGB = ((0.36, 0.36, 0.35), (0.62, 0.62, 0.63),  # floor (concrete), ceiling
+            (0.52, 0.53, 0.55), (0.50, 0.40, 0.28), (0.09, 0.08, 0.08), (0.42, 0.44, 0.47))  # the four walls
 EQUIPMENT_RGB = ((0.10, 0.12, 0.18), (0.06, 0.06, 0.06), (0.42, 0.42, 0.42), (0.45, 0.24, 0.08), (0.20, 0.28, 0.18))
 
 
@@ -485,10 +483,9 @@ class Yard:
         self.hall_vertices = np.concatenate(verts)
         self.hall_faces = np.concatenate(faces)
         self.hall_face_kind = np.concatenate(kinds)  # 0 floor, 1 ceiling, 2-5 walls (y0, x1, y1, x0), 6 + b box b
-        # dusty concrete floor, a light ceiling, walls of their own finish each (one of the sand's beige, one a dark
-        # curtain, one a Mars-red backdrop), equipment of a few colours: the hall is told from the yard by its
-        # geometry and texture more than by its colour (the floor's tones are the gravel's, the beige wall's the
-        # sand's, the backdrop's the bedrock's)
+        # grey concrete floor, a light ceiling, walls of their own finish each (one of the sand's beige, one a dark
+        # curtain), equipment of a few colours: the hall is told from the yard partly by its colour, partly by its
+        # geometry and texture (the floor's greys are the gravel's, the beige wall's the sand's)
         equipment = np.asarray(EQUIPMENT_RGB, np.float32)[rng.integers(0, len(EQUIPMENT_RGB), boxes)]
         self.hall_colors = (np.concatenate([np.asarray(HALL_RGB, np.float32), equipment])
                             * rng.uniform(0.9, 1.1, (6 + boxes, 1))
@@ -501,10 +498,10 @@ class Yard:
         el, az = np.radians(rng.uniform(35, 75)), rng.uniform(0, 2 * np.pi)
         self.light_dir = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
         # trials are recorded on other days under the hall's lamps, the camera's exposure and white balance
-        # automatic: brightness within +-30 %, each channel's gain within +-8 %
-        self.brightness = float(rng.uniform(0.7, 1.3))
+        # automatic: brightness within +-40 %, each channel's gain within +-12 %
+        self.brightness = float(rng.uniform(0.6, 1.4))
         self.ambient = float(rng.uniform(0.3, 0.45))
-        self.light_color = rng.uniform(0.92, 1.08, 3).astype(np.float32)
+        self.light_color = rng.uniform(0.88, 1.12, 3).astype(np.float32)
 
     def _build_scenes(self) -> None:
         rows, cols = len(self.gy), len(self.gx)
