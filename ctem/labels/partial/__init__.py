@@ -14,10 +14,10 @@ unknown, so the margin keeps shapes away from them too.
 
 Small regions: a region (the 4-connected non-edge pixels of one class) whose inradius r, its largest distance
 from its edge, is under ``2 * margin`` gets the margin ``max(min_margin, floor(r / 2))`` instead: a rock a few
-metres off, too small for 8 px, keeps its core rather than vanishing. On the CTEM-sized set's partially
-labelled trials (every sixth frame, 107 of them show rock; ``--per-class``), the fixed margin's masks keep 6 %
-of the rocks' pixels against 21-24 % of the terrain classes' and no rock at all in 22 of the 107 frames;
-``min_margin`` 3 keeps 9 % and loses rock in 2. ``min_margin >= margin`` is the fixed margin.
+metres off, too small for 8 px, keeps its core rather than vanishing. On the CTEM-sized set's 5 partially
+labelled trials (1,200 frames, 1,033 of them show rock; ``--per-class``), the fixed margin's masks keep 6.5 %
+of the rocks' pixels against 20-24 % of the terrain classes' and no rock at all in 178 of those frames;
+``min_margin`` 3 keeps 9.8 % and loses rock in 36. ``min_margin >= margin`` is the fixed margin.
 
 Per frame, a target coverage (fraction of the frame's pixels) is drawn uniformly from ``coverage``; shapes
 are placed at random definitive pixels (the shape's anchor on the seed), clipped to the definitive area of

@@ -148,7 +148,7 @@ def make_partial_mask(
     if candidates.size == 0:
         what = "confidently labelled " if confidence is not None else "labelled "
         report["warning"] = (
-            f"no definitive area: no {what}pixel lies {min(params.margin, params.min_margin)} px or more from "
+            f"no definitive area: no {what}pixel lies {params.smallest_margin} px or more from "
             f"other classes, "
             f"unknown pixels and the border; the partial label is empty"
         )

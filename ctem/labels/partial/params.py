@@ -34,6 +34,12 @@ class PartialParams(Params):
     cluster: str | None = param(None, "Dask scheduler address (or local:N for a local cluster); default: "
                                 "$CTEM_CLUSTER, else this machine's processes.", optional=True, record=False)
 
+    @property
+    def smallest_margin(self) -> int:
+        """The margin of the smallest region that still keeps a pixel: a frame has a definitive pixel exactly when
+        one lies this far from every edge."""
+        return min(self.margin, self.min_margin)
+
     def cross_check(self) -> None:
         if not isinstance(self.coverage, tuple) or len(self.coverage) != 2:
             raise ParamError("coverage", f"must be (low, high), got {self.coverage!r}")

@@ -207,7 +207,7 @@ def _write_trial(trial: Trial, classes: ClassMap, params: PartialParams, build: 
                 sizes.append(largest_margin(label, classes, confidence, params.confidence_threshold))
             raise CtemError(
                 f"trial {trial.id}: no definitive area in any of its {len(frames)} frames of {source}/ at "
-                f"margin {min(params.margin, params.min_margin)}"
+                f"margin {params.smallest_margin}"
                 + (f" and confidence_threshold {params.confidence_threshold}" if source == CONFIDENT_SOURCE else "")
                 + f" (the largest margin any frame allows is {max(sizes)} px); nothing written for this trial"
             )
