@@ -95,8 +95,9 @@ def goals(records: dict[str, dict[str, Any]], classes: Sequence[str]) -> list[di
             else:
                 outlook = ("No extrapolation: the validation curves of the 0 % and 100 % runs are too short to fit "
                            "(at least 4 epochs, and bending) - more epochs per run are needed first.")
+        # the gap to two places: rounded to one, 5.96 would read "+6.0" beside a verdict of "within 6"
         out.append({"goal": "Fig. 11: partial labels only vs 100 % full", "target": f"within {GOAL_PARTIAL_GAP:g} "
-                    "points", "measured": f"{m[0.0]:.1f} % vs {m[100.0]:.1f} % ({gap:+.1f} points)",
+                    "points", "measured": f"{m[0.0]:.1f} % vs {m[100.0]:.1f} % ({gap:+.2f} points)",
                     "verdict": _verdict(met, gap - GOAL_PARTIAL_GAP, unit=" points"), "outlook": outlook})
     else:
         out.append({"goal": "Fig. 11: partial labels only vs 100 % full", "target": f"within {GOAL_PARTIAL_GAP:g} "
