@@ -378,28 +378,29 @@ def main(argv: list[str] | None = None) -> int:
 
         print(f"\n2. speed end to end (HDF5 reads, PNG writes, report), keys every 10th frame = 2 keys per target, "
               f"{w}x{h}, each run in a fresh process")
-        print(f"{'run':<22} {'workers':>7} {'targets':>7} {'wall s':>7} {'targets/s':>9} {'CPU s':>6} "
+        print(f"{'run':<36} {'workers':>7} {'targets':>7} {'wall s':>7} {'targets/s':>9} {'CPU s':>6} "
               f"{'targets/CPU-s':>13} {'peak RSS MB':>11} {'load before/after':>17}")
         geo = METHODS["geometry only (before)"]
         runs = [("yard", yard, 1, {}), ("yard", yard, 2, {}), ("yard, no residual", yard, 1, geo),
                 ("yard, no residual", yard, 2, geo)]
-        long = palindrome_trial(yard, work / "long")
-        runs += [("palindrome 3x", long, 1, {})]
+        long = palindrome_trial(yard, work / "long", repeats=5)
+        runs += [("palindrome 5x", long, 1, {}), ("palindrome 5x", long, 2, {}),
+                 ("palindrome, no residual", long, 1, geo), ("palindrome, no residual", long, 2, geo)]
         results = {}
         for name, root, nw, prm in runs:
             r = timed_run(root, nw, prm)
             results[(name, nw)] = r
             rss = max(r["rss_peak_mb"], r["child_rss_peak_mb"])
-            print(f"{name + ' (' + str(r['frames']) + ' frames)':<22} {nw:>7} {r['targets']:>7} {r['wall']:>7.2f} "
+            print(f"{name + ' (' + str(r['frames']) + ' frames)':<36} {nw:>7} {r['targets']:>7} {r['wall']:>7.2f} "
                   f"{r['targets'] / r['wall']:>9.1f} {r['cpu']:>6.2f} {r['targets'] / r['cpu']:>13.1f} {rss:>11.0f} "
                   f"{r['load'][0]:>8.1f}/{r['load'][1]:<8.1f}")
-        short, lng = results[("yard", 1)], results[("palindrome 3x", 1)]
+        short, lng = results[("yard", 1)], results[("palindrome 5x", 1)]
         print(f"peak RSS with {lng['frames']} frames / with {short['frames']} frames: "
               f"{lng['rss_peak_mb'] / short['rss_peak_mb']:.2f} (imports alone: {short['rss_start_mb']:.0f} MB)")
-        for label in ("yard", "yard, no residual"):
+        for label in ("yard", "yard, no residual", "palindrome 5x", "palindrome, no residual"):
             best = max(r["targets"] / r["wall"] for (name, _), r in results.items() if name == label)
             two = results[(label, 2)]
-            verdict = "" if label == "yard" else "; >= 25 without residual alignment: " + (
+            verdict = "" if "no residual" not in label else "; >= 25 without residual alignment: " + (
                 "met" if best >= 25 else "NOT met on this load")
             print(f"{label}: best {best:.1f} target frames/s (wall; {2 * two['targets'] / two['cpu']:.1f} from CPU "
                   f"time with 2 cores free){verdict}")
