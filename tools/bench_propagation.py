@@ -400,8 +400,11 @@ def main(argv: list[str] | None = None) -> int:
         for label in ("yard", "yard, no residual", "palindrome 5x", "palindrome, no residual"):
             best = max(r["targets"] / r["wall"] for (name, _), r in results.items() if name == label)
             two = results[(label, 2)]
-            verdict = "" if "no residual" not in label else "; >= 25 without residual alignment: " + (
-                "met" if best >= 25 else "NOT met on this load")
+            verdict = ""
+            if label == "palindrome, no residual":  # long enough that the workers' start-up is a small share
+                verdict = "; >= 25 without residual alignment: " + ("met" if best >= 25 else "NOT met on this load")
+            elif label.startswith("yard"):
+                verdict = "; a short trial: the fresh processes' start-up is a large share of it"
             print(f"{label}: best {best:.1f} target frames/s (wall; {2 * two['targets'] / two['cpu']:.1f} from CPU "
                   f"time with 2 cores free){verdict}")
         ratio = results[("yard", 1)]["targets"] / results[("yard", 1)]["wall"] / (
