@@ -321,6 +321,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--work", type=Path, default=None, help="work folder (kept; the yard is reused when it matches)")
     ap.add_argument("--keep", action="store_true", help="keep the temporary work folder")
+    ap.add_argument("--repeats", type=int, default=3, help="rounds of the end-to-end speed runs (medians printed)")
     ap.add_argument("--child", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
@@ -377,8 +378,9 @@ def main(argv: list[str] | None = None) -> int:
               f"and key")
 
         print(f"\n2. speed end to end (HDF5 reads, PNG writes, report), keys every 10th frame = 2 keys per target, "
-              f"{w}x{h}, each run in a fresh process")
-        print(f"{'run':<36} {'workers':>7} {'targets':>7} {'wall s':>7} {'targets/s':>9} {'CPU s':>6} "
+              f"{w}x{h}, each run in a fresh process, {args.repeats} round(s) over all runs (interleaved, so that "
+              f"the machine's swings fall on every run alike): median and range")
+        print(f"{'run':<36} {'workers':>7} {'targets':>7} {'wall s':>7} {'targets/s':>9} {'range':>11} {'CPU s':>6} "
               f"{'targets/CPU-s':>13} {'peak RSS MB':>11} {'load before/after':>17}")
         geo = METHODS["geometry only (before)"]
         runs = [("yard", yard, 1, {}), ("yard", yard, 2, {}), ("yard, no residual", yard, 1, geo),
@@ -386,30 +388,36 @@ def main(argv: list[str] | None = None) -> int:
         long = palindrome_trial(yard, work / "long", repeats=5)
         runs += [("palindrome 5x", long, 1, {}), ("palindrome 5x", long, 2, {}),
                  ("palindrome, no residual", long, 1, geo), ("palindrome, no residual", long, 2, geo)]
+        rounds: dict[tuple[str, int], list[dict]] = {}
+        for _ in range(args.repeats):
+            for name, root, nw, prm in runs:
+                rounds.setdefault((name, nw), []).append(timed_run(root, nw, prm))
         results = {}
-        for name, root, nw, prm in runs:
-            r = timed_run(root, nw, prm)
+        for (name, nw), rs in rounds.items():
+            rates = sorted(r["targets"] / r["wall"] for r in rs)
+            r = sorted(rs, key=lambda r: r["wall"])[len(rs) // 2]  # the median run (the upper one of an even count)
+            rss = max(max(x["rss_peak_mb"], x["child_rss_peak_mb"]) for x in rs)
+            r = {**r, "rate": rates[len(rates) // 2], "rss": rss}
             results[(name, nw)] = r
-            rss = max(r["rss_peak_mb"], r["child_rss_peak_mb"])
             print(f"{name + ' (' + str(r['frames']) + ' frames)':<36} {nw:>7} {r['targets']:>7} {r['wall']:>7.2f} "
-                  f"{r['targets'] / r['wall']:>9.1f} {r['cpu']:>6.2f} {r['targets'] / r['cpu']:>13.1f} {rss:>11.0f} "
-                  f"{r['load'][0]:>8.1f}/{r['load'][1]:<8.1f}")
+                  f"{r['rate']:>9.1f} {f'{rates[0]:.1f}-{rates[-1]:.1f}':>11} {r['cpu']:>6.2f} "
+                  f"{r['targets'] / r['cpu']:>13.1f} {r['rss']:>11.0f} {r['load'][0]:>8.1f}/{r['load'][1]:<8.1f}")
         short, lng = results[("yard", 1)], results[("palindrome 5x", 1)]
         print(f"peak RSS with {lng['frames']} frames / with {short['frames']} frames: "
-              f"{lng['rss_peak_mb'] / short['rss_peak_mb']:.2f} (imports alone: {short['rss_start_mb']:.0f} MB)")
+              f"{lng['rss'] / short['rss']:.2f} (imports alone: {short['rss_start_mb']:.0f} MB)")
         for label in ("yard", "yard, no residual", "palindrome 5x", "palindrome, no residual"):
-            best = max(r["targets"] / r["wall"] for (name, _), r in results.items() if name == label)
+            best = max(r["rate"] for (name, _), r in results.items() if name == label)
             two = results[(label, 2)]
             verdict = ""
             if label == "palindrome, no residual":  # long enough that the workers' start-up is a small share
                 verdict = "; >= 25 without residual alignment: " + ("met" if best >= 25 else "NOT met on this load")
             elif label.startswith("yard"):
                 verdict = "; a short trial: the fresh processes' start-up is a large share of it"
-            print(f"{label}: best {best:.1f} target frames/s (wall; {2 * two['targets'] / two['cpu']:.1f} from CPU "
-                  f"time with 2 cores free){verdict}")
-        ratio = results[("yard", 1)]["targets"] / results[("yard", 1)]["wall"] / (
-            results[("yard, no residual", 1)]["targets"] / results[("yard, no residual", 1)]["wall"])
-        print(f"residual alignment end to end: {ratio:.2f}x the speed without it (1 worker)")
+            print(f"{label}: best median {best:.1f} target frames/s (wall; {2 * two['targets'] / two['cpu']:.1f} "
+                  f"from CPU time with 2 cores free){verdict}")
+        ratio = results[("palindrome 5x", 1)]["rate"] / results[("palindrome, no residual", 1)]["rate"]
+        print(f"residual alignment end to end: {ratio:.2f}x the speed without it ({lng['frames']} frames, 1 worker, "
+              f"medians)")
 
         print("\n3. key-frame plan against a key every 10th frame (predicted coverage of every frame's valid pixels; "
               "actual = propagate-labels with the planned keys, annotated from the ground truth)")
