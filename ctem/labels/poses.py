@@ -68,6 +68,15 @@ def smoothed_camera_poses(
     return out
 
 
+def _window_pairs(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Every (window, sample) pair of the sample windows ``lo[w]:hi[w]`` (none empty), grouped by window:
+    (owner, k), each (pairs,) int, the window and the sample index of each pair."""
+    counts = hi - lo
+    owner = np.repeat(np.arange(len(lo)), counts)
+    k = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts) + np.repeat(lo, counts)
+    return owner, k
+
+
 def _fits_at_zero(dt: np.ndarray, Y: np.ndarray, starts: np.ndarray) -> np.ndarray:
     """(m, 6) the value at dt = 0 of each group's least-squares quadratic in dt: pairs (dt (pairs,), Y (pairs, 6))
     grouped by fit, each group from ``starts`` on (none empty, at least 3 distinct dt), by its 3x3 normal equations."""
@@ -83,8 +92,7 @@ def _local_fits(stamps: np.ndarray, trans: np.ndarray, rots: Rotation, t: np.nda
     over the samples ``lo[i]:hi[i]`` (at least MIN_SAMPLES), rotation relative to the interpolated ``body``
     (n, 4, 4). All fits at once: the windows' samples as (stamp, sample) pairs, grouped by stamp."""
     counts = hi - lo
-    owner = np.repeat(np.arange(len(t)), counts)
-    k = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts) + np.repeat(lo, counts)
+    owner, k = _window_pairs(lo, hi)
     R0 = Rotation.from_matrix(body[:, :3, :3])
     Y = np.concatenate([trans[k], (R0[owner].inv() * rots[k]).as_rotvec()], axis=1)  # (pairs, 6), rotations small
     coef = _fits_at_zero(stamps[k] - t[owner], Y, np.r_[0, np.cumsum(counts)[:-1]])  # at each stamp: (n, 6)
@@ -119,10 +127,8 @@ def _loo_errors(stamps: np.ndarray, trans: np.ndarray, rots: Rotation, sel: np.n
         pr = (1 - a)[:, None] * (inv * rots[i - 1]).as_rotvec() + a[:, None] * (inv * rots[i + 1]).as_rotvec()
         sq[inner] = np.sum((pt - trans[i]) ** 2, axis=1) + LEVER**2 * np.sum(pr**2, axis=1)
     if fit.any():
-        i, l, h = sel[fit], lo[fit], hi[fit]
-        counts = h - l
-        owner = np.repeat(np.arange(len(i)), counts)  # which fitted sample each pair belongs to
-        j = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts) + np.repeat(l, counts)
+        i = sel[fit]
+        owner, j = _window_pairs(lo[fit], hi[fit])  # owner: which fitted sample each pair belongs to
         keep = j != i[owner]  # leave the sample itself out
         owner, j = owner[keep], j[keep]
         Y = np.concatenate([trans[j], (rots[i[owner]].inv() * rots[j]).as_rotvec()], axis=1)  # (pairs, 6)
