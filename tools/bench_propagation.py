@@ -397,7 +397,7 @@ def main(argv: list[str] | None = None) -> int:
             rates = sorted(r["targets"] / r["wall"] for r in rs)
             r = sorted(rs, key=lambda r: r["wall"])[len(rs) // 2]  # the median run (the upper one of an even count)
             rss = max(max(x["rss_peak_mb"], x["child_rss_peak_mb"]) for x in rs)
-            r = {**r, "rate": rates[len(rates) // 2], "rss": rss}
+            r = {**r, "rate": r["targets"] / r["wall"], "rss": rss}  # the targets are the same in every round
             results[(name, nw)] = r
             print(f"{name + ' (' + str(r['frames']) + ' frames)':<36} {nw:>7} {r['targets']:>7} {r['wall']:>7.2f} "
                   f"{r['rate']:>9.1f} {f'{rates[0]:.1f}-{rates[-1]:.1f}':>11} {r['cpu']:>6.2f} "
