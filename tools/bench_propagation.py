@@ -395,7 +395,7 @@ def main(argv: list[str] | None = None) -> int:
         results = {}
         for (name, nw), rs in rounds.items():
             rates = sorted(r["targets"] / r["wall"] for r in rs)
-            r = sorted(rs, key=lambda r: r["wall"])[len(rs) // 2]  # the median run (the upper one of an even count)
+            r = sorted(rs, key=lambda r: r["wall"])[len(rs) // 2]  # the median (even count: slower middle)
             rss = max(max(x["rss_peak_mb"], x["child_rss_peak_mb"]) for x in rs)
             r = {**r, "rate": r["targets"] / r["wall"], "rss": rss}  # the targets are the same in every round
             results[(name, nw)] = r
