@@ -149,6 +149,30 @@ def test_pixels_without_depth_get_labels_at_lower_confidence():
     assert np.all(none.label[hole] == 255)
 
 
+
+def test_a_hole_admits_its_filled_depths_error_but_not_an_occluder_the_key_sees():
+    """A hole's depth is filled from its surroundings (2.0 m here): where the key sees the surface 6 % farther
+    (two tolerances, within the fill's admitted error) the hole gets the key's label; where the key sees an
+    occluder 20 % nearer, it gets none."""
+    H, W = CAM.height, CAM.width
+    key_depth = np.full((H, W), 2.0, np.float32)
+    key_depth[30:60, 20:60] = 2.12  # a recess: the fill of the target's hole will say 2.0
+    key_depth[30:60, 100:140] = 1.6  # a box in front
+    label = np.zeros((H, W), np.uint8)
+    label[30:60, 20:60] = 3
+    label[30:60, 100:140] = 5
+    color = _texture(H, W, 3)
+    key = KeyFrame.build(0, label, key_depth, np.eye(4), color=color, depth_tol=0.03)
+    holed = key_depth.copy()
+    holed[25:65, 15:65] = 0.0  # no depth over the recess and over the box (and a margin of ground around each)
+    holed[25:65, 95:145] = 0.0
+    assert np.allclose(fill_depth(holed)[30:60, 20:60], 2.0, rtol=0.01)
+    res = propagate_frame(holed, np.eye(4), 1, [key], CAM, NEW_METHOD, target_color=color)
+    assert np.all(res.label[32:58, 22:58] == 3)  # 6 % off: the fill's error, admitted
+    assert np.all(res.label[32:58, 102:138] == 255)  # the occluder: 25 % off, rejected
+    assert not np.any(res.label == 5)
+
+
 # --- pose smoothing chosen by the data ----------------------------------------------------------------
 class _Rec:
     """Just what :func:`choose_half_window` reads from a recording."""

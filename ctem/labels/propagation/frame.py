@@ -15,6 +15,7 @@ from ctem.labels.propagation.keys import KeyFrame
 from ctem.labels.propagation.params import PropagationParams
 from ctem.labels.propagation.residual import (
     CONFIRMED_TOL_FACTOR,
+    HOLE_TOL_FACTOR,
     HOLE_VOTE_FACTOR,
     fill_depth,
     mixed_pixels,
@@ -135,8 +136,9 @@ def _aligned_votes(
     depth: np.ndarray, usable: np.ndarray, mixed: np.ndarray, T_world_target: np.ndarray, target: int,
     keys: Sequence[KeyFrame], camera: PinholeCamera, params: PropagationParams, target_color: np.ndarray | None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Whole-frame votes of every key, warped with the target's depth (holes filled where ``fill="flow"``),
-    each moved by its residual alignment (``target_color`` given), then fused. Mixed pixels get none."""
+    """Whole-frame votes of every key, warped with the target's depth (holes filled where ``fill="flow"``,
+    tested with ``HOLE_TOL_FACTOR`` times the tolerance), each moved by its residual alignment (``target_color``
+    given), then fused. Mixed pixels get none."""
     H, W = camera.height, camera.width
     flow_fill = params.fill == "flow" and target_color is not None
     clean = np.where(usable, depth, np.float32(0.0)).astype(np.float32)
@@ -160,6 +162,7 @@ def _aligned_votes(
             x, y, moved = refine_correspondence(target_gray, key.gray, gx, gy, key.depth, params.depth_tol,
                                                 params.residual_resolution)
             tol = np.where(moved, np.float32(CONFIRMED_TOL_FACTOR * params.depth_tol), np.float32(params.depth_tol))
+            tol[hole] = np.float32(max(HOLE_TOL_FACTOR, CONFIRMED_TOL_FACTOR) * params.depth_tol)  # a filled depth
             lab, w = votes_at(z_key, x, y, key, target - key.index, tol)
         w = np.where(usable, w, np.where(hole, w * np.float32(HOLE_VOTE_FACTOR), np.float32(0.0)))
         labs.append(lab)

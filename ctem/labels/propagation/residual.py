@@ -28,8 +28,8 @@ with the images themselves (:func:`refine_correspondence`):
    test at r(p) still decides occlusion.
 
 Pixels without depth of their own (holes) are warped with a depth filled from their surroundings
-(:func:`fill_depth`, push-pull on inverse depth), refined the same way, and vote at ``HOLE_VOTE_FACTOR`` times
-their weight (``fill="flow"``).
+(:func:`fill_depth`, push-pull on inverse depth), refined the same way, tested with ``HOLE_TOL_FACTOR`` times the
+depth tolerance (the fill's own error), and vote at ``HOLE_VOTE_FACTOR`` times their weight (``fill="flow"``).
 
 Mixed ("flying") pixels: where a pixel's depth lies between the near and the far surface of its 5x5
 neighbourhood, more than ``MIXED_RANGE`` times the depth tolerance from both, it belongs to neither surface:
@@ -58,6 +58,16 @@ many times the depth tolerance: on an uncalibrated rig the point's predicted dep
 per cent where the correction was large (7-Scenes, 10 frames: 3 % of the pixels have a residual between one and
 two tolerances, agreement 0.917 there, as the rest). An occluder is still rejected: it is nearer by far more,
 and the correction never moved onto it (same-surface test)."""
+HOLE_TOL_FACTOR = 3.0
+"""The depth test of a pixel without depth of its own admits this many times the depth tolerance: its depth is
+filled from the surroundings (:func:`fill_depth`) and carries the fill's error besides the sensor's. Holes of the
+frame 15 later transplanted onto measured depth, share of the fills within 1 / 2 / 3 / 4 tolerances (0.03) of the
+measured depth: 7-Scenes 0.78 / 0.89 / 0.94 / 0.97, the realistic yard (larger holes) 0.60 / 0.72 / 0.78 / 0.83.
+Measured at 1, 2, 3, 4: 7-Scenes coverage at 10 frames 0.803 / 0.808 / 0.812 / 0.813, agreement 0.919 at each (at
+20 frames 0.644 / 0.649 / 0.650 / 0.651, agreement 0.824 / 0.823 / 0.823 / 0.822); the realistic yard's hole pixels
+within 10 frames of one key, against ground truth: coverage 0.585 at 1, 0.703 at 3, 0.745 at 4, accuracy 99.22 %,
+99.06 %, 99.05 %. An occluder the key sees in front of a hole is still rejected where it is nearer by more than
+three tolerances (9 % at 0.03)."""
 HOLE_VOTE_FACTOR = 0.5
 """Vote weight factor for a pixel without depth of its own (its depth filled from the surroundings)."""
 PUSH_PULL_LEVELS = 12
@@ -211,6 +221,6 @@ def refine_correspondence(target_color: np.ndarray, key_color: np.ndarray, gx: n
     return np.where(moved, rx, gx), np.where(moved, ry, gy), moved
 
 
-__all__ = ["CONFIRMED_TOL_FACTOR", "DIS_ITERATIONS", "DIS_STRIDE", "HOLE_VOTE_FACTOR", "MAX_RESIDUAL", "MIXED_RANGE",
-           "SEARCH_RADIUS", "SEARCH_WINDOW", "fill_depth", "mixed_pixels", "neighbour_search", "refine_correspondence",
-           "to_gray"]
+__all__ = ["CONFIRMED_TOL_FACTOR", "DIS_ITERATIONS", "DIS_STRIDE", "HOLE_TOL_FACTOR", "HOLE_VOTE_FACTOR",
+           "MAX_RESIDUAL", "MIXED_RANGE", "SEARCH_RADIUS", "SEARCH_WINDOW", "fill_depth", "mixed_pixels",
+           "neighbour_search", "refine_correspondence", "to_gray"]
