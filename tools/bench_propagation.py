@@ -192,12 +192,18 @@ def _in_view(rec, poses: np.ndarray, t: int, keys: list[int], valid: np.ndarray)
 
 
 def _add(table: dict, d: int, pred: np.ndarray, gt: np.ndarray, valid: np.ndarray, seen: np.ndarray, k: int) -> None:
-    e = table.setdefault(d, {"cm": np.zeros((k, k), np.int64), "lab": 0, "valid": 0, "seen": 0, "n": 0})
+    """Count a frame into ``table[d]``: its valid-depth pixels, and apart its pixels without depth ("hole_*")."""
+    e = table.setdefault(d, {"cm": np.zeros((k, k), np.int64), "lab": 0, "valid": 0, "seen": 0, "n": 0,
+                             "hole_cm": np.zeros((k, k), np.int64), "hole_lab": 0, "holes": 0})
     e["cm"] += _cm(pred, gt, valid, k)
     e["lab"] += int(np.count_nonzero(valid & (pred != 255)))
     e["valid"] += int(np.count_nonzero(valid))
     e["seen"] += int(np.count_nonzero(seen))
     e["n"] += 1
+    hole = ~valid & (gt != 255)
+    e["hole_cm"] += _cm(pred, gt, hole, k)
+    e["hole_lab"] += int(np.count_nonzero(hole & (pred != 255)))
+    e["holes"] += int(np.count_nonzero(hole))
 
 
 def accuracy_by_distance(yard: Path, work: Path, frames: int, params: dict) -> tuple[dict, dict, dict, dict]:
@@ -260,8 +266,14 @@ def _scores(e: dict) -> tuple[float, float, float, float]:
             e["seen"] / max(1, e["valid"]))
 
 
+def _hole_scores(e: dict) -> tuple[float, float]:
+    """(accuracy, coverage) of the pixels without depth."""
+    cm = e["hole_cm"]
+    return float(np.trace(cm) / max(1, cm.sum())), e["hole_lab"] / max(1, e["holes"])
+
+
 def _merge(entries: list[dict]) -> dict:
-    out = {"cm": 0, "lab": 0, "valid": 0, "seen": 0, "n": 0}
+    out = {"cm": 0, "lab": 0, "valid": 0, "seen": 0, "n": 0, "hole_cm": 0, "hole_lab": 0, "holes": 0}
     for e in entries:
         for key in out:
             out[key] = out[key] + e[key]
@@ -343,7 +355,7 @@ def main(argv: list[str] | None = None) -> int:
         shown = [d for d in (1, 2, 3, 5, 10, 15, 20) if d <= min(40, args.frames - 1) // 2]
         head = f"{'sensor':<10} {'method':<28}" + "".join(f"{'d=' + str(d):>14}" for d in shown)
         print(head + f" | {'(b) d<=10 acc':>13} {'cov':>7} | ahead of flow from d=3")
-        summary = {}
+        summary, holes = {}, {}
         for sensor, root in yards.items():
             flow_row = None
             for name, prm in METHODS.items():
@@ -358,11 +370,17 @@ def main(argv: list[str] | None = None) -> int:
                         behind.append(d)
                 a10, c10, _, _ = _scores(_merge([both[d] for d in both if d <= 10]))
                 summary[(sensor, name)] = (a10, c10, behind, sp)
+                holes[(sensor, name)] = (_hole_scores(_merge([ours[d] for d in ours if d <= 10])),
+                                         _hole_scores(_merge([flow[d] for d in flow if d <= 10])))
                 print(f"{sensor:<10} {name:<28}" + "".join(f"{c:>14}" for c in cells)
                       + f" | {a10:>13.3%} {c10:>7.2%} | {'yes' if not behind else 'no, not at ' + str(behind)}")
                 flow_row = flow
             print(f"{sensor:<10} {'DIS flow (medium, chained)':<28}"
                   + "".join(f"{_scores(flow_row[d])[0]:.2%}/{_scores(flow_row[d])[1]:.0%}".rjust(14) for d in shown))
+        for sensor in yards:  # the methods without residual alignment label no hole (fill="flow" needs the images)
+            (a, c), (fa, fc) = holes[(sensor, DEFAULT)]
+            print(f"{sensor:<10} pixels without depth (not counted above), run (a) within 10 frames, against the "
+                  f"ground truth: default {a:.2%}/{c:.0%}, DIS flow {fa:.2%}/{fc:.0%}")
         a10, c10, behind, sp = summary[("realistic", DEFAULT)]
         print(f"targets (realistic sensor, default method): within 10 frames accuracy {a10:.3%} (>= 99.0 %: "
               f"{'met' if a10 >= 0.99 else 'NOT met'}), coverage {c10:.2%} (>= 95 %: "
