@@ -62,12 +62,12 @@ HOLE_TOL_FACTOR = 3.0
 """The depth test of a pixel without depth of its own admits this many times the depth tolerance: its depth is
 filled from the surroundings (:func:`fill_depth`) and carries the fill's error besides the sensor's. Holes of the
 frame 15 later transplanted onto measured depth, share of the fills within 1 / 2 / 3 / 4 tolerances (0.03) of the
-measured depth: 7-Scenes 0.78 / 0.89 / 0.94 / 0.97, the realistic yard (larger holes) 0.60 / 0.72 / 0.78 / 0.83.
+measured depth: 7-Scenes 0.78 / 0.89 / 0.94 / 0.97, the realistic yard 0.60 / 0.72 / 0.78 / 0.83.
 Measured at 1, 2, 3, 4: 7-Scenes coverage at 10 frames 0.803 / 0.808 / 0.812 / 0.813, agreement 0.919 at each (at
 20 frames 0.644 / 0.649 / 0.650 / 0.651, agreement 0.824 / 0.823 / 0.823 / 0.822); the realistic yard's hole pixels
-within 10 frames of one key, against ground truth: coverage 0.585 at 1, 0.703 at 3, 0.745 at 4, accuracy 99.22 %,
-99.06 %, 99.05 %. An occluder the key sees in front of a hole is still rejected where it is nearer by more than
-three tolerances (9 % at 0.03)."""
+within 10 frames of one key, against ground truth: coverage 0.585 at 1, 0.703 at 3, 0.745 at 4, 0.788 with no
+depth test, accuracy 99.22 %, 99.06 %, 99.05 %, 99.04 %. An occluder the key sees in front of a hole is still
+rejected where it is nearer than the fill by more than three tolerances (9 % at 0.03)."""
 HOLE_VOTE_FACTOR = 0.5
 """Vote weight factor for a pixel without depth of its own (its depth filled from the surroundings)."""
 PUSH_PULL_LEVELS = 12
