@@ -149,7 +149,6 @@ def test_pixels_without_depth_get_labels_at_lower_confidence():
     assert np.all(none.label[hole] == 255)
 
 
-
 def test_a_hole_admits_its_filled_depths_error_but_not_an_occluder_the_key_sees():
     """A hole's depth is filled from its surroundings (2.0 m here): where the key sees the surface 6 % farther
     (two tolerances, within the fill's admitted error) the hole gets the key's label; where the key sees an

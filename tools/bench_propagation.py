@@ -370,15 +370,15 @@ def main(argv: list[str] | None = None) -> int:
                         behind.append(d)
                 a10, c10, _, _ = _scores(_merge([both[d] for d in both if d <= 10]))
                 summary[(sensor, name)] = (a10, c10, behind, sp)
-                holes[(sensor, name)] = (_hole_scores(_merge([ours[d] for d in ours if d <= 10])),
-                                         _hole_scores(_merge([flow[d] for d in flow if d <= 10])))
+                if name == DEFAULT:  # the methods without residual alignment label no hole (fill="flow" needs it)
+                    holes[sensor] = (_hole_scores(_merge([ours[d] for d in ours if d <= 10])),
+                                     _hole_scores(_merge([flow[d] for d in flow if d <= 10])))
                 print(f"{sensor:<10} {name:<28}" + "".join(f"{c:>14}" for c in cells)
                       + f" | {a10:>13.3%} {c10:>7.2%} | {'yes' if not behind else 'no, not at ' + str(behind)}")
                 flow_row = flow
             print(f"{sensor:<10} {'DIS flow (medium, chained)':<28}"
                   + "".join(f"{_scores(flow_row[d])[0]:.2%}/{_scores(flow_row[d])[1]:.0%}".rjust(14) for d in shown))
-        for sensor in yards:  # the methods without residual alignment label no hole (fill="flow" needs the images)
-            (a, c), (fa, fc) = holes[(sensor, DEFAULT)]
+        for sensor, ((a, c), (fa, fc)) in holes.items():
             print(f"{sensor:<10} pixels without depth (not counted above), run (a) within 10 frames, against the "
                   f"ground truth: default {a:.2%}/{c:.0%}, DIS flow {fa:.2%}/{fc:.0%}")
         a10, c10, behind, sp = summary[("realistic", DEFAULT)]
