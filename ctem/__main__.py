@@ -1,5 +1,5 @@
 """``python -m ctem``: the same as the ``ctem`` command."""
 
-from ctem.cli import run
+from ctem.entry import run
 
 run()

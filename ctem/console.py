@@ -1,7 +1,9 @@
 """Console output and progress bars.
 
-Progress bars are off under ``--quiet`` and in CI (``CI`` set in the environment); informational messages and
-tables are off under ``--quiet`` (or ``CTEM_QUIET`` set); warnings and errors always show.
+Progress bars are off under ``--quiet``, in CI (``CI`` set in the environment) and when stderr is not a terminal
+(a pipe, a log file); on a terminal, a bar still running when an error is printed is erased first, so the error
+line stands alone. Informational messages and tables are off under ``--quiet`` (or ``CTEM_QUIET`` set); warnings
+and errors always show.
 
 Everything is printed literally: the console parses no Rich markup and no emoji codes, so a path, trial id or
 value with ``[`` or ``:`` in it shows as it is (in messages, tables and progress descriptions alike). Colour is
@@ -10,6 +12,7 @@ given as a style (``info(text, style="bold")``), never inside the text.
 
 from __future__ import annotations
 
+import contextlib
 import os
 from collections.abc import Iterable, Iterator
 from typing import TypeVar
@@ -39,8 +42,9 @@ def set_quiet(quiet: bool) -> None:
 
 
 def progress_disabled() -> bool:
-    """Progress bars are off when quiet or in CI."""
-    return _quiet or bool(os.environ.get("CI"))
+    """Progress bars are off when quiet, in CI, and when stderr is not a terminal (a pipe or a log file would
+    keep every bar's last frame, before an error line too)."""
+    return _quiet or bool(os.environ.get("CI")) or not console.is_terminal
 
 
 def is_quiet() -> bool:
@@ -63,14 +67,59 @@ def warn(message: str) -> None:
     console.print(labelled("warning:", "yellow", message), soft_wrap=True)
 
 
+def _drop_progress() -> None:
+    """Stop every live progress bar without printing its last frame (the error line that follows stands alone,
+    on a terminal and on a pipe)."""
+    for progress in reversed(list(_active)):
+        progress.abandon()
+
+
 def error(message: str) -> None:
-    """Print an error line (``error: ...``); errors always show."""
+    """Print an error line (``error: ...``); errors always show, and any progress bar still on screen goes first,
+    leaving nothing behind."""
+    _drop_progress()
     console.print(labelled("error:", "red", message), soft_wrap=True)
 
 
+class _Progress(Progress):
+    """A progress bar that leaves nothing behind when it ends in an error or an interrupt (its ``with`` block
+    raising, or :func:`error` printing): neither its last frame nor the blank line that rich adds on a pipe, so
+    that the error line stands alone."""
+
+    def start(self) -> None:
+        _active.append(self)
+        super().start()
+
+    def abandon(self) -> None:
+        """Stop without a trace."""
+        self.live.transient = True
+        with contextlib.suppress(Exception):
+            self.live.stop()
+        self._forget()
+
+    def stop(self) -> None:
+        if self in _active:
+            super().stop()
+        self._forget()
+
+    def _forget(self) -> None:
+        with contextlib.suppress(ValueError):
+            _active.remove(self)
+
+    def __exit__(self, exc_type, exc_val, exc_tb) -> None:
+        if exc_type is not None:
+            self.abandon()
+        else:
+            self.stop()
+
+
+_active: list[_Progress] = []
+
+
 def make_progress(*extra_columns) -> Progress:
-    """A rich progress bar (disabled when quiet). Use as a context manager."""
-    return Progress(
+    """A rich progress bar (disabled when quiet). Use as a context manager; an error inside leaves no bar
+    behind."""
+    return _Progress(
         TextColumn("{task.description}", style="bold", markup=False),
         BarColumn(),
         MofNCompleteColumn(),

@@ -45,6 +45,7 @@ from pathlib import Path
 from typing import Any
 
 from ctem.errors import CtemError
+from ctem.interrupts import ignore_in_worker
 
 CLUSTER_ENV = "CTEM_CLUSTER"  #: environment variable naming the Dask scheduler when no cluster is passed
 CONNECT_TIMEOUT_S = 30  #: how long connecting to a scheduler may take
@@ -209,7 +210,7 @@ def _run_pool(fn, tasks: list[Task], workers: int, description: str) -> Iterator
 
     ctx = multiprocessing.get_context("spawn")
     with single_openmp_thread():
-        pool = ProcessPoolExecutor(workers, mp_context=ctx)
+        pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=ignore_in_worker)
         try:
             futures = [pool.submit(_call, fn, t.args, dict(t.kwargs)) for t in tasks]
         except BaseException:

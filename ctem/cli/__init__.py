@@ -7,6 +7,7 @@ import importlib
 import os
 import sys
 
+from ctem import interrupts
 from ctem.cli.app import app
 from ctem.cli.options import flag
 from ctem.console import error
@@ -25,10 +26,15 @@ __all__ = ["app", "main", "run"]
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Console-script entry point: run the app; a CtemError (a ParamError shown as its option) or an OSError
-    becomes one red line and exit code 1."""
+    """Run the app; a CtemError (a ParamError shown as its option) or an OSError becomes one red line and exit
+    code 1; SIGINT and SIGTERM become ``error: interrupted`` and 130 or 143 (:mod:`ctem.interrupts`: the handlers
+    are installed for the call and the previous ones put back after it)."""
+    previous = interrupts.install()
     try:
         app(args=argv, standalone_mode=False)
+    except interrupts.Interrupted as e:
+        error("interrupted")
+        return e.code
     except ParamError as e:  # the parameter as the option that set it
         error(e.render(flag(e.param)))
         return 1
@@ -48,9 +54,14 @@ def main(argv: list[str] | None = None) -> int:
         if callable(getattr(e, "show", None)) and isinstance(getattr(e, "exit_code", None), int):
             e.show()
             return e.exit_code
-        if type(e).__name__ == "Abort":
+        if type(e).__name__ == "Abort":  # click's answer to a KeyboardInterrupt outside the main thread's handler
+            if isinstance(e.__context__, KeyboardInterrupt):
+                error("interrupted")
+                return 130
             return 1
         raise
+    finally:
+        interrupts.restore(previous)
     return 0
 
 

@@ -27,6 +27,7 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 from ctem.errors import CtemError
+from ctem.io.trial_lock import writing
 
 
 class OutputExists(CtemError):
@@ -219,12 +220,16 @@ def atomic_dir(final: Path | str, overwrite: bool = False) -> Iterator[Path]:
 
 
 @contextlib.contextmanager
-def atomic_file(final: Path | str, overwrite: bool = True) -> Iterator[Path]:
+def atomic_file(final: Path | str, overwrite: bool = True, clean: bool = True) -> Iterator[Path]:
     """Yield a temporary path beside ``final``; on success it is renamed onto ``final`` (refused, at the start
-    and at the rename, when it exists and ``overwrite`` is false)."""
+    and at the rename, when it exists and ``overwrite`` is false). ``clean``: first remove the temporaries of
+    ``final`` that dead runs left (one look at the folder; writers of many files into a fresh build folder, where
+    no such temporary can be, pass False)."""
     final = Path(final)
     check_overwrite(final, overwrite)
     prepare_parent(final)
+    if clean:
+        clean_stale(final)
     tmp = temp_sibling(final)
     try:
         with _os_errors(final):
@@ -253,32 +258,38 @@ def swap_entries(folder: Path, names: Sequence[str], overwrite: bool, tag: str =
     try:
         with _os_errors(folder / names[0] if names else folder):
             yield build
-            if not overwrite:
-                for name in names:
-                    check_overwrite_appeared(folder / name)
-            olds: list[tuple[Path, Path]] = []
-            done: list[Path] = []
-            try:
-                for name in names:
-                    final = folder / name
-                    if final.exists():
-                        old = build / f".old-{name}"
-                        os.replace(final, old)
-                        olds.append((old, final))
-                for name in names:
-                    if overwrite:
-                        os.replace(build / name, folder / name)
-                    else:
-                        rename_noreplace(build / name, folder / name)
-                    done.append(folder / name)
-            except BaseException:
-                for path in done:
-                    _remove(path)
-                for old, final in olds:
-                    os.replace(old, final)
-                raise
+            with writing(folder):  # the folder's readers see all old or all new entries (ctem.io.trial_lock)
+                _swap_in(build, folder, names, overwrite)
     finally:
         shutil.rmtree(build, ignore_errors=True)
+
+
+def _swap_in(build: Path, folder: Path, names: Sequence[str], overwrite: bool) -> None:
+    """Rename the entries ``names`` of ``build`` into ``folder``; on a failure half way, put the old ones back."""
+    if not overwrite:
+        for name in names:
+            check_overwrite_appeared(folder / name)
+    olds: list[tuple[Path, Path]] = []
+    done: list[Path] = []
+    try:
+        for name in names:
+            final = folder / name
+            if final.exists():
+                old = build / f".old-{name}"
+                os.replace(final, old)
+                olds.append((old, final))
+        for name in names:
+            if overwrite:
+                os.replace(build / name, folder / name)
+            else:
+                rename_noreplace(build / name, folder / name)
+            done.append(folder / name)
+    except BaseException:
+        for path in done:
+            _remove(path)
+        for old, final in olds:
+            os.replace(old, final)
+        raise
 
 
 def check_overwrite_appeared(final: Path) -> None:
@@ -287,9 +298,9 @@ def check_overwrite_appeared(final: Path) -> None:
         raise OutputExists(final, appeared=True)
 
 
-def write_bytes(final: Path | str, data: bytes) -> None:
-    """Write ``data`` to ``final`` atomically (replacing it)."""
-    with atomic_file(final) as tmp:
+def write_bytes(final: Path | str, data: bytes, clean: bool = True) -> None:
+    """Write ``data`` to ``final`` atomically (replacing it); ``clean`` as for :func:`atomic_file`."""
+    with atomic_file(final, clean=clean) as tmp:
         tmp.write_bytes(data)
 
 

@@ -31,6 +31,7 @@ from ctem.errors import CtemError
 from ctem.io.atomic import atomic_dir, check_overwrite
 from ctem.io.layout import LABEL_SOURCES, Collection
 from ctem.io.schema import write_json
+from ctem.io.trial_lock import reading_trials
 from ctem.splits.assign import SPLITS, Assignment, Unit, assign_trials
 from ctem.splits.candidates import scratch_rows
 from ctem.splits.plan import TrialPlan, drop_cross_trial, pack_size_conflict, plan_trial
@@ -165,38 +166,39 @@ def build_splits(collection: Path | str, out: Path | str, *, params: SplitParams
     params = SplitParams() if params is None else params
     collection, out = Path(collection), Path(out)
     coll = _open(collection, out, params, overwrite)
-    classes = coll.classes
-    partial = set(params.partial_trials)
+    with reading_trials((t.dir for t in coll.trials()), "build-splits"):
+        classes = coll.classes
+        partial = set(params.partial_trials)
 
-    with scratch_rows() as thumbs:  # the kept frames' thumbnails, on disk for the run (memory stays flat)
-        plans = [plan_trial(t, "partial" if t.id in partial else "full", classes, params, store=thumbs)
-                 for t in track(coll.trials(), "select frames")]
-        drop_cross_trial(plans, float(params.max_similarity), store=thumbs)
-    assignment = _assign(collection, plans, params)
-    for s in params.pack_splits:  # say so before anything is written
-        why = pack_size_conflict(plans, s)
-        if why:
-            raise ParamError("pack", f"{s}: {why}; leave {s} out (or import the image sets tiled to one size); "
-                                     f"dataset {out}")
-    images = {s: sum(len(p.final) for p in plans if p.split == s) for s in SPLITS}
-    total = sum(images.values())
-    achieved = {s: images[s] / total for s in SPLITS}
+        with scratch_rows() as thumbs:  # the kept frames' thumbnails, on disk for the run (memory stays flat)
+            plans = [plan_trial(t, "partial" if t.id in partial else "full", classes, params, store=thumbs)
+                     for t in track(coll.trials(), "select frames")]
+            drop_cross_trial(plans, float(params.max_similarity), store=thumbs)
+        assignment = _assign(collection, plans, params)
+        for s in params.pack_splits:  # say so before anything is written
+            why = pack_size_conflict(plans, s)
+            if why:
+                raise ParamError("pack", f"{s}: {why}; leave {s} out (or import the image sets tiled to one size); "
+                                         f"dataset {out}")
+        images = {s: sum(len(p.final) for p in plans if p.split == s) for s in SPLITS}
+        total = sum(images.values())
+        achieved = {s: images[s] / total for s in SPLITS}
 
-    with atomic_dir(out, overwrite) as tmp:
-        classes.save(tmp / "classes.json")
-        samples, counts = write_samples(tmp, plans, classes)
-        stats = dataset_stats(classes, plans, counts)
-        write_json(tmp / "stats.json", stats, "stats")
-        report = SplitsReport(
-            out=out, trials={s: [p.trial.id for p in plans if p.split == s] for s in SPLITS}, images=images,
-            achieved=achieved, stats=stats, assignment=assignment, trial_rows=[p.row() for p in plans],
-            chart=out / CHART, packs=[out / "pack" / f"{s}.h5" for s in params.pack_splits],
-            collection=str(collection.resolve()), parameters=_parameters(params, assignment, achieved),
-            samples=samples)
-        write_json(tmp / "splits.json", report.to_json(), "splits")
-        plot_class_proportions(stats, tmp / CHART)
-        write_packs(tmp, params.pack_splits, samples, classes)
-    return report
+        with atomic_dir(out, overwrite) as tmp:
+            classes.save(tmp / "classes.json")
+            samples, counts = write_samples(tmp, plans, classes)
+            stats = dataset_stats(classes, plans, counts)
+            write_json(tmp / "stats.json", stats, "stats")
+            report = SplitsReport(
+                out=out, trials={s: [p.trial.id for p in plans if p.split == s] for s in SPLITS}, images=images,
+                achieved=achieved, stats=stats, assignment=assignment, trial_rows=[p.row() for p in plans],
+                chart=out / CHART, packs=[out / "pack" / f"{s}.h5" for s in params.pack_splits],
+                collection=str(collection.resolve()), parameters=_parameters(params, assignment, achieved),
+                samples=samples)
+            write_json(tmp / "splits.json", report.to_json(), "splits")
+            plot_class_proportions(stats, tmp / CHART)
+            write_packs(tmp, params.pack_splits, samples, classes)
+        return report
 
 
 __all__ = ["DEFAULT_RATIOS", "RATIO_SLACK", "SplitParams", "SplitsReport", "build_splits"]

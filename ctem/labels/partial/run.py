@@ -21,6 +21,7 @@ from ctem.io.classes import ClassMap
 from ctem.io.labels import read_label, write_label
 from ctem.io.layout import Collection, Trial, frame_name
 from ctem.io.schema import dumps, read_json, validate
+from ctem.io.trial_lock import reading_trials
 from ctem.labels.partial.definitive import largest_margin
 from ctem.labels.partial.mask import frame_rng, make_partial_mask
 from ctem.labels.partial.params import PartialParams
@@ -274,68 +275,69 @@ def make_partial_collection(
     coll = Collection.open(root)
     classes = coll.classes
     selected = coll.trials(list(dict.fromkeys(trials)) if trials else None)  # each named trial once
-    failures: list[str] = []
-    todo: list[Trial] = []
-    skipped: list[str] = []
-    for t in selected:
-        problem = trial_problem(t, source)
-        if problem is None:
-            todo.append(t)
-        elif trials:
-            failures.append(problem)
-        elif not t.folder(source).is_dir():
-            skipped.append(t.id)
-        else:
-            failures.append(problem)
-    if skipped:
-        warn(f"skipped {len(skipped)} trial(s) without a {source}/ folder: {', '.join(skipped)}")
-    if not todo and not failures:
-        ids = ", ".join(coll.trial_ids()) or "none"
-        raise CtemError(f"{coll.root}: no trial has a {source}/ folder (trials: {ids})")
-    for t in todo:  # refuse before doing any work
-        check_overwrite(t.folder("partial"), overwrite)
-        check_overwrite(t.dir / REPORT_NAME, overwrite)
+    with reading_trials((t.dir for t in selected), "make-partial"):
+        failures: list[str] = []
+        todo: list[Trial] = []
+        skipped: list[str] = []
+        for t in selected:
+            problem = trial_problem(t, source)
+            if problem is None:
+                todo.append(t)
+            elif trials:
+                failures.append(problem)
+            elif not t.folder(source).is_dir():
+                skipped.append(t.id)
+            else:
+                failures.append(problem)
+        if skipped:
+            warn(f"skipped {len(skipped)} trial(s) without a {source}/ folder: {', '.join(skipped)}")
+        if not todo and not failures:
+            ids = ", ".join(coll.trial_ids()) or "none"
+            raise CtemError(f"{coll.root}: no trial has a {source}/ folder (trials: {ids})")
+        for t in todo:  # refuse before doing any work
+            check_overwrite(t.folder("partial"), overwrite)
+            check_overwrite(t.dir / REPORT_NAME, overwrite)
 
-    done: list[TrialPartialReport] = []
-    # one task per trial (in this process or on a Dask cluster), written into a build folder inside the trial;
-    # the trials that succeeded are swapped in once every task has finished, the others are left as they were
-    stacks: list[contextlib.ExitStack] = []
-    try:
-        builds = []
-        for t in todo:
-            stack = contextlib.ExitStack()
-            builds.append(stack.enter_context(swap_entries(t.dir, OUTPUTS, overwrite, BUILD_TAG)))
-            stacks.append(stack)
-        tasks = [Task(f"trial {t.id}, frames {_frame_span(t, source)}", (t, classes, params, str(b)),
-                      weight=max(1, len(t.frames_in(source)))) for t, b in zip(todo, builds, strict=True)]
-        results = list(run_tasks(_write_trial, tasks, cluster=params.cluster, description="partial labels",
-                                 shared=builds))
-    except BaseException:
-        for stack in stacks:
-            _abort(stack, "stopped")
-        raise
-    for t, stack, (rep, warnings, failure) in zip(todo, stacks, results, strict=True):
-        for w in warnings:
-            warn(w)
-        if failure is not None:
-            failures.append(failure)
-            _abort(stack, failure)
-            continue
+        done: list[TrialPartialReport] = []
+        # one task per trial (in this process or on a Dask cluster), written into a build folder inside the trial;
+        # the trials that succeeded are swapped in once every task has finished, the others are left as they were
+        stacks: list[contextlib.ExitStack] = []
         try:
-            stack.close()  # swap the trial's outputs in
-        except CtemError as e:
-            failures.append(str(e) if str(e).startswith(f"trial {t.id}") else f"trial {t.id}: {e}")
-            continue
-        s = rep.summary
-        info(f"trial {t.id}: {s['frames']} partial labels, mean coverage {100 * s['coverage']['mean']:.1f} %, "
-             f"{s['shapes']} shapes -> {t.folder('partial')}")
-        done.append(rep)
-    if failures:
-        head = f"{len(failures)} of {len(selected)} trial(s) produced nothing" + (
-            f" ({len(done)} written)" if done else ""
-        )
-        raise CtemError(f"{head}: " + "; ".join(failures))
-    return PartialReport(source, done, skipped)
+            builds = []
+            for t in todo:
+                stack = contextlib.ExitStack()
+                builds.append(stack.enter_context(swap_entries(t.dir, OUTPUTS, overwrite, BUILD_TAG)))
+                stacks.append(stack)
+            tasks = [Task(f"trial {t.id}, frames {_frame_span(t, source)}", (t, classes, params, str(b)),
+                          weight=max(1, len(t.frames_in(source)))) for t, b in zip(todo, builds, strict=True)]
+            results = list(run_tasks(_write_trial, tasks, cluster=params.cluster, description="partial labels",
+                                     shared=builds))
+        except BaseException:
+            for stack in stacks:
+                _abort(stack, "stopped")
+            raise
+        for t, stack, (rep, warnings, failure) in zip(todo, stacks, results, strict=True):
+            for w in warnings:
+                warn(w)
+            if failure is not None:
+                failures.append(failure)
+                _abort(stack, failure)
+                continue
+            try:
+                stack.close()  # swap the trial's outputs in
+            except CtemError as e:
+                failures.append(str(e) if str(e).startswith(f"trial {t.id}") else f"trial {t.id}: {e}")
+                continue
+            s = rep.summary
+            info(f"trial {t.id}: {s['frames']} partial labels, mean coverage {100 * s['coverage']['mean']:.1f} %, "
+                 f"{s['shapes']} shapes -> {t.folder('partial')}")
+            done.append(rep)
+        if failures:
+            head = f"{len(failures)} of {len(selected)} trial(s) produced nothing" + (
+                f" ({len(done)} written)" if done else ""
+            )
+            raise CtemError(f"{head}: " + "; ".join(failures))
+        return PartialReport(source, done, skipped)
 
 
 __all__ = ["REPORT_NAME", "SCHEMA", "PartialReport", "TrialPartialReport", "make_partial_collection",

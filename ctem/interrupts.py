@@ -1,0 +1,104 @@
+"""Ctrl-C and ``kill``: SIGINT and SIGTERM end a command as an error does, in one line.
+
+On SIGINT (Ctrl-C) or SIGTERM the handler
+
+1. stops this process's worker processes (local pools, torch's data loaders: every live ``multiprocessing``
+   child), so that none goes on writing into a temporary output after the command has given up;
+2. ignores further SIGINT and SIGTERM while the command cleans up (a second Ctrl-C does not cut the removal of
+   the temporary outputs short; ``kill -9`` still ends the process at once, leaving temporaries that the next run
+   removes, see :mod:`ctem.io.atomic`);
+3. raises :class:`Interrupted` in the main thread, which unwinds every ``with`` block: each output under a
+   temporary name is removed, every lock released.
+
+The command line turns :class:`Interrupted` into ``error: interrupted`` and exit code 130 (SIGINT) or 143
+(SIGTERM), 128 + the signal's number as shells report it. :class:`Interrupted` is a :class:`BaseException`, not an
+:class:`Exception`, so that no ``except Exception`` in the library (or a library it calls) swallows it; and not a
+:class:`KeyboardInterrupt`, so that the command-line framework (click) does not turn it into its own exit.
+
+Worker processes ignore SIGINT (:func:`ignore_in_worker`, their pool's initializer): a Ctrl-C reaches the whole
+process group, and the main process alone decides what becomes of it.
+
+This module imports only small parts of the standard library, so that the entry point installs the handlers a
+few milliseconds after Python has started, before it imports anything heavy (start-up takes seconds: torch,
+Open3D). A signal during Python's own start-up, before any of ctem runs, still ends the way Python ends it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import sys
+import threading
+from collections.abc import Iterator
+
+SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+class Interrupted(BaseException):
+    """The command was interrupted by ``signum``; ``code`` is its exit status (128 + signum)."""
+
+    def __init__(self, signum: int):
+        self.signum = int(signum)
+        self.code = 128 + self.signum
+        super().__init__(f"interrupted by {signal.Signals(self.signum).name}")
+
+
+def _stop_children() -> None:
+    multiprocessing = sys.modules.get("multiprocessing")  # not imported here: start-up stays short before install()
+    if multiprocessing is None:
+        return  # no worker was ever started
+    for child in multiprocessing.active_children():
+        with contextlib.suppress(Exception):
+            child.terminate()
+    for child in multiprocessing.active_children():
+        with contextlib.suppress(Exception):
+            child.join(timeout=5)
+            if child.is_alive():
+                child.kill()
+
+
+def _handler(signum, frame) -> None:
+    for s in SIGNALS:
+        signal.signal(s, signal.SIG_IGN)
+    _stop_children()
+    raise Interrupted(signum)
+
+
+def install() -> dict[int, object] | None:
+    """Install the handlers (in the main thread only; elsewhere nothing happens and None is returned). Returns
+    the previous handlers, for :func:`restore`."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    previous = {s: signal.getsignal(s) for s in SIGNALS}
+    for s in SIGNALS:
+        if previous[s] is not signal.SIG_IGN:  # an inherited "ignore" (nohup, a script's background job) stays
+            signal.signal(s, _handler)
+    return previous
+
+
+def restore(previous: dict[int, object] | None) -> None:
+    """Put back the handlers :func:`install` replaced."""
+    if previous is None or threading.current_thread() is not threading.main_thread():
+        return
+    for s, h in previous.items():
+        signal.signal(s, h if h is not None else signal.SIG_DFL)
+
+
+@contextlib.contextmanager
+def handled() -> Iterator[None]:
+    """The handlers installed for the ``with`` block, the previous ones put back after it."""
+    previous = install()
+    try:
+        yield
+    finally:
+        restore(previous)
+
+
+def ignore_in_worker() -> None:
+    """A worker process's initializer: SIGINT ignored (the main process handles Ctrl-C and stops its workers);
+    SIGTERM left at its default, so that terminating a worker ends it."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+__all__ = ["Interrupted", "handled", "ignore_in_worker", "install", "restore"]

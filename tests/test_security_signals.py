@@ -1,0 +1,145 @@
+"""Ctrl-C and kill: SIGINT and SIGTERM at any point of a command (start-up included) end in ``error:
+interrupted`` and exit 130 or 143, with every temporary output removed and the outputs as they were; and an error
+met while progress bars are on screen is the only line printed (no bar's last frame before it).
+
+The commands run as a user runs them: a subprocess, progress bars on (no ``-q``, ``CI`` unset), stderr a pipe.
+The signal is sent once the command's temporary output exists (so it lands mid-work, while there is something to
+clean up), or, for start-up, as soon as ctem's handlers are in place."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from conftest import SMALL_YARD
+from test_failures import digest, leftovers
+
+ENV = {k: v for k, v in os.environ.items() if k != "CI"} | {"OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore",
+                                                            "COLUMNS": "100"}
+
+
+def start(*args) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "ctem", *map(str, args)], env=ENV, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def wait_for_temporary(p: subprocess.Popen, folder: Path, timeout: float = 120) -> bool:
+    """Wait until a hidden temporary output exists below ``folder`` (True), or the command has ended (False)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if p.poll() is not None:
+            return False
+        if leftovers(folder):
+            return True
+        time.sleep(0.01)
+    raise AssertionError(f"no temporary output appeared below {folder} in {timeout} s")
+
+
+def assert_interrupted(p: subprocess.Popen, sig: int) -> None:
+    out, err = p.communicate(timeout=120)
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert "Traceback" not in err, err
+    assert p.returncode == 128 + sig, (p.returncode, err)
+    assert lines == ["error: interrupted"], err
+
+
+@pytest.fixture(scope="module")
+def yard(tmp_path_factory, small_yard) -> Path:
+    """The session's small yard with propagated labels (read only here: each case works on a copy)."""
+    base = tmp_path_factory.mktemp("signals") / "coll"
+    shutil.copytree(small_yard, base)
+    r = subprocess.run([sys.executable, "-m", "ctem", "-q", "propagate-labels", str(base)], env=ENV,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    return base
+
+
+CASES = {
+    # name: (command arguments with {coll} and {out}, where its temporaries appear)
+    "synth": (["synth", "{out}", *SMALL_YARD], "parent"),
+    "propagate-labels": (["propagate-labels", "{coll}", "--overwrite", "--workers", "2"], "coll"),
+    "make-partial": (["make-partial", "{coll}", "--source", "ground_truth"], "coll"),
+    "build-splits": (["build-splits", "{coll}", "{out}"], "parent"),
+}
+
+
+@pytest.mark.parametrize(("name", "sig"), [(name, signal.SIGINT) for name in CASES] +
+                         [(name, signal.SIGTERM) for name in ("synth", "propagate-labels")])
+def test_signal_mid_work_cleans_up(tmp_path, yard, name, sig):
+    coll = tmp_path / "coll"
+    shutil.copytree(yard, coll)
+    out = tmp_path / "out" / "result"
+    out.parent.mkdir()
+    before = digest(coll)
+    args, where = CASES[name]
+    p = start(*[a.format(coll=coll, out=out) for a in args])
+    watched = out.parent if where == "parent" else coll
+    if not wait_for_temporary(p, watched):
+        pytest.fail(f"{name} finished before a temporary output appeared: {p.communicate()[1]}")
+    p.send_signal(sig)
+    assert_interrupted(p, sig)
+    assert leftovers(coll) == [] and leftovers(out.parent) == []
+    assert digest(coll) == before, "an interrupted command changed its collection"
+    assert not out.exists()
+
+
+def handlers_installed(pid: int) -> bool:
+    """ctem's handlers are in place: the process catches SIGTERM (Python alone does not)."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return False
+    caught = int(next(line.split()[1] for line in status.splitlines() if line.startswith("SigCgt:")), 16)
+    return bool(caught & (1 << (signal.SIGTERM - 1)))
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").is_file(), reason="needs /proc to see when start-up began")
+@pytest.mark.parametrize("after", [0.0, 0.3])
+def test_signal_during_start_up(tmp_path, yard, after):
+    """From the moment ctem's entry point runs, while Python still imports its command line (torch, Open3D: a
+    second or more): not a traceback. (A signal during Python's own start-up, before any of ctem runs, ends the
+    way Python ends it.)"""
+    out = tmp_path / "out"
+    p = start("build-splits", yard, out)
+    deadline = time.monotonic() + 60
+    while not handlers_installed(p.pid):
+        assert p.poll() is None and time.monotonic() < deadline, "ctem never installed its signal handlers"
+        time.sleep(0.002)
+    time.sleep(after)
+    if p.poll() is not None:
+        pytest.fail(f"build-splits finished within {after} s")
+    p.send_signal(signal.SIGINT)
+    assert_interrupted(p, signal.SIGINT)
+    assert not out.exists() and leftovers(tmp_path) == []
+
+
+def test_error_after_progress_bars_is_the_only_line(tmp_path, yard):
+    """An error met mid-run, with progress bars on and stderr a pipe: one line, no bar's last frame before it."""
+    coll = tmp_path / "coll"
+    shutil.copytree(yard, coll)
+    for bad in sorted((coll / "trials" / "trial_002" / "labels").glob("*.png"))[1:]:  # met after trials 0 and 1
+        bad.write_bytes(b"not a png")
+    p = start("build-splits", coll, tmp_path / "out", "--label-source", "labels")
+    _, err = p.communicate(timeout=300)
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert p.returncode == 1, err
+    assert len(lines) == 1 and lines[0].startswith("error: ") and "trial_002" in lines[0], err
+
+
+def test_ignored_sigint_is_kept(tmp_path, yard):
+    """An inherited "ignore SIGINT" (a script's background job, nohup) is kept: the command runs to its end."""
+    out = tmp_path / "out"
+    p = subprocess.Popen([sys.executable, "-m", "ctem", "-q", "build-splits", str(yard), str(out)], env=ENV,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    time.sleep(1.0)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=300)
+    assert p.returncode == 0, err
+    assert (out / "splits.json").is_file()
