@@ -3,7 +3,7 @@
 Rover recordings (RGB-D, mocap, wheel logs) to a terrain semantic-segmentation dataset, lightweight
 segmentation networks trained on it, and dense terrain mechanical properties predicted from them.
 
-Conventions, stated once (see README "Conventions"):
+Conventions, stated once (see docs/collection-format.md, "Conventions"):
 
 * Poses are 4x4 homogeneous matrices ``T_a_b`` mapping points in frame *b* to frame *a*
   (``p_a = T_a_b @ p_b``). Mocap poses are body-to-world ``T_world_body``; camera poses are
