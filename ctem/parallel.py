@@ -44,7 +44,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ctem.errors import CtemError
+from ctem.errors import CtemError, os_error_message
 from ctem.interrupts import ignore_in_worker
 
 CLUSTER_ENV = "CTEM_CLUSTER"  #: environment variable naming the Dask scheduler when no cluster is passed
@@ -148,7 +148,6 @@ def _failure(task: Task, e: BaseException) -> BaseException:
     if isinstance(e, CtemError):
         return TaskError(task.label, str(e))
     if isinstance(e, OSError):
-        from ctem.io.atomic import os_error_message
 
         return TaskError(task.label, os_error_message(e))
     if hasattr(e, "add_note"):

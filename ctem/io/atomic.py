@@ -26,7 +26,7 @@ import uuid
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
-from ctem.errors import CtemError
+from ctem.errors import CtemError, os_error_message
 from ctem.io.trial_lock import writing
 
 
@@ -40,23 +40,6 @@ class OutputExists(CtemError):
         what = "appeared while this command ran (another process wrote it); it was left as it is" if appeared \
             else "already exists"
         super().__init__(f"{path} {what}; pass --overwrite to replace it")
-
-
-def os_error_message(e: OSError, path: Path | str | None = None) -> str:
-    """One line for an operating-system error: ``cannot write PATH: No space left on device`` (HDF5's long
-    messages are reduced to the system's words)."""
-    text = str(e).strip()
-    m = re.search(r"error message = '([^']+)'", text)  # HDF5: "... errno = 28, error message = 'No space ...'"
-    if m:
-        reason = m.group(1)
-    elif e.strerror:
-        reason = e.strerror
-    elif e.errno:
-        reason = os.strerror(e.errno)
-    else:
-        reason = text.splitlines()[0] if text else type(e).__name__
-    target = path if path is not None else e.filename
-    return f"cannot write {target}: {reason}" if target is not None else f"cannot write: {reason}"
 
 
 _TMP = re.compile(r"\.tmp-(\d+)-[0-9a-f]{8}")

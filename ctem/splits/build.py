@@ -29,51 +29,16 @@ from typing import Any
 from ctem.console import track
 from ctem.errors import CtemError
 from ctem.io.atomic import atomic_dir, check_overwrite
-from ctem.io.layout import LABEL_SOURCES, Collection
+from ctem.io.layout import Collection
 from ctem.io.schema import write_json
 from ctem.io.trial_lock import reading_trials
 from ctem.splits.assign import SPLITS, Assignment, Unit, assign_trials
 from ctem.splits.candidates import scratch_rows
+from ctem.splits.params import DEFAULT_RATIOS, RATIO_SLACK, SplitParams
 from ctem.splits.plan import TrialPlan, drop_cross_trial, pack_size_conflict, plan_trial
 from ctem.splits.similarity import DESCRIPTION
 from ctem.splits.write import CHART, dataset_stats, plot_class_proportions, write_packs, write_samples
-from ctem.stage import ParamError, Params, Report, param
-
-DEFAULT_RATIOS = (0.7, 0.13, 0.17)
-#: how far (absolute share) the assignment may miss a target ratio before it trades class balance for it
-RATIO_SLACK = 0.01
-#: what ``pack`` takes besides split names: every split
-ALL_SPLITS = "all"
-
-
-@dataclass(frozen=True)
-class SplitParams(Params):
-    """Parameters of :func:`build_splits`."""
-
-    ratios: tuple[float, float, float] = param(DEFAULT_RATIOS, "Target shares of images: train,val,test.")
-    min_translation: float = param(0.05, "Metres the camera must move to keep a frame (or turn min_rotation).",
-                                   ge=0)
-    min_rotation: float = param(3.0, "Degrees the camera must turn to keep a frame.", ge=0)
-    max_similarity: float = param(0.95, "Block SSIM above which a frame is a near-duplicate (of the last kept "
-                                        "frame or a kept frame of another trial).", gt=0, le=1)
-    partial_trials: tuple[str, ...] = param((), "Trials trained on their partial/ masks (train only).")
-    label_source: str = param("labels", "Full labels: labels (propagated), annotations or ground_truth.",
-                              choices=LABEL_SOURCES)
-    seed: int = param(0, "Seed for tie-breaks of the assignment: same seed, same bytes.", ge=0)
-    pack: tuple[str, ...] = param((), "Also write HDF5 packs of these splits (or all).",
-                                  choices=(*SPLITS, ALL_SPLITS))
-
-    def cross_check(self) -> None:
-        r = self.ratios
-        if not isinstance(r, tuple) or len(r) != 3 or not all(v > 0 for v in r):
-            raise ParamError("ratios", f"must be three positive numbers (train,val,test), got {list(r)}")
-        if abs(sum(r) - 1.0) > 1e-6:
-            raise ParamError("ratios", f"must sum to 1, got {','.join(f'{v:g}' for v in r)} (sum {sum(r):.6g})")
-
-    @property
-    def pack_splits(self) -> tuple[str, ...]:
-        """The splits to pack (``all`` spelt out)."""
-        return SPLITS if ALL_SPLITS in self.pack else self.pack
+from ctem.stage import ParamError, Report
 
 
 @dataclass

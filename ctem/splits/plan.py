@@ -21,7 +21,6 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -31,11 +30,9 @@ from ctem.io.labels import read_label, read_rgb
 from ctem.io.layout import IMAGE_FOLDER, Trial, frame_name
 from ctem.io.recording import Recording
 from ctem.splits.candidates import DiskRows, near_duplicate_pairs, scratch_rows
+from ctem.splits.params import SplitParams
 from ctem.splits.select import Selection, select_frames
 from ctem.splits.similarity import thumbnail
-
-if TYPE_CHECKING:
-    from ctem.splits.build import SplitParams
 
 
 @dataclass
