@@ -237,17 +237,6 @@ def _abort(stack: contextlib.ExitStack, reason: str) -> None:
         stack.__exit__(type(e), e, e.__traceback__)
 
 
-def partial_trial(trial: Trial, classes: ClassMap, params: PartialParams, overwrite: bool) -> TrialPartialReport:
-    """Write the partial labels and ``partial.json`` of one trial (both appear at once); return its report."""
-    with swap_entries(trial.dir, OUTPUTS, overwrite, BUILD_TAG) as build:
-        report, warnings, failure = _write_trial(trial, classes, params, str(build))
-        for w in warnings:
-            warn(w)
-        if failure is not None:
-            raise CtemError(failure)
-    return report
-
-
 def _frame_span(trial: Trial, source: str) -> str:
     frames = trial.frames_in(source)
     return f"{frames[0]}-{frames[-1]}" if frames else "none"
@@ -341,4 +330,4 @@ def make_partial_collection(
 
 
 __all__ = ["REPORT_NAME", "SCHEMA", "PartialReport", "TrialPartialReport", "make_partial_collection",
-           "partial_trial", "read_report", "shape_statistics", "summarise", "trial_problem"]
+           "read_report", "shape_statistics", "summarise", "trial_problem"]
