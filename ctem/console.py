@@ -137,8 +137,12 @@ def field_column(template: str) -> TextColumn:
     return TextColumn(template, markup=False)
 
 
-def track(items: Iterable[T], description: str, total: int | None = None) -> Iterator[T]:
-    """Iterate with a progress bar (silent when quiet)."""
+def track(items: Iterable[T], description: str, total: int | None = None, show: bool = True) -> Iterator[T]:
+    """Iterate with a progress bar (silent when quiet; none at all with ``show`` false: a task whose caller
+    shows one bar for all tasks)."""
+    if not show:
+        yield from items
+        return
     if total is None and hasattr(items, "__len__"):
         total = len(items)  # type: ignore[arg-type]
     with make_progress() as progress:

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from ctem import __version__
-from ctem.console import is_quiet, set_quiet, track
+from ctem.console import track
 from ctem.errors import CtemError
 from ctem.geometry.camera import PinholeCamera
 from ctem.io.atomic import check_overwrite, check_overwrite_appeared
@@ -141,14 +141,15 @@ class VisibilityModel:
 
 
 def build_model(
-    rec: Recording, poses: np.ndarray, params: PropagationParams, stride: int, description: str = "visibility"
+    rec: Recording, poses: np.ndarray, params: PropagationParams, stride: int, description: str = "visibility",
+    progress: bool = True,
 ) -> VisibilityModel:
-    """Predict pairwise visibility for a recording with camera poses (N, 4, 4)."""
+    """Predict pairwise visibility for a recording with camera poses (N, 4, 4) (``progress``: with bars)."""
     n = rec.num_frames
     cam, o = sample_camera(rec.camera, stride)
     radius = hole_radius(rec.camera.width)
     depth, key_depth = [], []
-    for i in track(range(n), f"{description}: depth"):
+    for i in track(range(n), f"{description}: depth", show=progress):
         d = rec.depth(i)
         depth.append(d[o::stride, o::stride].copy())
         key_depth.append(fill_holes(d, radius)[o::stride, o::stride].ravel().copy())
@@ -160,7 +161,7 @@ def build_model(
     valid = np.array([len(s[0]) for s in samples], np.int64)
     bits: dict[tuple[int, int], np.ndarray] = {}
     inv = np.linalg.inv(poses)
-    for t in track(range(n), f"{description}: pairs"):
+    for t in track(range(n), f"{description}: pairs", show=progress):
         z, u, v = samples[t]
         for k in range(max(0, t - params.window), min(n, t + params.window + 1)):
             if k == t:
@@ -228,7 +229,7 @@ def every_nth(num_frames: int, every: int) -> list[int]:
     return list(range(0, num_frames, every))
 
 
-def _plan_trial(trial: Trial, params: KeyframePlanParams) -> KeyframePlan:
+def _plan_trial(trial: Trial, params: KeyframePlanParams, progress: bool = True) -> KeyframePlan:
     with Recording(trial.recording_path) as rec:
         offset, source = resolve_time_offset(rec, params.time_offset)
         smoothing = resolve_pose_smoothing(rec, params.pose_smoothing, offset)[0]
@@ -236,7 +237,7 @@ def _plan_trial(trial: Trial, params: KeyframePlanParams) -> KeyframePlan:
         H, W = rec.shape
         s = sample_stride(H, W) if params.stride is None else int(params.stride)
         try:
-            model = build_model(rec, poses, params.propagation(), s, f"plan {trial.id}")
+            model = build_model(rec, poses, params.propagation(), s, f"plan {trial.id}", progress)
         except CtemError as e:
             raise CtemError(f"trial {trial.id}: {e}") from None
     goal = float(params.coverage)
@@ -272,12 +273,7 @@ def _last_frame(trial: Trial) -> int:
 
 def _plan_task(trial: Trial, params: KeyframePlanParams) -> KeyframePlan:
     """A task: the plan of one trial, without progress bars (the caller shows one for all trials)."""
-    was = is_quiet()
-    set_quiet(True)
-    try:
-        return _plan_trial(trial, params)
-    finally:
-        set_quiet(was)
+    return _plan_trial(trial, params, progress=False)
 
 
 def plan_keyframes(
