@@ -13,6 +13,7 @@ given as a style (``info(text, style="bold")``), never inside the text.
 from __future__ import annotations
 
 import contextlib
+import logging
 import os
 from collections.abc import Iterable, Iterator
 from typing import TypeVar
@@ -36,9 +37,32 @@ _quiet = _QUIET_DEFAULT
 
 
 def set_quiet(quiet: bool) -> None:
-    """Silence (or re-enable) progress bars and informational messages."""
+    """Silence (or re-enable) progress bars and informational messages: the command line's ``-q``. The library
+    reports through :mod:`logging` (a logger per module, under ``ctem``); this also routes those loggers to the
+    console, at INFO, or WARNING when quiet (:class:`ConsoleHandler`)."""
     global _quiet
     _quiet = bool(quiet) or _QUIET_DEFAULT
+    logger = logging.getLogger("ctem")
+    if not any(isinstance(h, ConsoleHandler) for h in logger.handlers):
+        logger.addHandler(ConsoleHandler())
+    logger.setLevel(logging.WARNING if _quiet else logging.INFO)
+
+
+class ConsoleHandler(logging.Handler):
+    """Log records of ctem's library printed as the console prints: a warning as ``warning: ...`` (yellow), an
+    error as ``error: ...``, anything else as a plain line; literally (no markup)."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            message = record.getMessage()
+            if record.levelno >= logging.ERROR:
+                error(message)
+            elif record.levelno >= logging.WARNING:
+                warn(message)
+            else:
+                console.print(Text(message), soft_wrap=True)
+        except Exception:
+            self.handleError(record)
 
 
 def progress_disabled() -> bool:

@@ -34,6 +34,7 @@ stops the run: queued tasks are cancelled.
 from __future__ import annotations
 
 import contextlib
+import logging
 import multiprocessing
 import os
 import uuid
@@ -46,6 +47,8 @@ from typing import Any
 
 from ctem.errors import CtemError, os_error_message
 from ctem.interrupts import ignore_in_worker
+
+log = logging.getLogger(__name__)
 
 CLUSTER_ENV = "CTEM_CLUSTER"  #: environment variable naming the Dask scheduler when no cluster is passed
 CONNECT_TIMEOUT_S = 30  #: how long connecting to a scheduler may take
@@ -288,9 +291,8 @@ def _check_workers(client, shared: Sequence[Path | str], cluster: Any) -> None:
         raise CtemError(f"Dask cluster {cluster}: the workers cannot run ctem ({type(e).__name__}: {e}); install "
                         f"ctem {ctem.__version__} on every worker") from None
     if not answers:
-        from ctem.console import warn
 
-        warn(f"Dask cluster {cluster} has no workers yet: the tasks wait for some to join")
+        log.warning(f"Dask cluster {cluster} has no workers yet: the tasks wait for some to join")
     for address, (version, missing) in sorted(answers.items()):
         if version != ctem.__version__:
             raise CtemError(f"Dask worker {address} runs ctem {version}, this process {ctem.__version__}: install "

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 from pathlib import Path
 
 import cv2
@@ -365,12 +366,13 @@ def test_propagated_labels_use_confidence(tmp_path):
         assert exact_other_distance(seen)[on].min() > 4
 
 
-def test_empty_frame_warns_and_others_are_written(tmp_path, capsys):
+def test_empty_frame_warns_and_others_are_written(tmp_path, caplog):
     good = two_region_label()
     bad = (np.indices(good.shape).sum(axis=0) % 2).astype(np.uint8)
     root = build_collection(tmp_path / "c", {"t1": [good, bad, good]})
-    make_partial_collection(root, params=PartialParams(source="ground_truth", margin=4))
-    err = " ".join(capsys.readouterr().err.split())
+    with caplog.at_level(logging.WARNING, logger="ctem"):
+        make_partial_collection(root, params=PartialParams(source="ground_truth", margin=4))
+    err = " ".join(r.getMessage() for r in caplog.records if r.levelno == logging.WARNING)
     assert "trial t1 frame 000004" in err and "no definitive area" in err
     t = Trial(Collection(root), "t1")
     assert np.all(read_label(t.frame_path("partial", 4)) == IGN)

@@ -19,6 +19,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import errno
+import logging
 import os
 import re
 import shutil
@@ -28,6 +29,8 @@ from pathlib import Path
 
 from ctem.errors import CtemError, os_error_message
 from ctem.io.trial_lock import writing
+
+log = logging.getLogger(__name__)
 
 
 class OutputExists(CtemError):
@@ -60,8 +63,6 @@ def _alive(pid: int) -> bool:
 def clean_stale(final: Path, tag: str | None = None) -> list[Path]:
     """Remove the temporary outputs of ``final`` (``tag``: of a build folder) left by runs whose process is no
     longer alive; say so; return what was removed."""
-    from ctem.console import info
-
     name = tag if tag is not None else final.stem if final.suffix else final.name
     removed = []
     try:
@@ -73,7 +74,7 @@ def clean_stale(final: Path, tag: str | None = None) -> list[Path]:
         if m and not _alive(int(m.group(1))):
             _remove(p)
             removed.append(p)
-            info(f"removed {p}, left by an interrupted run (process {m.group(1)})")
+            log.info(f"removed {p}, left by an interrupted run (process {m.group(1)})")
     return removed
 
 

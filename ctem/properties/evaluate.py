@@ -18,6 +18,7 @@ Output folder (optional): ``routes.json`` (schema ``routes``), ``route_<trial>.p
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -25,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from ctem.console import info, track, warn
+from ctem.console import track
 from ctem.errors import CtemError
 from ctem.io.atomic import atomic_dir, check_overwrite
 from ctem.io.classes import ClassMap
@@ -50,6 +51,8 @@ from ctem.properties.routes import (
 )
 from ctem.properties.table import load_properties
 from ctem.stage import ParamError, Report, not_in_json
+
+log = logging.getLogger(__name__)
 
 ROUTES_FILE = "routes.json"
 SAMPLES_FILE = "route_samples.csv"
@@ -214,7 +217,7 @@ def evaluate_routes(
     if out is not None:
         report.out = Path(out)
         _write_outputs(report.out, report, pairs, where, values, plots, overwrite)
-        info(f"wrote {report.out}")
+        log.info(f"wrote {report.out}")
     return report
 
 
@@ -223,12 +226,12 @@ def _usable_estimates(trial: Trial, classes: ClassMap, config: InSituConfig, cou
     """The trial's in-situ estimates, or None (warned and counted) without label maps or wheel logs."""
     if not any(trial.frames_in(k) for k in LABEL_SOURCES):
         counts["trials_without_labels"] += 1
-        warn(f"{trial.dir}: no label maps (needed for the class under the wheels); trial skipped")
+        log.warning(f"{trial.dir}: no label maps (needed for the class under the wheels); trial skipped")
         return None
     te = trial_estimates(trial, classes, AUTO, config)
     if te is None:
         counts["trials_without_wheel_logs"] += 1
-        warn(f"{trial.recording_path}: no wheel logs; trial skipped")
+        log.warning(f"{trial.recording_path}: no wheel logs; trial skipped")
     return te
 
 

@@ -8,12 +8,13 @@ stamp, class, N, phi and, on synthetic data, the true values).
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from ctem.console import info, track, warn
+from ctem.console import track
 from ctem.errors import CtemError
 from ctem.io.atomic import atomic_dir
 from ctem.io.classes import ClassMap
@@ -34,6 +35,8 @@ from ctem.properties.params import AUTO, FitParams
 from ctem.properties.table import ClassProperties, PropertyTable, class_map_prior, save_properties
 from ctem.stage import Report, not_in_json
 from ctem.terramech.wheel import SoilParams
+
+log = logging.getLogger(__name__)
 
 NOT_DRIVABLE_REASON = "class not drivable (values come from the class map)"
 FEW_REASON = "class with fewer than min_samples usable samples (values come from the class map)"
@@ -169,7 +172,7 @@ def fit_properties(
         by_class = {c.name: (N[cls == c.id], phi[cls == c.id]) for c in classes.classes}
         plot_histograms(by_class, table, tmp / HISTOGRAMS_FILE)
         _write_estimates(tmp / ESTIMATES_FILE, cat, used.has_truth)
-    info(f"fitted {sum(c.source == 'fit' for c in table.classes)} class(es) from {N.size} of {used.total} wheel "
+    log.info(f"fitted {sum(c.source == 'fit' for c in table.classes)} class(es) from {N.size} of {used.total} wheel "
          f"samples; wrote {out}")
     return FitReport(PropertyTable(table.classes, meta, str(out / PROPERTIES_FILE)), out / PROPERTIES_FILE)
 
@@ -185,12 +188,12 @@ def _estimate_trials(
     for trial in track(coll.recorded_trials(trials, stage="fit-properties"), "in-situ estimates"):
         if p.label_source == AUTO and not any(trial.frames_in(k) for k in LABEL_SOURCES):
             no_labels.append(trial.id)
-            warn(f"{trial.dir}: no label maps ({', '.join(k + '/' for k in LABEL_SOURCES)}); trial skipped")
+            log.warning(f"{trial.dir}: no label maps ({', '.join(k + '/' for k in LABEL_SOURCES)}); trial skipped")
             continue
         te = trial_estimates(trial, coll.classes, p.label_source, p.insitu, p.soil)
         if te is None:
             no_wheels.append(trial.id)
-            warn(f"{trial.recording_path}: no wheel logs (/wheels); trial skipped")
+            log.warning(f"{trial.recording_path}: no wheel logs (/wheels); trial skipped")
             continue
         results.append(te)
     if not results:

@@ -17,6 +17,7 @@ this process: the files are those of a local run.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,7 +25,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from ctem.console import info, track
+from ctem.console import track
 from ctem.errors import CtemError
 from ctem.io.atomic import atomic_dir
 from ctem.io.classes import ClassMap
@@ -39,6 +40,8 @@ from ctem.properties.params import PredictParams
 from ctem.properties.routes import PROPERTIES
 from ctem.properties.table import PropertyTable, load_properties
 from ctem.stage import Report
+
+log = logging.getLogger(__name__)
 
 MAPS_FILE = "maps.h5"
 PICTURES = "pictures"
@@ -169,7 +172,7 @@ def predict_properties(
             else:
                 pixels = _predict_on_cluster(f, tmp, cluster, str(checkpoint), classes, arrays, p.device, items,
                                              show, sums)
-    info(f"wrote property maps of {len(items)} image(s) to {out}")
+    log.info(f"wrote property maps of {len(items)} image(s) to {out}")
     return PredictReport(len(items), str(out), **{k: v / pixels for k, v in sums.items()})
 
 

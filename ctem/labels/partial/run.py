@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
+import logging
 import shutil
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -14,7 +15,6 @@ from typing import Any
 
 import numpy as np
 
-from ctem.console import info, warn
 from ctem.errors import CtemError
 from ctem.io.atomic import check_overwrite, os_error_message, swap_entries
 from ctem.io.classes import ClassMap
@@ -28,6 +28,8 @@ from ctem.labels.partial.params import PartialParams
 from ctem.labels.shapes import KINDS
 from ctem.parallel import Task, run_tasks
 from ctem.stage import Report, not_in_json
+
+log = logging.getLogger(__name__)
 
 SCHEMA = "partial"
 REPORT_NAME = "partial.json"
@@ -279,7 +281,7 @@ def make_partial_collection(
             else:
                 failures.append(problem)
         if skipped:
-            warn(f"skipped {len(skipped)} trial(s) without a {source}/ folder: {', '.join(skipped)}")
+            log.warning(f"skipped {len(skipped)} trial(s) without a {source}/ folder: {', '.join(skipped)}")
         if not todo and not failures:
             ids = ", ".join(coll.trial_ids()) or "none"
             raise CtemError(f"{coll.root}: no trial has a {source}/ folder (trials: {ids})")
@@ -307,7 +309,7 @@ def make_partial_collection(
             raise
         for t, stack, (rep, warnings, failure) in zip(todo, stacks, results, strict=True):
             for w in warnings:
-                warn(w)
+                log.warning(w)
             if failure is not None:
                 failures.append(failure)
                 _abort(stack, failure)
@@ -318,7 +320,7 @@ def make_partial_collection(
                 failures.append(str(e) if str(e).startswith(f"trial {t.id}") else f"trial {t.id}: {e}")
                 continue
             s = rep.summary
-            info(f"trial {t.id}: {s['frames']} partial labels, mean coverage {100 * s['coverage']['mean']:.1f} %, "
+            log.info(f"trial {t.id}: {s['frames']} partial labels, mean coverage {100 * s['coverage']['mean']:.1f} %, "
                  f"{s['shapes']} shapes -> {t.folder('partial')}")
             done.append(rep)
         if failures:
