@@ -31,11 +31,15 @@ read ``images/`` where a recording trial reads ``recording.h5``. ``Trial.image_o
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 
 from ctem.errors import CtemError
 from ctem.io.classes import ClassMap
+from ctem.io.names import plain_name
+
+log = logging.getLogger(__name__)
 
 LABEL_FOLDERS = ("annotations", "ground_truth", "labels", "confidence", "partial")
 LABEL_SOURCES = ("labels", "annotations", "ground_truth")
@@ -128,6 +132,7 @@ class Collection:
         return sorted(p.name for p in (self.root / "trials").iterdir() if p.is_dir() and not p.name.startswith("."))
 
     def trial(self, trial_id: str) -> Trial:
+        plain_name(trial_id, "trial id", str(self.root))  # never a path out of trials/ (an option, a task.json)
         t = Trial(self, trial_id)
         if not t.dir.is_dir():
             raise CtemError(f"{self.root}: no trial {trial_id!r} (has {', '.join(self.trial_ids()) or 'none'})")
@@ -143,7 +148,6 @@ class Collection:
         Image-only trials (``ctem import-images``) are skipped with a one-line notice each; naming one is an
         error, and so is a collection without any recorded trial.
         """
-        from ctem.console import info
 
         if ids:
             chosen = self.trials(list(ids))
@@ -155,7 +159,7 @@ class Collection:
         chosen = []
         for t in self.trials():
             if t.image_only:
-                info(f"{t.dir}: trial {t.id} is image-only (no recording): skipped by {stage}")
+                log.info(f"{t.dir}: trial {t.id} is image-only (no recording): skipped by {stage}")
             else:
                 chosen.append(t)
         if not chosen:

@@ -20,11 +20,20 @@ from ctem.console import track
 from ctem.errors import CtemError
 from ctem.io.atomic import atomic_dir, atomic_file, check_overwrite
 from ctem.io.exporters import formats
-from ctem.io.exporters.task import TASK_NAME, classes_entries, pixels_digest, recording_digest, task_bytes
+from ctem.io.exporters.task import (
+    LAYOUTS,
+    TASK_NAME,
+    classes_entries,
+    file_stem,
+    pixels_digest,
+    recording_digest,
+    task_bytes,
+)
 from ctem.io.labels import read_label
-from ctem.io.layout import Collection, frame_name
+from ctem.io.layout import Collection
 from ctem.io.recording import Recording
 from ctem.io.schema import read_json
+from ctem.io.trial_lock import reading
 from ctem.stage import Params, Report, not_in_json, param
 
 EXPORT_FORMATS = ("cvat", "labelme", "folder")
@@ -44,7 +53,7 @@ class ExportParams(Params):
 
     def cross_check(self) -> None:
         if self.frames not in SELECTIONS:
-            parse_frame_list(self.frames, None, "frames")
+            frame_spans(self.frames, None, "frames")  # the syntax; the frames are checked against the trial's
 
 
 @dataclass
@@ -61,26 +70,39 @@ class ExportReport(Report):
 
 def parse_frame_list(text: str, count: int | None, name: str = "frames") -> list[int]:
     """``"3,17,40-60"`` -> sorted unique frames; each within ``0..count-1`` when ``count`` is given."""
+    out: set[int] = set()
+    for a, b in frame_spans(text, count, name):  # checked before a range is expanded
+        out.update(range(a, b + 1))
+    return sorted(out)
+
+
+def frame_spans(text: str, count: int | None, name: str = "frames") -> list[tuple[int, int]]:
+    """``"3,17,40-60"`` -> [(3, 3), (17, 17), (40, 60)], each within ``0..count-1`` when ``count`` is given, checked
+    before anything is expanded (``0-3000000000`` would take minutes and gigabytes)."""
     from ctem.stage import ParamError
 
-    out: set[int] = set()
+    spans: list[tuple[int, int]] = []
     for part in text.split(","):
         part = part.strip()
         try:
+            if len(part) > 20:  # int() of thousands of digits is slow, and no trial has such frames
+                raise ValueError
             if "-" in part:
                 a, b = (int(v) for v in part.split("-"))
                 if b < a:
                     raise ValueError
-                out.update(range(a, b + 1))
+                spans.append((a, b))
             else:
-                out.add(int(part))
+                spans.append((int(part), int(part)))
         except ValueError:
-            raise ParamError(name, f"must be plan, review, keys, all or a list such as 3,17,40-60, got {text!r}") \
+            shown = text if len(text) <= 60 else text[:57] + "..."
+            raise ParamError(name, f"must be plan, review, keys, all or a list such as 3,17,40-60, got {shown!r}") \
                 from None
-    bad = [k for k in sorted(out) if k < 0 or (count is not None and k >= count)]
-    if bad:
-        raise ParamError(name, f"frame {bad[0]} is not in the trial (frames 0..{(count or 1) - 1})")
-    return sorted(out)
+    if count is not None:
+        for a, b in spans:
+            if a < 0 or b >= count:
+                raise ParamError(name, f"frame {a if a < 0 else b} is not in the trial (frames 0..{count - 1})")
+    return spans
 
 
 def select_frames(trial: Any, params: ExportParams, count: int) -> list[int]:
@@ -130,11 +152,12 @@ def export_annotation(
     ignore = classes.ignore_index
     files: dict[str, bytes] = {}
     listed = []
-    with Recording(t.recording_path) as rec:
+    with reading(t.dir, "export-annotation"), Recording(t.recording_path) as rec:  # labels of one propagation
         frames = select_frames(t, params, rec.num_frames)
         digest = recording_digest(rec)
         for k in track(frames, f"export {trial}"):
-            stem = f"{trial}_{frame_name(k)}"
+            stem = file_stem(trial, k)
+            image, ann = (layout.format(stem) for layout in LAYOUTS[params.format])
             color = rec.color(k)
             label = None
             if params.prelabel == "labels":
@@ -144,19 +167,16 @@ def export_annotation(
                                     "propagate-labels first, or export without pre-labels)")
                 label = read_label(path, rec.shape, classes)
             if params.format == "cvat":
-                image, ann = f"JPEGImages/{stem}.png", f"SegmentationClass/{stem}.png"
                 files[image] = formats.png_bytes(color, "RGB")
                 if label is not None:
                     files[ann] = formats.png_bytes(formats.class_mask(label, palette), "RGB")
                     files[f"SegmentationObject/{stem}.png"] = formats.png_bytes(formats.object_mask(label, ignore),
                                                                                   "RGB")
             elif params.format == "labelme":
-                image, ann = f"{stem}.png", f"{stem}.json"
                 files[image] = formats.png_bytes(color, "RGB")
                 shapes = formats.label_shapes(label, names, ignore) if label is not None else []
                 files[ann] = json.dumps(formats.labelme_json(image, rec.shape, shapes), indent=2).encode() + b"\n"
             else:
-                image, ann = f"images/{stem}.png", f"masks/{stem}.png"
                 files[image] = formats.png_bytes(color, "RGB")
                 if label is not None:
                     files[ann] = formats.png_bytes(label, "L")
@@ -174,7 +194,7 @@ def export_annotation(
             "ignore_index": ignore, "files": listed}
     files[TASK_NAME] = task_bytes(task)
     task_id = json.loads(files[TASK_NAME])["task_id"]
-    if params.format == "cvat":
+    if params.format == "cvat":  # atomic_file, as atomic_dir, first removes what killed exports left
         with atomic_file(out, overwrite) as tmp:
             tmp.write_bytes(formats.write_zip(files))
     else:
@@ -186,5 +206,5 @@ def export_annotation(
                         out=out, files=len(files))
 
 
-__all__ = ["EXPORT_FORMATS", "ExportParams", "ExportReport", "export_annotation", "parse_frame_list",
+__all__ = ["EXPORT_FORMATS", "ExportParams", "ExportReport", "export_annotation", "frame_spans", "parse_frame_list",
            "select_frames"]

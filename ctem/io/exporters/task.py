@@ -4,7 +4,15 @@ Written by :func:`ctem.io.exporters.export_annotation` beside the exported files
 :func:`ctem.io.importers.annotations.import_annotations`. It names, for every exported file, the trial, the
 frame, its stamp and (for images) the SHA-256 of the image's pixels; the recording by a digest; the class map
 (with the names and colours the tool's label map uses); and it carries a digest of its own content, so that an
-edited ``task.json`` is refused instead of sending masks to the wrong frames.
+accidentally edited ``task.json`` is refused instead of sending masks to the wrong frames.
+
+The digest is a plain SHA-256, not a signature: whoever edits a task can compute it again, so it proves nothing
+against malice. What holds against a hostile task is checked on every import instead: the trial is a plain name
+(:func:`ctem.io.names.plain_name`) of a trial that exists in the collection imported into; every image and
+annotation path is the one the export layout gives its frame (``JPEGImages/<trial>_<frame>.png`` and so on,
+inside the task folder); every frame lies in the recording; the recording digest, the class map, every frame's
+stamp and the pixels of every image that came back are those of the collection's trial. A task file is read
+only up to :data:`MAX_JSON_BYTES`.
 
 Recording digest: SHA-256 over the frame count, the image size, the intrinsics ``K``, ``T_body_camera``, every
 camera stamp and the colour pixels of the first, middle and last frame. It is cheap (three frames are read,
@@ -33,6 +41,47 @@ CVAT_RENAMED = "{name} (class)"
 """A collection class named like CVAT's reserved ``background`` is exported under this name instead."""
 LABELME_IGNORE = "__ignore__"
 """LabelMe's label for pixels without a class (labelme's semantic-segmentation convention)."""
+MAX_JSON_BYTES = 64 << 20
+"""Largest task.json or LabelMe JSON read (64 MiB; a task of 10,000 frames has about 5 MiB)."""
+LAYOUTS = {"cvat": ("JPEGImages/{}.png", "SegmentationClass/{}.png"), "labelme": ("{}.png", "{}.json"),
+           "folder": ("images/{}.png", "masks/{}.png")}
+"""Per format: where a task keeps the image and the annotation of the file named ``<trial>_<frame>``."""
+
+
+def file_stem(trial: str, frame: int) -> str:
+    """The name of frame ``frame``'s files in a task of ``trial``: ``<trial>_<6 digits>``."""
+    return f"{trial}_{int(frame):06d}"
+
+
+def _no_constant(text: str) -> Any:
+    raise ValueError(f"{text} is not a JSON number")
+
+
+def load_json(path: Path, where: str, max_bytes: int = MAX_JSON_BYTES, constants: bool = False) -> Any:
+    """The JSON value of the file ``path`` from elsewhere (``where`` names it): a regular file of at most
+    ``max_bytes``, UTF-8, JSON (with NaN and Infinity only where ``constants``: Python's json writes them, and the
+    caller then refuses them by field), not nested absurdly deep; else one CtemError line."""
+    from ctem.io.names import regular_input
+
+    path = Path(path)
+    regular_input(path, None, where)
+    try:
+        with open(path, "rb") as f:
+            data = f.read(max_bytes + 1)
+    except OSError as e:
+        raise CtemError(f"{where}: cannot read ({e.strerror or e})") from None
+    if len(data) > max_bytes:
+        raise CtemError(f"{where}: larger than {max_bytes >> 20} MiB, the limit for a JSON file")
+    try:
+        return json.loads(data.decode("utf-8"), parse_constant=None if constants else _no_constant)
+    except json.JSONDecodeError as e:
+        raise CtemError(f"{where}: not valid JSON (line {e.lineno}, column {e.colno}: {e.msg})") from None
+    except UnicodeDecodeError as e:
+        raise CtemError(f"{where}: not UTF-8 text (byte {e.start})") from None
+    except ValueError as e:  # NaN, Infinity, an integer of thousands of digits
+        raise CtemError(f"{where}: not valid JSON ({e})") from None
+    except RecursionError:
+        raise CtemError(f"{where}: not valid JSON (nested too deep)") from None
 
 
 def recording_digest(rec: Any) -> str:
@@ -102,6 +151,31 @@ def task_bytes(obj: dict[str, Any]) -> bytes:
     return dumps(obj).encode()
 
 
+def check_files(obj: dict[str, Any], where: str) -> None:
+    """Refuse a task (schema-valid ``obj``, read from ``where``) whose trial is not a plain name, or whose files
+    are not where the export layout of their frames puts them (so none lies outside the task folder), or name a
+    frame twice or outside the recording."""
+    from ctem.io.names import plain_name, relative_name
+
+    trial = plain_name(obj["trial"], "field trial", where)
+    image_at, annotation_at = LAYOUTS[obj["format"]]
+    n = obj["recording"]["frames"]
+    seen: set[int] = set()
+    for i, f in enumerate(obj["files"]):
+        k = f["frame"]
+        if k >= n:
+            raise CtemError(f"{where}: field files/{i}/frame: frame {k} is not in the recording (frames 0..{n - 1})")
+        if k in seen:
+            raise CtemError(f"{where}: field files/{i}/frame: frame {k} is listed twice")
+        seen.add(k)
+        stem = file_stem(trial, k)
+        for key, layout in (("image", image_at), ("annotation", annotation_at)):
+            relative_name(f[key], f"field files/{i}/{key}", where)
+            if f[key] != layout.format(stem):
+                raise CtemError(f"{where}: field files/{i}/{key}: {f[key]!r} is not where a {obj['format']} task "
+                                f"keeps frame {k} ({layout.format(stem)!r})")
+
+
 @dataclass(frozen=True)
 class Task:
     """A task.json, read and checked: ``files`` by the stem of their file name."""
@@ -130,18 +204,14 @@ class Task:
         """Read ``path``; ``where`` names it in errors (a file inside a zip, say). Refuses a file that is not
         valid JSON, does not follow the schema, or whose content no longer matches its digest."""
         where = where or str(path)
-        try:
-            obj = json.loads(Path(path).read_text())
-        except FileNotFoundError:
-            raise CtemError(f"{where}: file not found") from None
-        except (json.JSONDecodeError, UnicodeDecodeError) as e:
-            raise CtemError(f"{where}: not valid JSON ({e})") from None
+        obj = load_json(Path(path), where)
         validate(obj, SCHEMA, where)
         if content_digest(obj) != obj["digest"]:
             raise CtemError(f"{where}: altered since ctem export-annotation wrote it (its content no longer "
                             "matches field digest); export the task again")
         if task_id_of(obj) != obj["task_id"]:
             raise CtemError(f"{where}: field task_id does not belong to this task's frames (altered?)")
+        check_files(obj, where)
         return cls(where, obj)
 
     def check_collection(self, classes: ClassMap, rec: Any, trial_dir: Path) -> None:
@@ -161,5 +231,6 @@ class Task:
         return {c["export_name"]: int(c["id"]) for c in self.obj["classes"]}
 
 
-__all__ = ["CVAT_BACKGROUND", "LABELME_IGNORE", "SCHEMA", "TASK_NAME", "Task", "classes_entries", "content_digest",
-           "pixels_digest", "recording_digest", "task_bytes"]
+__all__ = ["CVAT_BACKGROUND", "LABELME_IGNORE", "LAYOUTS", "MAX_JSON_BYTES", "SCHEMA", "TASK_NAME", "Task",
+           "check_files", "classes_entries", "content_digest", "file_stem", "load_json", "pixels_digest",
+           "recording_digest", "task_bytes"]
