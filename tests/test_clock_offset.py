@@ -176,7 +176,7 @@ def test_bad_input_is_a_clear_error(yard40, tmp_path, capsys):
         with pytest.raises(ParamError, match="^search ") as e:
             estimate_clock_offset(rec, params=ClockOffsetParams(search=0.0))
         assert e.value.param == "search" and "--" not in str(e.value)
-        with pytest.raises(CtemError, match="mocap coverage"):
+        with pytest.raises(CtemError, match="reach beyond the pose coverage"):
             # no frame has poses over a +-5 s window
             estimate_clock_offset(rec, params=ClockOffsetParams(search=5.0))
         for kw in ({"max_dt": float("nan")}, {"points": 5}, {"seed": -1}, {"max_frames": 2}):

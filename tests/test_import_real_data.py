@@ -108,7 +108,7 @@ def test_marsscapes_panoramas_import_with_the_class_map(tmp_path):
     trial = Collection.open(tmp_path / "coll").trial("marsscapes")
     assert trial.image_only
     names = sorted(p.name for p in (MARS / "images").iterdir())
-    assert trial.frames_in("annotations") == list(range(len(names))) and len(names) == 8
+    assert trial.frames_in("annotations") == list(range(len(names))) and len(names) == 43  # ../shared/data/README.md
     # an independent mapping of the raw ids, by the README's class list
     lut = np.full(256, 255, np.uint8)
     for raw_id, ctem_name in ((0, "soil"), (3, "soil"), (1, "bedrock"), (2, "gravel"), (4, "rock"), (6, "background")):

@@ -115,7 +115,8 @@ def test_frames_without_poses_are_left_out_and_listed(tmp_path):
     gt = (src / "groundtruth.txt").read_text().splitlines()
     keep = [ln for ln in gt if ln.startswith("#") or float(ln.split()[0]) <= 100.25]
     (src / "groundtruth.txt").write_text("\n".join(keep) + "\n")
-    out = import_rgbd(src, tmp_path / "coll", "t", params=ImportRgbdParams(format="tum")).path
+    # 2 of 5 frames lost is more than the default max_lost (20 %: an error, tests/test_import_real_poses.py)
+    out = import_rgbd(src, tmp_path / "coll", "t", params=ImportRgbdParams(format="tum", max_lost=0.5)).path
     with Recording(out / "recording.h5") as rec:
         assert rec.num_frames == 3
         assert np.array_equal(rec.color(2), color_of(2))

@@ -239,7 +239,7 @@ def test_marsscapes_tiles_go_through_build_splits_and_training(tmp_path):
     cmap = tmp_path / "marsscapes_to_ctem.json"
     cmap.write_text(json.dumps(MARS_MAP))
     root = tmp_path / "coll"
-    names = sorted(p.name for p in (MARS / "images").iterdir())
+    names = sorted(p.name for p in (MARS / "images").iterdir())[:8]  # the first 8 of 43 keep the test short
     for name in names:  # one trial per panorama (its tiles overlap, so they must stay in one split)
         src = tmp_path / "src" / Path(name).stem
         for sub in ("images", "labels"):

@@ -7,10 +7,10 @@ from pathlib import Path
 import typer
 
 from ctem.cli.app import app
-from ctem.cli.options import build, option
+from ctem.cli.options import build, fit_table, option
 from ctem.console import info
 from ctem.errors import CtemError
-from ctem.io.importers.params import ImportImagesParams, ImportRgbdParams, parse_tile
+from ctem.io.importers.params import ImportImagesParams, ImportRgbdParams, MakeCalibrationParams, parse_tile
 from ctem.labels.clock.params import ClockOffsetParams
 
 
@@ -30,14 +30,20 @@ def import_rgbd(
     rate: float = option(ImportRgbdParams, "rate"),
     mocap: Path = option(ImportRgbdParams, "mocap"),
     rigid_body: str = option(ImportRgbdParams, "rigid_body"),
+    mocap_columns: Path = option(ImportRgbdParams, "mocap_columns"),
     color_dir: str = option(ImportRgbdParams, "color_dir"),
     depth_dir: str = option(ImportRgbdParams, "depth_dir"),
+    color_glob: str = option(ImportRgbdParams, "color_glob"),
+    depth_glob: str = option(ImportRgbdParams, "depth_glob"),
     frames_csv: Path = option(ImportRgbdParams, "frames_csv"),
     stamp_unit: str = option(ImportRgbdParams, "stamp_unit"),
     color_topic: str = option(ImportRgbdParams, "color_topic"),
     depth_topic: str = option(ImportRgbdParams, "depth_topic"),
     pose_topic: str = option(ImportRgbdParams, "pose_topic"),
     camera_info_topic: str = option(ImportRgbdParams, "camera_info_topic"),
+    max_pose_gap: float = option(ImportRgbdParams, "max_pose_gap"),
+    max_lost: float = option(ImportRgbdParams, "max_lost"),
+    color_storage: str = option(ImportRgbdParams, "color_storage"),
     workers: int = option(ImportRgbdParams, "workers"),
     cluster: str | None = option(ImportRgbdParams, "cluster"),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace the trial if it exists."),
@@ -47,9 +53,10 @@ def import_rgbd(
 
     values = dict(
         format=fmt, calibration=calibration, max_dt=max_dt, skip_unmatched=skip_unmatched, rate=rate, mocap=mocap,
-        rigid_body=rigid_body, color_dir=color_dir, depth_dir=depth_dir, frames_csv=frames_csv,
-        stamp_unit=stamp_unit, color_topic=color_topic, depth_topic=depth_topic, pose_topic=pose_topic,
-        camera_info_topic=camera_info_topic, workers=workers, cluster=cluster)
+        rigid_body=rigid_body, mocap_columns=mocap_columns, color_dir=color_dir, depth_dir=depth_dir,
+        color_glob=color_glob, depth_glob=depth_glob, frames_csv=frames_csv, stamp_unit=stamp_unit,
+        color_topic=color_topic, depth_topic=depth_topic, pose_topic=pose_topic, camera_info_topic=camera_info_topic,
+        max_pose_gap=max_pose_gap, max_lost=max_lost, color_storage=color_storage, workers=workers, cluster=cluster)
     if manifest is not None:
         from ctem.io.importers.batch import import_rgbd_manifest
 
@@ -67,6 +74,26 @@ def import_rgbd(
     params = ImportRgbdParams(**values)
     report = run(src, collection, trial, params=params, classes=classes, overwrite=overwrite)
     info(f"wrote {report.path}")
+
+
+@app.command("make-calibration")
+def make_calibration(
+    out: Path = typer.Argument(..., help="Calibration JSON to write (schema calibration)."),
+    K: Path = option(MakeCalibrationParams, "K"),
+    depth_scale: float = option(MakeCalibrationParams, "depth_scale"),
+    distortion: Path = option(MakeCalibrationParams, "distortion"),
+    T_body_camera: Path = option(MakeCalibrationParams, "T_body_camera"),
+    invert_T: bool = option(MakeCalibrationParams, "invert_T"),
+    clock_offset: float = option(MakeCalibrationParams, "clock_offset"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists."),
+) -> None:
+    """Write a calibration JSON from a dataset's text files (K, distortion, extrinsic)."""
+    from ctem.io.importers.calibration import write_calibration_from_text
+
+    params = MakeCalibrationParams(K=K, depth_scale=depth_scale, distortion=distortion, T_body_camera=T_body_camera,
+                                   invert_T=invert_T, clock_offset=clock_offset)
+    write_calibration_from_text(out, params=params, overwrite=overwrite)
+    info(f"wrote {out}")
 
 
 @app.command("import-annotations")
@@ -141,19 +168,13 @@ def _manifest_collection(src: Path | None, collection: Path | None) -> Path:
 
 
 def _batch_table(report) -> None:
-    from rich.table import Table
-
     from ctem.console import console, is_quiet
 
     info(f"wrote {len(report.trials)} trial(s) into {report.path}")
     if is_quiet():
         return
-    table = Table(title=f"imported from {report.manifest}")
-    for col in ("trial", "frames", "dropped"):
-        table.add_column(col, justify="left" if col == "trial" else "right", no_wrap=True)
-    for r in report.trials:
-        table.add_row(r.trial, str(r.frames), str(r.dropped))
-    console.print(table)
+    console.print(fit_table(f"imported from {report.manifest}", ("trial", "frames", "dropped"),
+                         [(r.trial, str(r.frames), str(r.dropped)) for r in report.trials]))
 
 
 @app.command("estimate-clock-offset")
@@ -167,8 +188,6 @@ def estimate_clock_offset(
     store: bool = typer.Option(False, "--store", help="Write the estimate into the recording (and a report)."),
 ) -> None:
     """Estimate the camera-mocap clock offset from depth consistency between nearby frames."""
-    from rich.table import Table
-
     from ctem.console import console, is_quiet
     from ctem.labels.clock import estimate_clock_offsets
 
@@ -176,13 +195,12 @@ def estimate_clock_offset(
     report = estimate_clock_offsets(collection, params=params, trials=trial or None, store=store)
     if is_quiet():
         return
-    table = Table(title="camera-mocap clock offset (mocap = camera + offset)")
-    for col in ("trial", "offset ms", "+- ms", "95 % ms", "consistency", "at stored", "frames", "stored"):
-        table.add_column(col, justify="left" if col == "trial" else "right", no_wrap=True)
+    rows = []
     for r in report.trials:
         e = r.estimate
         lo, hi = e.interval95
-        table.add_row(r.trial, f"{e.offset * 1e3:+.1f}", f"{e.stderr * 1e3:.1f}", f"{lo * 1e3:+.0f}..{hi * 1e3:+.0f}",
-                      f"{e.consistency:.4f}", f"{e.consistency_at_stored:.4f}", str(len(e.frames)),
-                      "yes" if r.stored else "no")
-    console.print(table)
+        rows.append((r.trial, f"{e.offset * 1e3:+.1f}", f"{e.stderr * 1e3:.1f}", f"{lo * 1e3:+.0f}..{hi * 1e3:+.0f}",
+                     f"{e.consistency:.4f}", f"{e.consistency_at_stored:.4f}", str(len(e.frames)),
+                     "yes" if r.stored else "no"))
+    console.print(fit_table("camera-mocap clock offset (mocap = camera + offset); score: the depth consistency", (
+        "trial", "offset ms", "+- ms", "95 % ms", "score", "score at stored", "frames", "stored"), rows))

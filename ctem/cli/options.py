@@ -47,4 +47,19 @@ def build(params: type[Params], **values: Any) -> Any:
     return params(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
 
 
-__all__ = ["build", "flag", "option"]
+def fit_table(title: str, columns: tuple[str, ...], rows: list[tuple[str, ...]]):
+    """A rich table readable at 80 columns (or any width): no outer edge, number columns keep their cells' width
+    (their headers wrap at spaces), the first column (names) folds."""
+    from rich.table import Table
+
+    table = Table(title=title, show_edge=False)
+    for k, col in enumerate(columns):
+        width = max([len(r[k]) for r in rows] + [max(len(w) for w in col.split())])
+        table.add_column(col, justify="left" if k == 0 else "right", overflow="fold",
+                         min_width=None if k == 0 else width)
+    for r in rows:
+        table.add_row(*r)
+    return table
+
+
+__all__ = ["build", "fit_table", "flag", "option"]

@@ -3,6 +3,11 @@
 Translation is interpolated linearly, rotation by SLERP (scipy). A stamp outside the mocap coverage, or in
 a gap between mocap samples longer than ``max_gap`` seconds, is a clear error naming the stamp.
 
+The pose-gap rule (:func:`pose_gap_limit`): unless given, ``max_gap`` follows the stream, ``POSE_GAP_FACTOR``
+(3) times its median sample interval, at least ``MIN_POSE_GAP`` (0.1 s). A 120-360 Hz motion-capture stream
+may then skip samples for 0.1 s; poses that come one per camera frame (10-12 Hz) may be three intervals apart
+(0.3 s at 10 Hz, 0.25 s at 12 Hz), so that one late or lost sample does not cost frames.
+
 Camera chain: ``T_world_camera(t) = T_world_body(t + clock_offset) @ T_body_camera``, where ``t`` is the
 camera's clock and ``t + clock_offset`` the mocap clock.
 """
@@ -18,14 +23,35 @@ from ctem.errors import CtemError
 from ctem.geometry.rotation import continuous
 from ctem.geometry.se3 import make
 
+POSE_GAP_FACTOR = 3.0
+"""The allowed pose gap: this many times the stream's median sample interval (:func:`pose_gap_limit`)."""
+MIN_POSE_GAP = 0.1
+"""s: the allowed pose gap is never below this (:func:`pose_gap_limit`)."""
+
+
+def pose_gap_limit(stamps: np.ndarray) -> float:
+    """The pose-gap rule: ``max(MIN_POSE_GAP, POSE_GAP_FACTOR * median interval)`` of (M,) sorted stamps, s."""
+    d = np.diff(np.asarray(stamps, np.float64))
+    d = d[np.isfinite(d) & (d > 0)]
+    return max(MIN_POSE_GAP, POSE_GAP_FACTOR * float(np.median(d))) if d.size else MIN_POSE_GAP
+
+
+def gap_rule_text(stamps: np.ndarray) -> str:
+    """How :func:`pose_gap_limit` came to its value, for messages."""
+    d = np.diff(np.asarray(stamps, np.float64))
+    med = float(np.median(d)) if d.size else float("nan")
+    return (f"{pose_gap_limit(stamps):.3f} s, the rule: {POSE_GAP_FACTOR:g} x the median pose interval "
+            f"{med:.4f} s, at least {MIN_POSE_GAP:g} s")
+
 
 @dataclass
 class PoseTrajectory:
-    """Timed poses: ``stamps`` (M,) strictly increasing seconds, ``poses`` (M, 7) tx ty tz qx qy qz qw."""
+    """Timed poses: ``stamps`` (M,) strictly increasing seconds, ``poses`` (M, 7) tx ty tz qx qy qz qw;
+    ``max_gap`` None: the pose-gap rule of the stream (:func:`pose_gap_limit`)."""
 
     stamps: np.ndarray
     poses: np.ndarray
-    max_gap: float = 0.1
+    max_gap: float | None = None
     name: str = "mocap"
 
     def __post_init__(self) -> None:
@@ -39,6 +65,12 @@ class PoseTrajectory:
         if not np.all(np.diff(self.stamps) > 0):
             i = int(np.argmin(np.diff(self.stamps) > 0)) + 1
             raise CtemError(f"{self.name}: stamps must be strictly increasing (index {i})")
+        self.gap_rule = f"max_gap {self.max_gap:.3f} s" if self.max_gap is not None else \
+            f"max_gap {gap_rule_text(self.stamps)}"
+        if self.max_gap is None:
+            self.max_gap = pose_gap_limit(self.stamps)
+        elif not self.max_gap > 0:
+            raise CtemError(f"{self.name}: max_gap must be a positive number of seconds, got {self.max_gap}")
         q = continuous(self.poses[:, 3:7])
         self._slerp = Slerp(self.stamps, Rotation.from_quat(q))
 
@@ -66,7 +98,7 @@ class PoseTrajectory:
             k = int(np.argmax(in_gap))
             raise CtemError(f"{self.name}: stamp {t[k]:.6f} s falls in a pose gap of {gap[k]:.3f} s "
                             f"({self.stamps[i[k] - 1]:.6f} to {self.stamps[i[k]]:.6f}), longer than "
-                            f"max_gap {self.max_gap:.3f} s")
+                            f"{self.gap_rule}")
 
     def interpolate(self, t: np.ndarray) -> np.ndarray:
         """(n,) stamps -> (n, 4, 4) poses (a scalar stamp gives (4, 4))."""

@@ -16,6 +16,9 @@ from ctem.errors import CtemError
 from ctem.io.schema import read_json, write_json
 
 SCHEMA = "classes"
+PROPERTY_RANGES = {"N": (0.0, 10.0), "phi": (0.0, 90.0)}
+"""Accepted range of a class's property prior (mu and sigma): sinkage exponent N (dimensionless), internal
+friction angle phi (degrees)."""
 
 
 @dataclass(frozen=True)
@@ -132,7 +135,14 @@ class ClassMap:
     @classmethod
     def load(cls, path: Path | str) -> ClassMap:
         """The class map of the file ``path`` (schema ``classes``); errors name the file."""
-        data = read_json(path, SCHEMA)
+        data = read_json(path, SCHEMA)  # a regular file; NaN, Infinity and 1e400 refused there
+        for i, c in enumerate(data["classes"]):
+            for prop, (lo, hi) in PROPERTY_RANGES.items():
+                for stat_ in ("mu", "sigma"):
+                    v = (c.get("properties") or {}).get(prop, {}).get(stat_)
+                    if v is not None and not lo <= v <= hi:
+                        raise CtemError(f"{path}: field classes/{i}/properties/{prop}/{stat_}: {v} is out of "
+                                        f"range [{lo}, {hi}]")
         try:
             return cls.from_json(data)
         except CtemError as e:

@@ -5,6 +5,10 @@ error) is closed, whether explicitly, when its object is collected or when the l
 whose write failed is *abandoned*: it is never closed, a reference keeps it from being collected, its temporary
 name is unlinked (the space comes back when the process ends), and the command line ends the process with
 ``os._exit`` after printing its error (:func:`abandoned_files`), skipping the library's shutdown.
+
+Reading a file from elsewhere, every dataset's declared shape, type and chunk size is checked before anything is
+read or allocated (:func:`check_table`, :func:`check_frames`, :func:`check_attrs`): a file of a few kilobytes
+may declare terabytes.
 """
 
 from __future__ import annotations
@@ -17,7 +21,17 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from ctem.errors import CtemError
+
 _ABANDONED: list[Any] = []
+
+MAX_ATTRIBUTE_BYTES = 1024**2
+"""Most bytes of one HDF5 attribute ctem reads (its calibration matrices and names need a few hundred)."""
+MAX_CHUNK_BYTES = 64 * 1024**2
+"""Most bytes of one chunk of a frame dataset beyond one frame (a reader of one frame decompresses its whole
+chunk)."""
 
 
 def abandon(f: Any, path: Path | None = None) -> None:
@@ -78,4 +92,70 @@ def flush_then_close(f: Any, path: Path | None = None) -> None:
     f.close()
 
 
-__all__ = ["abandon", "abandoned_files", "flush_then_close", "h5_writer"]
+def _declared(ds: Any) -> str:
+    return f"declared shape {tuple(ds.shape)} {ds.dtype}"
+
+
+def check_table(ds: Any, where: str, ndim: int | tuple[int, ...] = 1, columns: int | None = None) -> None:
+    """Before a dataset is read whole: a numeric (or boolean) array of ``ndim`` dimensions (``columns`` wide when
+    given) of at most :data:`ctem.io.inputs.MAX_ARRAY_BYTES`; else a CtemError naming ``where`` (file and
+    dataset) and the declared shape."""
+    from ctem.io.inputs import MAX_ARRAY_BYTES
+
+    dims = (ndim,) if isinstance(ndim, int) else ndim
+    if ds.dtype.kind not in "fiub" or ds.ndim not in dims or (columns is not None and ds.shape[-1] != columns):
+        want = f"{dims[0]}-dimensional" if len(dims) == 1 else f"{' or '.join(map(str, dims))}-dimensional"
+        want += f" with {columns} columns" if columns is not None else ""
+        raise CtemError(f"{where}: expected a {want} numeric array, {_declared(ds)}")
+    nbytes = int(np.prod(ds.shape, dtype=object)) * ds.dtype.itemsize
+    if nbytes > MAX_ARRAY_BYTES:
+        raise CtemError(f"{where}: {_declared(ds)} ({nbytes / 1024**3:.1f} GiB) is more than the limit of "
+                        f"{MAX_ARRAY_BYTES / 1024**3:.0f} GiB")
+
+
+def check_frames(ds: Any, where: str, shape: tuple[int, ...], dtype: Any) -> None:
+    """Before a frame of a frame dataset is read: its declared ``shape`` (n, H, W[, 3]) and ``dtype`` as the
+    recording's frame size and count say, and chunks of at most one frame or :data:`MAX_CHUNK_BYTES`."""
+    if tuple(ds.shape) != tuple(shape) or ds.dtype != np.dtype(dtype):
+        raise CtemError(f"{where}: expected {tuple(shape)} {np.dtype(dtype)}, {_declared(ds)}")
+    if ds.chunks is not None:
+        chunk = int(np.prod(ds.chunks, dtype=object)) * ds.dtype.itemsize
+        frame = int(np.prod(shape[1:], dtype=object)) * ds.dtype.itemsize
+        if chunk > max(frame, MAX_CHUNK_BYTES):
+            raise CtemError(f"{where}: chunks of {tuple(ds.chunks)} ({chunk / 1024**2:.0f} MiB) are more than one "
+                            f"frame and the limit of {MAX_CHUNK_BYTES // 1024**2} MiB ({_declared(ds)})")
+
+
+def check_local(f: Any, name: str, where: str) -> None:
+    """Before ``f[name]`` is read: no link on its path leads to another file (an external link), and a dataset
+    keeps its data in this file (no external raw storage, no virtual dataset mapping other files): a hostile file
+    could otherwise make ctem read ``/dev/zero``, a named pipe or a file outside the input."""
+    import h5py
+
+    parts = name.strip("/").split("/")
+    for k in range(1, len(parts) + 1):
+        sub = "/".join(parts[:k])
+        link = f.get(sub, getlink=True)
+        if isinstance(link, h5py.ExternalLink):
+            raise CtemError(f"{where}: /{sub} is a link to another file ({link.filename}); ctem reads data from the "
+                            "recording itself only")
+    obj = f.get(name)
+    if isinstance(obj, h5py.Dataset) and (obj.external or obj.is_virtual):
+        raise CtemError(f"{where}: /{name} keeps its data outside the file (external storage or a virtual "
+                        "dataset); ctem reads data from the recording itself only")
+
+
+def check_attrs(obj: Any, where: str) -> None:
+    """Before the attributes of ``obj`` (a group or dataset) are read: each at most :data:`MAX_ATTRIBUTE_BYTES`."""
+    for name in obj.attrs:
+        try:
+            size = obj.attrs.get_id(name).get_storage_size()
+        except (OSError, RuntimeError, KeyError) as e:
+            raise CtemError(f"{where}: attribute {name} cannot be read (corrupt?): {e}") from None
+        if size > MAX_ATTRIBUTE_BYTES:
+            raise CtemError(f"{where}: attribute {name} declares {size} bytes, more than the limit of "
+                            f"{MAX_ATTRIBUTE_BYTES // 1024**2} MiB")
+
+
+__all__ = ["MAX_ATTRIBUTE_BYTES", "MAX_CHUNK_BYTES", "abandon", "abandoned_files", "check_attrs", "check_frames",
+           "check_local", "check_table", "flush_then_close", "h5_writer"]

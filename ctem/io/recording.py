@@ -5,12 +5,16 @@ Layout (all stamps float64 seconds)::
     /                    attrs: format="ctem-recording", format_version=1, trial, ctem_version, source,
                                 yard_seed (synthetic data; -1 in the file = none)
     /camera/color        (N, H, W, 3) uint8 RGB, chunk = one frame, gzip (lossless)
+    /camera/color_jpeg   instead of /camera/color: (N,) JPEG files (variable-length uint8), decoded on read
+                         (an import from JPEG sources keeps them so: the source bytes, see ctem.io.importers.rgbd)
     /camera/depth        (N, H, W) uint16 z-depth in 1/depth_scale metres, 0 = invalid, chunk = one frame
     /camera/stamp        (N,) float64, camera clock, strictly increasing
     /camera              attrs: K (3, 3), width, height, depth_scale (units per metre),
                                 T_body_camera (4, 4) camera-to-body, clock_offset (s; mocap = camera + offset)
     /mocap/stamp         (M,) float64, mocap clock, strictly increasing
     /mocap/pose          (M, 7) float64 tx ty tz qx qy qz qw, body-to-world T_world_body, unit quaternions
+    /mocap               attrs: max_gap (s, optional): the allowed pose gap the import used; absent: the pose-gap
+                                rule of the stream (ctem.geometry.trajectory.pose_gap_limit)
     /wheels/...          wheel logs (see ctem.io.wheels), optional
 
 The attributes, read as a JSON object ``{"root": {...}, "camera": {...}}``, are validated against the
@@ -32,8 +36,9 @@ from ctem import __version__
 from ctem.errors import CtemError
 from ctem.geometry.camera import PinholeCamera
 from ctem.geometry.trajectory import PoseTrajectory, camera_poses
-from ctem.io.atomic import check_overwrite, temp_sibling
-from ctem.io.hdf5 import abandon, flush_then_close
+from ctem.io.atomic import check_overwrite, clean_stale, temp_sibling
+from ctem.io.hdf5 import abandon, check_attrs, check_frames, check_local, check_table, flush_then_close
+from ctem.io.inputs import check_frame_count, check_size, regular_file
 from ctem.io.schema import validate
 
 SCHEMA = "recording"
@@ -122,6 +127,7 @@ class RecordingWriter:
         source: str = "",
         yard_seed: int | None = None,
         overwrite: bool = False,
+        color_jpeg: bool = False,
     ) -> None:
         self.path = Path(path)
         check_overwrite(self.path, overwrite)
@@ -129,6 +135,7 @@ class RecordingWriter:
         _check_transform(camera.T_body_camera, f"{self.path}: /camera attribute T_body_camera")
         _ = camera.camera  # validates K and size
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        clean_stale(self.path)  # a killed writer's .recording.tmp-PID-*.h5
         self._tmp = temp_sibling(self.path)
         self._f = h5py.File(self._tmp, "w", track_order=True)
         root = {
@@ -146,12 +153,17 @@ class RecordingWriter:
         for k, v in camera.attrs().items():
             g.attrs[k] = v
         H, W = int(camera.height), int(camera.width)
-        self._color = g.create_dataset("color", (0, H, W, 3), np.uint8, maxshape=(None, H, W, 3),
-                                       chunks=(1, H, W, 3), **_COMPRESSION)
+        self._jpeg = color_jpeg
+        if color_jpeg:
+            self._color = g.create_dataset("color_jpeg", (0,), h5py.vlen_dtype(np.uint8), maxshape=(None,))
+        else:
+            self._color = g.create_dataset("color", (0, H, W, 3), np.uint8, maxshape=(None, H, W, 3),
+                                           chunks=(1, H, W, 3), **_COMPRESSION)
         self._depth = g.create_dataset("depth", (0, H, W), np.uint16, maxshape=(None, H, W),
                                        chunks=(1, H, W), **_COMPRESSION)
         self._stamps: list[float] = []
         self._mocap: tuple[np.ndarray, np.ndarray] | None = None
+        self._max_gap: float | None = None
         self._wheels = None
 
     def __enter__(self) -> RecordingWriter:
@@ -163,9 +175,12 @@ class RecordingWriter:
         else:
             self.abort(exc)
 
-    def add_frame(self, color: np.ndarray, depth: np.ndarray, stamp: float) -> None:
-        """Append one frame: (H, W, 3) uint8 RGB, (H, W) uint16 depth, camera stamp in seconds."""
+    def add_frame(self, color: np.ndarray, depth: np.ndarray, stamp: float, jpeg: bytes | None = None) -> None:
+        """Append one frame: (H, W, 3) uint8 RGB, (H, W) uint16 depth, camera stamp in seconds; a writer made with
+        ``color_jpeg`` stores ``jpeg`` (a JPEG file that decodes to ``color``) instead of the pixels."""
         i = len(self._stamps)
+        if self._jpeg and not jpeg:
+            raise CtemError(f"{self.path}: /camera/color_jpeg[{i}]: the JPEG file of the frame is missing")
         H, W = int(self.camera.height), int(self.camera.width)
         if color.shape != (H, W, 3) or color.dtype != np.uint8:
             raise CtemError(f"{self.path}: /camera/color[{i}]: expected ({H}, {W}, 3) uint8, "
@@ -178,12 +193,16 @@ class RecordingWriter:
                             f"the previous one")
         self._color.resize(i + 1, axis=0)
         self._depth.resize(i + 1, axis=0)
-        self._color[i] = color
+        self._color[i] = np.frombuffer(jpeg, np.uint8) if self._jpeg else color
         self._depth[i] = depth
         self._stamps.append(float(stamp))
 
-    def set_mocap(self, stamps: np.ndarray, poses: np.ndarray) -> None:
-        """Body-to-world poses (M, 7) tx ty tz qx qy qz qw at mocap stamps (M,)."""
+    def set_mocap(self, stamps: np.ndarray, poses: np.ndarray, max_gap: float | None = None) -> None:
+        """Body-to-world poses (M, 7) tx ty tz qx qy qz qw at mocap stamps (M,); ``max_gap``: the allowed pose gap
+        that readers use (None: the stream's pose-gap rule)."""
+        if max_gap is not None and not max_gap > 0:
+            raise CtemError(f"{self.path}: /mocap attribute max_gap must be positive, got {max_gap}")
+        self._max_gap = max_gap
         stamps = np.asarray(stamps, np.float64)
         poses = np.asarray(poses, np.float64)
         _check_stamps(stamps, f"{self.path}: /mocap/stamp")
@@ -204,6 +223,8 @@ class RecordingWriter:
             m = self._f.create_group("mocap")
             m.create_dataset("stamp", data=self._mocap[0])
             m.create_dataset("pose", data=self._mocap[1])
+            if self._max_gap is not None:
+                m.attrs["max_gap"] = float(self._max_gap)
             if self._wheels is not None:
                 from ctem.io.wheels import write_wheels
 
@@ -233,8 +254,9 @@ class Recording:
 
     def __init__(self, path: Path | str) -> None:
         self.path = Path(path)
-        if not self.path.is_file():
+        if not self.path.exists():
             raise CtemError(f"{self.path}: recording not found")
+        regular_file(self.path, "recording")  # a named pipe is never opened
         try:
             self._f = h5py.File(self.path, "r")
         except OSError as e:
@@ -257,15 +279,26 @@ class Recording:
 
     # --- validation --------------------------------------------------------------------------
     def _dataset(self, name: str) -> h5py.Dataset:
+        check_local(self._f, name, str(self.path))  # before h5py follows a link to another file
         obj = self._f.get(name)
         if not isinstance(obj, h5py.Dataset):
             raise CtemError(f"{self.path}: missing dataset /{name}")
         return obj
 
+    def _read_whole(self, ds: h5py.Dataset, name: str) -> np.ndarray:
+        try:
+            return ds[()]
+        except (OSError, RuntimeError, KeyError, ValueError) as e:
+            raise CtemError(f"{self.path}: /{name} cannot be read (corrupt?): {e}") from None
+
     def _validate(self) -> None:
         f = self._f
+        for group in ("camera", "mocap", "wheels"):
+            check_local(f, group, str(self.path))
         if "camera" not in f:
             raise CtemError(f"{self.path}: missing group /camera")
+        check_attrs(f, f"{self.path}: /")
+        check_attrs(f["camera"], f"{self.path}: /camera")
         attrs = {"root": _attrs_to_json(f.attrs), "camera": _attrs_to_json(f["camera"].attrs)}
         validate(attrs, SCHEMA, str(self.path))
         self.attrs = attrs
@@ -284,20 +317,45 @@ class Recording:
         except CtemError as e:  # "camera: K must be ...": name the file and the attribute
             raise CtemError(f"{self.path}: /camera attribute {str(e).removeprefix('camera: ')}") from None
         H, W = self.info.height, self.info.width
-        color, depth = self._dataset("camera/color"), self._dataset("camera/depth")
-        self.stamps = np.asarray(self._dataset("camera/stamp")[()], np.float64)
+        self.color_jpeg = "camera/color_jpeg" in f
+        color = self._dataset("camera/color_jpeg" if self.color_jpeg else "camera/color")
+        depth = self._dataset("camera/depth")
+        # every declared shape is checked before anything is read (a small file may declare terabytes)
+        check_size(self.path, (W, H), "recording (/camera attributes width, height)")
+        stamp = self._dataset("camera/stamp")
+        check_table(stamp, f"{self.path}: /camera/stamp")
+        check_frame_count(stamp.shape[0], f"{self.path}: /camera/stamp")
+        n = stamp.shape[0]
+        check_frames(depth, f"{self.path}: /camera/depth", (n, H, W), np.uint16)
+        if not self.color_jpeg:
+            check_frames(color, f"{self.path}: /camera/color", (n, H, W, 3), np.uint8)
+        mocap_stamp, mocap_pose = self._dataset("mocap/stamp"), self._dataset("mocap/pose")
+        check_table(mocap_stamp, f"{self.path}: /mocap/stamp")
+        check_table(mocap_pose, f"{self.path}: /mocap/pose", 2, 7)
+        self.stamps = np.asarray(self._read_whole(stamp, "camera/stamp"), np.float64)
         _check_stamps(self.stamps, f"{self.path}: /camera/stamp")
-        n = len(self.stamps)
-        if color.shape != (n, H, W, 3) or color.dtype != np.uint8:
+        if self.color_jpeg:
+            if color.shape != (n,) or h5py.check_vlen_dtype(color.dtype) != np.uint8:
+                raise CtemError(f"{self.path}: /camera/color_jpeg: expected ({n},) variable-length uint8 (JPEG "
+                                f"files), got {color.shape} {color.dtype}")
+        elif color.shape != (n, H, W, 3) or color.dtype != np.uint8:
             raise CtemError(f"{self.path}: /camera/color: expected ({n}, {H}, {W}, 3) uint8, "
                             f"got {color.shape} {color.dtype}")
         if depth.shape != (n, H, W) or depth.dtype != np.uint16:
             raise CtemError(f"{self.path}: /camera/depth: expected ({n}, {H}, {W}) uint16, "
                             f"got {depth.shape} {depth.dtype}")
-        self.mocap_stamps = np.asarray(self._dataset("mocap/stamp")[()], np.float64)
+        self.mocap_stamps = np.asarray(self._read_whole(mocap_stamp, "mocap/stamp"), np.float64)
         _check_stamps(self.mocap_stamps, f"{self.path}: /mocap/stamp")
-        self.mocap_poses = np.asarray(self._dataset("mocap/pose")[()], np.float64)
+        self.mocap_poses = np.asarray(self._read_whole(mocap_pose, "mocap/pose"), np.float64)
         _check_poses(self.mocap_poses, len(self.mocap_stamps), f"{self.path}: /mocap/pose")
+        gap = f["mocap"].attrs.get("max_gap")
+        if gap is not None:
+            value = float(gap) if isinstance(gap, (float, np.floating)) and np.ndim(gap) == 0 else float("nan")
+            if not value > 0:
+                raise CtemError(f"{self.path}: /mocap attribute max_gap must be a positive number of seconds, "
+                                f"got {str(gap)[:40]!r}")
+            gap = value
+        self.max_gap = gap
         self._color, self._depth = color, depth
 
     # --- metadata ----------------------------------------------------------------------------
@@ -335,7 +393,10 @@ class Recording:
             raise CtemError(f"{self.path}: /camera/{name}[{i}] cannot be read (corrupt?): {e}") from None
 
     def color(self, i: int) -> np.ndarray:
-        """(H, W, 3) uint8 RGB of frame i."""
+        """(H, W, 3) uint8 RGB of frame i (a stored JPEG is decoded)."""
+        if self.color_jpeg:
+            return decode_jpeg(self._read(self._color, "color_jpeg", i), self.shape,
+                               f"{self.path}: /camera/color_jpeg[{int(i)}]")
         return self._read(self._color, "color", i)
 
     def depth_raw(self, i: int) -> np.ndarray:
@@ -347,12 +408,14 @@ class Recording:
         return self.depth_raw(i).astype(np.float32) / np.float32(self.depth_scale)
 
     # --- poses -------------------------------------------------------------------------------
-    def trajectory(self, max_gap: float = 0.1) -> PoseTrajectory:
-        """Body-to-world mocap trajectory."""
-        return PoseTrajectory(self.mocap_stamps, self.mocap_poses, max_gap=max_gap, name=f"{self.path}: /mocap")
+    def trajectory(self, max_gap: float | None = None) -> PoseTrajectory:
+        """Body-to-world mocap trajectory; ``max_gap`` None: the recording's (``/mocap`` attribute), else the
+        stream's pose-gap rule (:func:`ctem.geometry.trajectory.pose_gap_limit`)."""
+        gap = self.max_gap if max_gap is None else max_gap
+        return PoseTrajectory(self.mocap_stamps, self.mocap_poses, max_gap=gap, name=f"{self.path}: /mocap")
 
     def camera_poses(
-        self, frames: np.ndarray | None = None, clock_offset: float | None = None, max_gap: float = 0.1
+        self, frames: np.ndarray | None = None, clock_offset: float | None = None, max_gap: float | None = None
     ) -> np.ndarray:
         """(n, 4, 4) camera-to-world poses of the given frames (all by default).
 
@@ -378,6 +441,23 @@ class Recording:
         from ctem.io.wheels import read_wheels
 
         return read_wheels(self._f)
+
+
+def decode_jpeg(buf: np.ndarray, shape: tuple[int, int], where: str) -> np.ndarray:
+    """A stored JPEG file (uint8 array) -> (H, W, 3) uint8 RGB; its header must say ``shape`` (H, W) before it is
+    decoded (a hostile file cannot make the reader allocate more)."""
+    import io
+
+    from PIL import Image
+
+    try:
+        with Image.open(io.BytesIO(np.asarray(buf, np.uint8).tobytes())) as im:
+            if im.format != "JPEG" or im.size != (shape[1], shape[0]):
+                raise CtemError(f"{where}: expected a {shape[1]}x{shape[0]} (WxH) JPEG, got {im.format} "
+                                f"{im.size[0]}x{im.size[1]}")
+            return np.asarray(im.convert("RGB")).copy()
+    except (OSError, SyntaxError, ValueError, Image.DecompressionBombError) as e:  # the bomb: Pillow's own check
+        raise CtemError(f"{where}: not a readable JPEG ({e})") from None
 
 
 def _attrs_to_json(attrs: h5py.AttributeManager) -> dict[str, Any]:

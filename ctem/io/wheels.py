@@ -38,6 +38,8 @@ import h5py
 import numpy as np
 
 from ctem.errors import CtemError
+from ctem.io.hdf5 import check_local, check_table
+from ctem.io.inputs import regular_file
 from ctem.io.schema import validate
 from ctem.terramech.wheel import WheelParams
 
@@ -214,6 +216,7 @@ def read_wheels(h5file: h5py.File | h5py.Group) -> WheelLog | None:
         raise CtemError(f"{where}: /wheels attribute contact_points: expected ({len(names)}, 3), got {cps.shape}")
 
     def dataset(path: str, required: bool = True):
+        check_local(g, path, f"{where}: /wheels")  # no link to another file, no external storage
         obj = g.get(path)
         if obj is None:
             if required:
@@ -221,6 +224,7 @@ def read_wheels(h5file: h5py.File | h5py.Group) -> WheelLog | None:
             return None
         if not isinstance(obj, h5py.Dataset):
             raise CtemError(f"{where}: /wheels/{path} is not a dataset")
+        check_table(obj, f"{where}: /wheels/{path}", (1, 2))  # declared size checked before the read
         try:
             return obj[()]
         except (OSError, RuntimeError) as e:
@@ -267,6 +271,7 @@ def read_wheels_csv(
     ``contact_points``. Errors name the file, line and column.
     """
     path = Path(path)
+    regular_file(path, "wheel log CSV")  # a named pipe is refused, never opened
     try:
         text = path.read_text()
     except FileNotFoundError:

@@ -24,7 +24,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from PIL import Image
 
 from ctem.errors import CtemError
 from ctem.io.classes import ClassMap
@@ -53,16 +52,14 @@ class _Problems(list):
 
 
 def _read_image(path: Path) -> np.ndarray:
+    from ctem.io.inputs import decode_image  # a regular file; its declared size checked before decoding
+
     try:
-        with Image.open(path) as im:
-            mode = im.mode
-    except FileNotFoundError:
-        raise CtemError(f"{path}: file not found") from None
-    except (OSError, SyntaxError) as e:
-        raise CtemError(f"{path}: not a readable image ({e})") from None
-    if mode != "RGB":
-        raise CtemError(f"{path}: an image must be 8-bit RGB, got mode {mode}")
-    return read_rgb(path)
+        return decode_image(path, "image", modes=("RGB",))
+    except CtemError as e:
+        if "has mode" in str(e):
+            raise CtemError(f"{path}: an image must be 8-bit RGB, got {str(e).rsplit('has ', 1)[-1]}") from None
+        raise
 
 
 def validate_dataset(path: Path | str, max_problems: int = 200) -> list[str]:

@@ -98,7 +98,7 @@ def import_rgbd(
     from ctem.io.importers.rgbd import write_rgbd_trial
 
     check_trial_id(trial)
-    return write_rgbd_trial(read_rgbd_source(src, params), collection, trial, classes, overwrite)
+    return write_rgbd_trial(read_rgbd_source(src, params), collection, trial, classes, overwrite, params=params)
 
 
 __all__ = ["import_rgbd", "read_rgbd_source", "reader", "register_reader", "rgbd_formats"]

@@ -81,7 +81,7 @@ def import_images(
     if dup:
         raise CtemError(f"{folder}: several images named {sorted(dup)[0]!r} (different suffixes)")
     masks = [src / masks_dir / f"{s}.png" for s in stems]
-    missing = [m for m in masks if not m.is_file()]
+    missing = [m for m in masks if not m.exists()]  # a pipe or folder is refused by name when read
     if missing:
         raise CtemError(f"{missing[0]}: file not found (mask of {images[stems.index(missing[0].stem)]}; "
                         f"{len(missing)} mask(s) missing)")

@@ -22,12 +22,12 @@ Plain CSV: a header naming the eight columns (any order), or no header and that 
 
 from __future__ import annotations
 
-import csv
 from pathlib import Path
 
 import numpy as np
 
 from ctem.errors import CtemError
+from ctem.io.csvfile import read_csv_rows
 from ctem.io.importers.rgbd import is_number, normalise_quaternions
 
 PLAIN_COLUMNS = ("stamp", "tx", "ty", "tz", "qx", "qy", "qz", "qw")
@@ -35,10 +35,7 @@ LENGTH_UNITS = {"meters": 1.0, "metres": 1.0, "centimeters": 0.01, "millimeters"
 
 
 def _rows(path: Path) -> list[list[str]]:
-    if not path.is_file():
-        raise CtemError(f"{path}: file not found")
-    with path.open(newline="", encoding="utf-8-sig") as f:
-        return [[c.strip() for c in row] for row in csv.reader(f)]
+    return read_csv_rows(path, "mocap CSV")  # a regular file only, UTF-8, one-line errors
 
 
 def is_motive(path: Path) -> bool:
@@ -76,16 +73,21 @@ def read_plain(path: Path) -> tuple[np.ndarray, np.ndarray]:
             out.append([float(r[k]) for k in order])
         except ValueError:
             bad = next(k for k in order if not is_number(r[k]))
-            raise CtemError(f"{path}, line {n}: field {bad + 1} ({r[bad]!r}) is not a number") from None
+            raise CtemError(f"{path}, line {n}: field {bad + 1} ({r[bad][:40]!r}) is not a number") from None
         lines.append(n)
     if not out:
         raise CtemError(f"{path}: no poses")
     a = np.asarray(out)
-    poses = normalise_quaternions(a[:, 1:], lambda i: f"{path}, line {lines[i]}")
+    with np.errstate(over="ignore", invalid="ignore"):  # 1e308 in a cell: the norm's error says so, no warning
+        poses = normalise_quaternions(a[:, 1:], lambda i: f"{path}, line {lines[i]}")
     return _sorted(path, a[:, 0], poses, lines)
 
 
 def _sorted(path: Path, stamps: np.ndarray, poses: np.ndarray, lines: list[int]):
+    bad = ~np.isfinite(stamps)  # float() reads "nan", "inf" and "1e400" (inf)
+    if np.any(bad):
+        i = int(np.argmax(bad))
+        raise CtemError(f"{path}, line {lines[i]}: stamp {stamps[i]} is not a finite number")
     d = np.diff(stamps)
     if np.any(d <= 0):
         i = int(np.argmax(d <= 0)) + 1
@@ -100,10 +102,11 @@ def read_motive(path: Path, rigid_body: str | None = None) -> tuple[np.ndarray, 
     meta = {head[k]: head[k + 1] for k in range(0, len(head) - 1, 2)}
     rot_type = meta.get("Rotation Type", "Quaternion")
     if rot_type.lower() != "quaternion":
-        raise CtemError(f"{path}, line 1: Rotation Type is {rot_type!r}; export with quaternions")
+        raise CtemError(f"{path}, line 1: Rotation Type is {rot_type[:40]!r}; export with quaternions")
     units = meta.get("Length Units", "Meters")
     if units.lower() not in LENGTH_UNITS:
-        raise CtemError(f"{path}, line 1: unknown Length Units {units!r} (known: Meters, Centimeters, Millimeters)")
+        raise CtemError(f"{path}, line 1: unknown Length Units {units[:40]!r} (known: Meters, Centimeters, "
+                        "Millimeters)")
     scale = LENGTH_UNITS[units.lower()]
     try:
         axis_row = next(k for k, r in enumerate(rows) if len(r) >= 2 and r[0] == "Frame" and r[1].startswith("Time"))
@@ -155,11 +158,12 @@ def read_motive(path: Path, rigid_body: str | None = None) -> tuple[np.ndarray, 
             v = [float(x) for x in vals]
         except (ValueError, IndexError):
             bad = next((k for k in [1, *idx] if not is_number(cell(r, k))), 1)
-            raise CtemError(f"{path}, line {n}: column {bad + 1} ({cell(r, bad)!r}) is not a number") from None
+            raise CtemError(f"{path}, line {n}: column {bad + 1} ({cell(r, bad)[:40]!r}) is not a number") from None
         stamps.append(t)
         out.append([v[0] * scale, v[1] * scale, v[2] * scale, v[3], v[4], v[5], v[6]])
         lines.append(n)
     if not out:
         raise CtemError(f"{path}: rigid body {rigid_body!r} is never tracked")
-    poses = normalise_quaternions(np.asarray(out), lambda i: f"{path}, line {lines[i]}")
+    with np.errstate(over="ignore", invalid="ignore"):
+        poses = normalise_quaternions(np.asarray(out), lambda i: f"{path}, line {lines[i]}")
     return _sorted(path, np.asarray(stamps), poses, lines)

@@ -12,10 +12,15 @@ from typing import Any
 from ctem.stage import ParamError, Params, Report, not_in_json, param
 
 STAMP_UNITS = ("s", "ms", "us", "ns")
+COLOR_STORAGE = ("auto", "lossless")
+"""auto: JPEG sources are stored as JPEG (their bytes, or re-encoded once after undistortion); lossless: pixels."""
+MAX_LOST = 0.2
+"""The default share of a trial's frames that may be left out for want of a pose (more is an error)."""
 
 # the fields of ImportRgbdParams that go to a format's reader (those it takes; None: the reader's default)
-READER_OPTIONS = ("calibration", "max_dt", "skip_unmatched", "rate", "mocap", "rigid_body", "color_dir", "depth_dir",
-                  "frames_csv", "stamp_unit", "color_topic", "depth_topic", "pose_topic", "camera_info_topic")
+READER_OPTIONS = ("calibration", "max_dt", "skip_unmatched", "rate", "mocap", "rigid_body", "mocap_columns",
+                  "color_dir", "depth_dir", "color_glob", "depth_glob", "frames_csv", "stamp_unit", "color_topic",
+                  "depth_topic", "pose_topic", "camera_info_topic")
 
 
 @dataclass(frozen=True)
@@ -30,8 +35,12 @@ class ImportRgbdParams(Params):
     rate: float | None = param(None, "7scenes: frame rate, Hz (default 30).", gt=0, optional=True)
     mocap: Path | None = param(None, "folder: pose CSV (Motive or plain; default SRC/mocap.csv).", optional=True)
     rigid_body: str | None = param(None, "folder: Motive rigid body name.", optional=True)
+    mocap_columns: Path | None = param(None, "folder: JSON column mapping of the pose CSV (schema mocap_columns).",
+                                       optional=True)
     color_dir: str | None = param(None, "folder: colour image subfolder (default color).", optional=True)
     depth_dir: str | None = param(None, "folder: depth image subfolder (default depth).", optional=True)
+    color_glob: str | None = param(None, "folder: colour file pattern (default: all images).", optional=True)
+    depth_glob: str | None = param(None, "folder: depth file pattern (default: all images).", optional=True)
     frames_csv: Path | None = param(None, "folder: stamp,color,depth CSV.", optional=True)
     stamp_unit: str | None = param(None, "folder: unit of stamps in names (s, ms, us, ns).", choices=STAMP_UNITS,
                                    optional=True)
@@ -39,6 +48,11 @@ class ImportRgbdParams(Params):
     depth_topic: str | None = param(None, "rosbag: depth Image topic.", optional=True)
     pose_topic: str | None = param(None, "rosbag: PoseStamped topic.", optional=True)
     camera_info_topic: str | None = param(None, "rosbag: CameraInfo topic.", optional=True)
+    max_pose_gap: float | None = param(None, "Longest pose gap to interpolate in, s (default: 3 x the median pose "
+                                       "interval, at least 0.1).", gt=0, optional=True)
+    max_lost: float = param(MAX_LOST, "Largest share of frames that may lack a pose.", ge=0, le=1)
+    color_storage: str = param("auto", "auto: JPEG sources stay JPEG; lossless: decoded pixels.",
+                               choices=COLOR_STORAGE)
     workers: int = param(1, "Processes (one source each), with a manifest of sources.", ge=1, record=False)
     cluster: str | None = param(None, "Dask scheduler address (or local:N for a local cluster); default: "
                                       "$CTEM_CLUSTER, else this machine's processes.", optional=True, record=False)
@@ -57,6 +71,19 @@ class ImportRgbdParams(Params):
     def reader_options(self) -> dict[str, Any]:
         """The options given (not None), as the reader's keyword arguments."""
         return {k: getattr(self, k) for k in READER_OPTIONS if getattr(self, k) is not None}
+
+
+@dataclass(frozen=True)
+class MakeCalibrationParams(Params):
+    """``ctem make-calibration``: the text files a dataset ships its calibration in (see
+    :func:`ctem.io.importers.calibration.calibration_from_text`)."""
+
+    K: Path = param(dataclasses.MISSING, "Text file: the 3x3 intrinsics.")
+    depth_scale: float = param(1000.0, "Depth units per metre (1000: mm).", gt=0)
+    distortion: Path | None = param(None, "Text file: OpenCV k1 k2 p1 p2 [k3 [k4 k5 k6]].", optional=True)
+    T_body_camera: Path | None = param(None, "Text file: 4x4 camera-to-body transform.", optional=True)
+    invert_T: bool = param(False, "The 4x4 file is body-to-camera: invert it.")
+    clock_offset: float = param(0.0, "s, mocap = camera + offset.")
 
 
 @dataclass(frozen=True)
@@ -99,4 +126,5 @@ class ImportReport(Report):
     path: Path = not_in_json()
 
 
-__all__ = ["READER_OPTIONS", "STAMP_UNITS", "ImportImagesParams", "ImportReport", "ImportRgbdParams", "parse_tile"]
+__all__ = ["COLOR_STORAGE", "MAX_LOST", "READER_OPTIONS", "STAMP_UNITS", "ImportImagesParams", "ImportReport",
+           "ImportRgbdParams", "MakeCalibrationParams", "parse_tile"]

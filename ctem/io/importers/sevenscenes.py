@@ -25,6 +25,7 @@ from ctem.geometry.se3 import make, to_quat_trans
 from ctem.io.importers import register_reader
 from ctem.io.importers.calibration import Calibration, read_calibration
 from ctem.io.importers.rgbd import RgbdSource, is_number, load_pair
+from ctem.io.inputs import read_text
 from ctem.stage import ParamError
 
 DEFAULT_K = np.array([[585.0, 0, 320.0], [0, 585.0, 240.0], [0, 0, 1.0]])
@@ -32,9 +33,7 @@ FRAME = re.compile(r"^frame-(\d+)\.color\.[A-Za-z0-9]+$")
 
 
 def _matrix(path: Path, shape: tuple[int, int]) -> np.ndarray:
-    if not path.is_file():
-        raise CtemError(f"{path}: file not found")
-    rows = [ln.split() for ln in path.read_text().splitlines() if ln.strip()]
+    rows = [ln.split() for ln in read_text(path, "matrix file").splitlines() if ln.strip()]  # regular file, UTF-8
     if len(rows) != shape[0] or any(len(r) != shape[1] for r in rows):
         raise CtemError(f"{path}: expected a {shape[0]}x{shape[1]} matrix of numbers")
     try:
@@ -78,7 +77,7 @@ def read_sevenscenes(src: Path | str, rate: float = 30.0, calibration: Path | st
     for _, cname in found:
         stem = cname.split(".color.")[0]
         dname = f"{stem}.depth.png"
-        if not (src / dname).is_file():
+        if not (src / dname).exists():
             raise CtemError(f"{src / dname}: file not found (depth of {cname})")
         names.append((cname, dname))
         poses.append(read_pose_txt(src / f"{stem}.pose.txt"))
@@ -90,8 +89,8 @@ def read_sevenscenes(src: Path | str, rate: float = 30.0, calibration: Path | st
         calib = read_calibration(calibration)
     else:
         kfile = src / "camera-intrinsics.txt"
-        K = _matrix(kfile, (3, 3)) if kfile.is_file() else DEFAULT_K
-        calib = Calibration(K=K, depth_scale=1000.0, where=str(kfile) if kfile.is_file() else "7-Scenes default K")
+        K = _matrix(kfile, (3, 3)) if kfile.exists() else DEFAULT_K  # a pipe there is refused, not skipped
+        calib = Calibration(K=K, depth_scale=1000.0, where=str(kfile) if kfile.exists() else "7-Scenes default K")
 
     def read(indices: Sequence[int]) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
         for i in indices:

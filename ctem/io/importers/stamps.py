@@ -11,6 +11,8 @@ from ctem.errors import CtemError
 
 UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
 _NUMBER = re.compile(r"\d+(?:\.\d+)?")
+MAX_STAMP_DIGITS = 40
+"""Most digits of a time stamp in a file name (nanoseconds since 1970 have 19)."""
 
 
 def stamp_from_name(stem: str, unit: str = "s", where: str = "") -> float:
@@ -22,9 +24,20 @@ def stamp_from_name(stem: str, unit: str = "s", where: str = "") -> float:
     if not found:
         raise CtemError(f"{where or stem}: no time stamp in the file name {stem!r}")
     text = found[-1]
+    if len(text) > MAX_STAMP_DIGITS:  # float() would read 400 digits as inf, int() refuses 4300
+        raise CtemError(f"{where or stem}: the time stamp in the file name has {len(text)} digits (at most "
+                        f"{MAX_STAMP_DIGITS})")
     if unit == "ns" and "." not in text:  # keep nanosecond integers exact before the division
         return int(text) // 1_000_000_000 + (int(text) % 1_000_000_000) * 1e-9
     return float(text) * UNITS[unit]
+
+
+def frame_from_name(stem: str, where: str = "") -> int:
+    """The last whole number in a file stem, as a frame index: ``00287_color`` -> 287."""
+    found = re.findall(r"\d+", stem)
+    if not found:
+        raise CtemError(f"{where or stem}: no frame number in the file name {stem!r}")
+    return int(found[-1])
 
 
 def associate(a: np.ndarray, b: np.ndarray, max_dt: float) -> np.ndarray:

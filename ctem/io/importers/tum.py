@@ -27,6 +27,7 @@ from ctem.io.importers import register_reader
 from ctem.io.importers.calibration import Calibration, read_calibration
 from ctem.io.importers.rgbd import RgbdSource, check_increasing, load_pair, normalise_quaternions
 from ctem.io.importers.stamps import pair_colour_depth
+from ctem.io.inputs import read_text
 
 DEPTH_SCALE = 5000.0
 # published intrinsics of the benchmark's cameras (fx, fy, cx, cy)
@@ -39,9 +40,9 @@ ROS_DEFAULT = (525.0, 525.0, 319.5, 239.5)
 
 
 def _lines(path: Path) -> Iterator[tuple[int, list[str]]]:
-    if not path.is_file():
+    if not path.exists():  # a pipe or folder is refused by name when read
         raise CtemError(f"{path}: file not found (TUM RGB-D layout needs rgb.txt, depth.txt, groundtruth.txt)")
-    for n, line in enumerate(path.read_text().splitlines(), 1):
+    for n, line in enumerate(read_text(path, "TUM list").splitlines(), 1):  # a regular file only, UTF-8
         line = line.strip()
         if line and not line.startswith("#"):
             yield n, line.replace(",", " ").split()
@@ -56,7 +57,9 @@ def read_list(path: Path) -> tuple[np.ndarray, list[str], list[int]]:
         try:
             stamps.append(float(parts[0]))
         except ValueError:
-            raise CtemError(f"{path}, line {n}: stamp {parts[0]!r} is not a number") from None
+            raise CtemError(f"{path}, line {n}: stamp {parts[0][:40]!r} is not a number") from None
+        if not np.isfinite(stamps[-1]):  # float() reads "nan", "inf" and "1e400" (inf)
+            raise CtemError(f"{path}, line {n}: stamp {parts[0][:40]!r} is not a finite number")
         names.append(parts[1])
         lines.append(n)
     if not stamps:
@@ -78,6 +81,9 @@ def read_groundtruth(path: Path) -> tuple[np.ndarray, np.ndarray]:
     if not rows:
         raise CtemError(f"{path}: no poses")
     a = np.asarray(rows)
+    bad = ~np.isfinite(a[:, 0])
+    if np.any(bad):
+        raise CtemError(f"{path}, line {lines[int(np.argmax(bad))]}: stamp is not a finite number")
     poses = normalise_quaternions(a[:, 1:], lambda i: f"{path}, line {lines[i]}")
     return a[:, 0], poses
 

@@ -91,6 +91,26 @@ def covered(traj: PoseTrajectory, t: np.ndarray, lo: float, hi: float) -> np.nda
     return ok
 
 
+def uncovered_cause(traj: PoseTrajectory, t: np.ndarray, lo: float, hi: float) -> str:
+    """Why fewer than three frames are :func:`covered` over [t + lo, t + hi]: how many reach beyond the pose
+    coverage, how many cross a pose gap longer than the trajectory's ``max_gap``."""
+    ok = covered(traj, t, lo, hi)
+    inside = (t + lo >= traj.start) & (t + hi <= traj.end)
+    out = int(np.sum(~inside))
+    gaps = int(np.sum(inside & ~ok))
+    parts = [f"only {int(ok.sum())} of {len(t)} frames have poses over the whole search window [{lo:+.3f}, {hi:+.3f}] "
+             "s around their stamps"]
+    if out:
+        parts.append(f"{out} reach beyond the pose coverage [{traj.start:.3f}, {traj.end:.3f}] s (frame stamps "
+                     f"{t[0]:.3f} to {t[-1]:.3f} s: do the clocks share an epoch? set the recording's clock offset "
+                     "near the truth, or search less)")
+    if gaps:
+        big = np.diff(traj.stamps)
+        parts.append(f"{gaps} cross a pose gap longer than max_gap {traj.max_gap:.3f} s (the longest gap is "
+                     f"{float(big.max()):.3f} s)")
+    return "; ".join(parts)
+
+
 class _Problem:
     """Sampled points, frame pairs and depth maps of one recording, scored for any clock offset."""
 
@@ -228,13 +248,15 @@ def estimate_clock_offset(rec: Recording, *, params: ClockOffsetParams | None = 
         params.search, params.max_dt, params.points, params.max_pairs, params.max_frames, params.smooth, params.seed)
     stored = float(rec.info.clock_offset)
     lo, hi = stored - search, stored + search
-    reach = [(float(t) + min(lo, 0.0) - 0.5, float(t) + max(hi, 0.0) + 0.5) for t in rec.stamps]
-    poses = smooth_mocap(rec.mocap_stamps, rec.mocap_poses, 0.1, needed=reach) if smooth else rec.mocap_poses
-    traj = PoseTrajectory(rec.mocap_stamps, poses, max_gap=0.1, name=f"{rec.path}: /mocap")
-    usable = np.flatnonzero(covered(traj, rec.stamps, min(lo, 0.0), max(hi, 0.0)))
+    # the window only: a recording whose clocks differ by a large stored offset has no poses at offset 0 (the
+    # consistency there is then None)
+    reach = [(float(t) + lo - 0.5, float(t) + hi + 0.5) for t in rec.stamps]
+    gap = rec.trajectory().max_gap  # the recording's allowed pose gap (by default the stream's rule)
+    poses = smooth_mocap(rec.mocap_stamps, rec.mocap_poses, gap, needed=reach) if smooth else rec.mocap_poses
+    traj = PoseTrajectory(rec.mocap_stamps, poses, max_gap=gap, name=f"{rec.path}: /mocap")
+    usable = np.flatnonzero(covered(traj, rec.stamps, lo, hi))
     if len(usable) < 3:
-        raise CtemError(f"{rec.path}: fewer than three frames have mocap coverage over the whole search window "
-                        f"[{lo:.3f}, {hi:.3f}] s; cannot estimate the clock offset (a smaller search?)")
+        raise CtemError(f"{rec.path}: {uncovered_cause(traj, rec.stamps, lo, hi)}; cannot estimate the clock offset")
     if len(usable) > max_frames:
         usable = usable[np.unique(np.linspace(0, len(usable) - 1, max_frames).round().astype(int))]
     prob = _Problem(rec, usable, traj, max_dt, points, max_pairs, seed)
@@ -304,4 +326,4 @@ def describe(est: ClockOffsetEstimate) -> str:
 
 
 __all__ = ["JACKKNIFE_GROUPS", "MAX_TAU", "MIN_SUPPORT", "MIN_TAU", "START_TAU", "WEAK", "ClockOffsetEstimate",
-           "covered", "describe", "estimate_clock_offset", "peak"]
+           "covered", "describe", "estimate_clock_offset", "peak", "uncovered_cause"]
