@@ -25,11 +25,15 @@ from __future__ import annotations
 import dataclasses
 import enum
 import math
+import types
+import typing
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from ctem.errors import CtemError
+
+_P = typing.TypeVar("_P", bound="Params")
 
 
 class ParamError(CtemError):
@@ -74,11 +78,20 @@ def param(
     return dataclasses.field(default=default, metadata=meta)
 
 
-def same_as(params: type, name: str) -> Any:
+def same_as(params: type, name: str, *, doc: str | None = None, record: bool | None = None) -> Any:
     """A field declared like field ``name`` of another parameters class: the same default, checks and documentation
-    (for a stage that shares parameters with another, as key-frame planning does with propagation)."""
+    (for a stage that shares parameters with another, as key-frame planning does with propagation). ``doc``
+    rewords the documentation where the stage uses the value differently, ``record`` overrides whether
+    :meth:`Params.to_json` writes it; the default and the checks stay the other class's."""
     f = field_of(params, name)
-    return dataclasses.field(default=f.default, metadata=f.metadata)
+    meta = dict(f.metadata)
+    if doc is not None:
+        meta["doc"] = doc
+    if record is not None:
+        meta["json"] = record
+    if f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
+        return dataclasses.field(default_factory=f.default_factory, metadata=meta)  # type: ignore[misc]
+    return dataclasses.field(default=f.default, metadata=meta)
 
 
 def _fmt(v: float) -> str:
@@ -147,6 +160,60 @@ class Params:
         """The parameters as JSON data (tuples as lists, paths as text), without ``record=False`` fields."""
         return {f.name: to_json(getattr(self, f.name)) for f in dataclasses.fields(self)
                 if f.metadata.get("json", True)}
+
+    @classmethod
+    def from_json(cls: type[_P], data: Any, unknown: str = "error", **changes: Any) -> _P:
+        """The parameters that :meth:`to_json` wrote (``from_json(p.to_json()) == p`` for fields it records; the
+        others take their defaults or ``changes``). JSON lists become tuples and text becomes a path where the
+        field holds a path; the instance checks itself as usual. Fields missing from ``data`` take their defaults
+        (a file written before the field existed); a key that is no field of ``cls`` is a :class:`ParamError`, or,
+        with ``unknown="ignore"``, left out (a record that holds more than the parameters); ``data`` that is no JSON
+        object is a :class:`ParamError`."""
+        if not isinstance(data, dict):
+            raise ParamError(cls.__name__, f"must be given as a JSON object, got {type(data).__name__}")
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        extra = sorted(set(data) - set(fields))
+        if extra and unknown != "ignore":
+            raise ParamError(extra[0], f"is not a parameter of {cls.__name__}")
+        hints = _type_hints(cls)
+        values = {k: _from_json(v, hints.get(k)) for k, v in data.items() if k in fields}
+        return cls(**{**values, **changes})
+
+
+def _type_hints(cls: type) -> dict[str, Any]:
+    """Each field's type, resolved (``from __future__ import annotations`` keeps them as text)."""
+    try:
+        return typing.get_type_hints(cls)
+    except (NameError, TypeError):  # a name only a TYPE_CHECKING import binds: treat the field as plain JSON
+        return {}
+
+
+def _kinds(hint: Any) -> tuple[Any, ...]:
+    """The types a hint admits (``Path | None`` -> (Path, NoneType))."""
+    args = typing.get_args(hint)
+    if typing.get_origin(hint) in (typing.Union, types.UnionType):
+        return tuple(a for arg in args for a in _kinds(arg))
+    return (hint,)
+
+
+def _from_json(value: Any, hint: Any) -> Any:
+    """One JSON value as a field of type ``hint`` holds it: a JSON object as the dataclass the field holds (a
+    dict field, such as builder options, keeps it as JSON wrote it), lists as tuples (nested too), text as a path
+    for a path field."""
+    kinds = _kinds(hint) if hint is not None else ()
+    if isinstance(value, dict):
+        for k in kinds:
+            if isinstance(k, type) and dataclasses.is_dataclass(k):
+                if issubclass(k, Params):
+                    return k.from_json(value)
+                sub = _type_hints(k)
+                return k(**{n: _from_json(v, sub.get(n)) for n, v in value.items()})
+        return value
+    if isinstance(value, list):
+        return tuple(_from_json(v, None) for v in value)
+    if isinstance(value, str) and any(isinstance(k, type) and issubclass(k, Path) for k in kinds):
+        return Path(value)
+    return value
 
 
 def field_of(cls: type, name: str) -> dataclasses.Field:

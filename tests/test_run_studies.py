@@ -1,5 +1,5 @@
-"""tools/run_studies.py (ctem.seg.studies): the paper's studies at a budget, resumable run by run, and the
-results document made from the kept JSON alone.
+"""``ctem studies`` (ctem.seg.studies, ctem.cli.studies): the paper's studies at a budget, resumable run by run, and
+the results document rendered from the kept JSON alone.
 
 The dataset is the session's small yard (3 trials at 90x160) with partial masks cut from its ground truth, split by
 trial; the budget is tiny (a fraction of a second per run, so every run trains its one guaranteed epoch) with two
@@ -8,7 +8,6 @@ Table V models and two Fig. 11 shares: seven runs.
 
 from __future__ import annotations
 
-import importlib.util
 import shutil
 from pathlib import Path
 
@@ -29,7 +28,6 @@ from ctem.seg.studies import (
     plan_runs,
     run_studies,
     saturating_fit,
-    write_results,
 )
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -40,11 +38,16 @@ RUNS = ["dabnet-lite", "dabnet-lite-full0", "dabnet-lite-full100", "contextnet",
         "dabnet-m2n2-b4"]  # plan order: the goals' runs first
 
 
-def _tool():
-    spec = importlib.util.spec_from_file_location("run_studies", ROOT / "tools" / "run_studies.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+#: TINY as the command's options (in the command's order, which the recorded command line keeps)
+TINY_ARGS = ["--budget-minutes", "0.001", "--max-epochs", "3", "--size", "45x80", "--models", "dabnet-lite,contextnet",
+             "--ratios", "0,100", "--profile-size", "36x64", "--profile-threads", "1", "--fps-warmup", "0",
+             "--fps-repeats", "1", "--overlays", "2", "--workers", "0", "--threads", "1", "--in-process-profile"]
+
+
+def _page(results: Path, doc: Path) -> str:
+    """``ctem studies --report-only``: the document from the kept JSON alone."""
+    assert ctem_main(["-q", "studies", "--report-only", "--results", str(results), "--doc", str(doc)]) == 0
+    return doc.read_text()
 
 
 @pytest.fixture(scope="module")
@@ -146,14 +149,17 @@ def test_studies_tables_resume_and_report_only(dataset, tmp_path):
             raise Interrupted
 
     with pytest.raises(Interrupted):
-        run_studies(dataset, results, params=params, work=work, doc=doc, command="run 1", on_run=stop_after_three)
+        run_studies(dataset, results, params=params, work=work, command="run 1", on_run=stop_after_three)
     kept = sorted(p.stem for p in (results / "runs").iterdir())
     assert kept == sorted(RUNS[:3])
     mtimes = {n: (results / "runs" / f"{n}.json").stat().st_mtime_ns for n in RUNS[:3]}
 
-    # the next invocation skips them and runs the rest
-    report = run_studies(dataset, results, params=params, work=work, doc=doc, command="python tools/run_studies.py X")
-    assert report.skipped == RUNS[:3] and report.ran == RUNS[3:]
+    # the next invocation, by the command with the same parameters, skips them and runs the rest
+    args = ["studies", str(dataset), "--results", str(results), "--doc", str(doc), "--work", str(work), *TINY_ARGS]
+    assert ctem_main(["-q", *args]) == 0
+    report = read_json(results / "studies.json", "studies")
+    assert report["skipped"] == RUNS[:3] and report["ran"] == RUNS[3:]
+    assert report["command"] == "ctem " + " ".join(args)
     assert {n: (results / "runs" / f"{n}.json").stat().st_mtime_ns for n in RUNS[:3]} == mtimes
     recs = {n: read_json(results / "runs" / f"{n}.json", "studies_run") for n in RUNS}
     # tiny budget: every run trained its one guaranteed epoch and stopped by time
@@ -176,9 +182,9 @@ def test_studies_tables_resume_and_report_only(dataset, tmp_path):
     text = doc.read_text()
     for heading in ("## Goals", "## Table V", "## Table IV", "## Fig. 11", "## Runs and their budget"):
         assert heading in text
-    assert "`python tools/run_studies.py X`" in text
+    assert f"`ctem {' '.join(args)}`" in text
     commit = git_commit(ROOT)
-    assert f"commit `{commit or 'unknown'}`" in text and report.commit == commit
+    assert f"commit `{commit or 'unknown'}`" in text and report["commit"] == commit
     head = recs["dabnet-lite"]
     assert f"test mIoU **{100 * head['miou']:.1f} %**" in text
     t4 = next(ln for ln in text.splitlines() if ln.startswith("| 2 | 2 | 8 |"))
@@ -192,15 +198,15 @@ def test_studies_tables_resume_and_report_only(dataset, tmp_path):
         assert f"]({ref})" in text
         assert (tmp_path / ref).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
-    # the document again from the kept JSON alone: identical text, by the library and by the command
-    assert write_results(results, doc) == text
+    # the document again from the kept JSON alone: identical text, nothing run (the records stay as they were)
     doc.unlink()
-    assert _tool().main(["-q", "--report-only", "--results", str(results), "--doc", str(doc)]) == 0
-    assert doc.read_text() == text
+    records = {p.name: p.read_bytes() for p in (results / "runs").iterdir()}
+    assert _page(results, doc) == text
+    assert {p.name: p.read_bytes() for p in (results / "runs").iterdir()} == records
 
     # another plan is refused without --overwrite
     with pytest.raises(CtemError, match="recorded under another plan.*--overwrite"):
-        run_studies(dataset, results, params=StudiesParams(**{**TINY, "max_epochs": 2}), work=work, doc=doc)
+        run_studies(dataset, results, params=StudiesParams(**{**TINY, "max_epochs": 2}), work=work)
 
 
 def test_a_half_trained_run_resumes_from_its_checkpoint(dataset, tmp_path):
@@ -208,47 +214,33 @@ def test_a_half_trained_run_resumes_from_its_checkpoint(dataset, tmp_path):
     checkpoint's. (Only the headline run: Table V of one model, no Table IV or Fig. 11.)"""
     results, work, doc = tmp_path / "results", tmp_path / "work", tmp_path / "results.md"
     one = {**TINY, "models": ("dabnet-lite",), "studies": ("table5",), "budget_minutes": 1000.0, "max_epochs": 1}
-    first = run_studies(dataset, results, params=StudiesParams(**one), work=work, doc=doc)
+    first = run_studies(dataset, results, params=StudiesParams(**one), work=work)
     assert first.ran == [HEADLINE]
     rec1 = read_json(results / "runs" / f"{HEADLINE}.json", "studies_run")
     assert (rec1["epochs"], rec1["stopped_by"], rec1["time_limit_s"]) == (1, "max_epochs", 60_000)
-    second = run_studies(dataset, results, params=StudiesParams(**{**one, "max_epochs": 2}), work=work, doc=doc,
+    second = run_studies(dataset, results, params=StudiesParams(**{**one, "max_epochs": 2}), work=work,
                          overwrite=True)
     assert second.ran == [HEADLINE]
     rec2 = read_json(results / "runs" / f"{HEADLINE}.json", "studies_run")
     assert (rec2["resumed_from_epoch"], rec2["epochs"], rec2["stopped_by"]) == (1, 2, "max_epochs")
     assert rec2["history"][0] == rec1["history"][0]  # the kept epoch, not a new one
     assert rec2["train_seconds"] > rec1["train_seconds"]  # the first epoch's time counts in the run's budget
-    text = doc.read_text()
+    text = _page(results, doc)
     assert "| 2 | max epochs | 1 |" in text
     assert "| 3 | 6 | 4 | not planned |" in text and "Not planned" in text.split("## Fig. 11")[1]
 
 
-def test_a_run_interrupted_mid_training_resumes_from_its_last_epoch(dataset, tmp_path, monkeypatch):
-    """Training stopped after its first of two epochs (the checkpoint saved, the record not): the next invocation
-    goes on from that checkpoint and trains only the second epoch."""
-    from ctem.seg.train import _Run
-
-    results, work, doc = tmp_path / "results", tmp_path / "work", tmp_path / "results.md"
-    two = {**TINY, "models": ("dabnet-lite",), "studies": ("table5",), "budget_minutes": 1000.0, "max_epochs": 2}
-
-    class Interrupted(Exception):
-        pass
-
-    save = _Run._save
-
-    def save_then_stop(self, epoch):
-        save(self, epoch)
-        raise Interrupted
-
-    with monkeypatch.context() as m:
-        m.setattr(_Run, "_save", save_then_stop)
-        with pytest.raises(Interrupted):
-            run_studies(dataset, results, params=StudiesParams(**two), work=work, doc=doc)
-    assert not (results / "runs" / f"{HEADLINE}.json").exists()
+def test_a_run_interrupted_mid_training_resumes_from_its_last_epoch(dataset, tmp_path):
+    """Training stopped after its first of two epochs (the checkpoint saved, the record not: here a finished
+    one-epoch run whose record is gone): the next invocation goes on from that checkpoint and trains only the
+    second epoch."""
+    results, work = tmp_path / "results", tmp_path / "work"
+    one = {**TINY, "models": ("dabnet-lite",), "studies": ("table5",), "budget_minutes": 1000.0, "max_epochs": 1}
+    run_studies(dataset, results, params=StudiesParams(**one), work=work)
+    (results / "runs" / f"{HEADLINE}.json").unlink()
     kept = torch.load(work / HEADLINE / "checkpoint.pt", weights_only=True)
     assert kept["epoch"] == 1
-    report = run_studies(dataset, results, params=StudiesParams(**two), work=work, doc=doc)
+    report = run_studies(dataset, results, params=StudiesParams(**{**one, "max_epochs": 2}), work=work)
     assert report.ran == [HEADLINE]
     rec = read_json(results / "runs" / f"{HEADLINE}.json", "studies_run")
     assert (rec["resumed_from_epoch"], rec["epochs"], rec["stopped_by"]) == (1, 2, "max_epochs")
@@ -256,14 +248,39 @@ def test_a_run_interrupted_mid_training_resumes_from_its_last_epoch(dataset, tmp
     assert rec["train_seconds"] == pytest.approx(sum(h["wall_seconds"] for h in rec["history"]))
 
 
-def test_tool_rejects_bad_input(dataset, tmp_path, capsys):
-    tool = _tool()
-    assert tool.main(["--results", str(tmp_path / "r")]) == 1
-    assert "DATASET is needed" in capsys.readouterr().err
-    assert tool.main([str(dataset), "--results", str(tmp_path / "r"), "--budget-minutes", "-1"]) == 1
-    assert "--budget-minutes must be > 0, got -1" in capsys.readouterr().err
-    assert tool.main([str(dataset), "--results", str(tmp_path / "r"), "--models", "nonet"]) == 1
-    assert "unknown model(s) nonet" in capsys.readouterr().err
-    assert tool.main(["--report-only", "--results", str(tmp_path / "none")]) == 1
-    assert "studies.json: file not found" in capsys.readouterr().err
-    assert not (tmp_path / "r").exists()
+def test_report_only_rebuilds_the_committed_results_page(tmp_path):
+    """``ctem studies --report-only`` on a copy of docs/results/ gives the committed docs/results.md (but for the
+    comment naming the command that generates it, which issue 31 changed), without a dataset and without running
+    anything: the copy's records are untouched."""
+    committed = ROOT / "docs" / "results.md"
+    results, doc = tmp_path / "results", tmp_path / "results.md"
+    shutil.copytree(ROOT / "docs" / "results", results)
+    before = {p.name: p.read_bytes() for p in (results / "runs").iterdir()}
+    assert ctem_main(["-q", "studies", str(tmp_path / "no-dataset"), "--report-only", "--results", str(results),
+                      "--doc", str(doc)]) == 0
+    ours, theirs = doc.read_text().splitlines(), committed.read_text().splitlines()
+    generated = [i for i, ln in enumerate(theirs) if ln.startswith("<!-- Generated by")]
+    assert generated == [2] and ours[2].startswith("<!-- Generated by ctem studies") and "--report-only" in ours[2]
+    assert ours[:2] + ours[3:] == theirs[:2] + theirs[3:]
+    assert {p.name: p.read_bytes() for p in (results / "runs").iterdir()} == before
+    for kind in ("learning_curve", "ratio_curve", "table5_val_curves", "confusion_dabnet-lite"):
+        assert (results / f"{kind}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_command_rejects_bad_input(dataset, tmp_path, capsys):
+    def fails(*args: str) -> str:
+        capsys.readouterr()
+        assert ctem_main(["studies", *args]) == 1, args
+        err = " ".join(capsys.readouterr().err.split())
+        assert err.count("error:") == 1 and "Traceback" not in err, err
+        return err
+
+    assert "DATASET is needed" in fails("--results", str(tmp_path / "r"))
+    assert "--budget-minutes must be > 0, got -1" in fails(str(dataset), "--results", str(tmp_path / "r"),
+                                                           "--budget-minutes", "-1")
+    assert "unknown model(s) nonet" in fails(str(dataset), "--results", str(tmp_path / "r"), "--models", "nonet")
+    assert "--studies must be one of table5, table4, fig11" in fails(str(dataset), "--results", str(tmp_path / "r"),
+                                                                     "--studies", "table6")
+    assert "--size must be HxW" in fails(str(dataset), "--results", str(tmp_path / "r"), "--size", "big")
+    assert "studies.json: file not found" in fails("--report-only", "--results", str(tmp_path / "none"))
+    assert not (tmp_path / "r").exists() and not (tmp_path / "none").exists()

@@ -164,3 +164,54 @@ def test_numeric_options_are_checked_finite_and_in_range_by_name(dataset, tmp_pa
         BenchmarkConfig(profile_threads=0)
     with pytest.raises(ParamError, match=r"^ratio_images must be >= 1, got 0$"):
         partial_ratio_selection(open_dataset(dataset).samples, 0, (50,))
+
+
+def test_benchmark_plans_are_the_shared_plan_without_a_budget():
+    """benchmark-models runs the studies' plan of one table, with no headline run and no time limit; its run names
+    (the folders under runs/) are those of before."""
+    from ctem.seg.benchmark import benchmark_plan
+    from ctem.seg.benchmark_plan import plan_runs
+
+    none = benchmark_plan(BenchmarkConfig(), ("contextnet", "dabnet-lite"))
+    assert [(p.name, p.model, p.batch_size, p.tables) for p in none] == [
+        ("contextnet", "contextnet", 8, ("table5",)), ("dabnet-lite", "dabnet-lite", 8, ("table5",))]
+    blocks = benchmark_plan(BenchmarkConfig(study="blocks"), ("dabnet",))
+    assert [p.name for p in blocks] == ["dabnet-m3n6-b4", "dabnet-m2n4-b4", "dabnet-m2n2-b4", "dabnet-m2n2-b8"]
+    assert [(p.modules, p.batch_size) for p in blocks] == [((3, 6), 4), ((2, 4), 4), ((2, 2), 4), ((2, 2), 8)]
+    ratio = benchmark_plan(BenchmarkConfig(study="partial-ratio", ratios=(0, 50)), ("dabnet-lite", "enet"))
+    assert [(p.name, p.ratio) for p in ratio] == [("dabnet-lite-full0", 0.0), ("dabnet-lite-full50", 50.0),
+                                                  ("enet-full0", 0.0), ("enet-full50", 50.0)]
+    assert all(p.time_limit_s is None and not p.headline for p in none + blocks + ratio)
+    # with a headline run and a budget the same plan is the studies': the headline is Table IV's (2, 2) batch-8 row
+    studies = plan_runs(("table5", "table4"), batch_size=8, models=("contextnet", "dabnet-lite"),
+                        headline="dabnet-lite", budget_s=600.0, headline_share=0.5)
+    assert [p.name for p in studies] == ["dabnet-lite", "contextnet", "dabnet-m3n6-b4", "dabnet-m2n4-b4",
+                                         "dabnet-m2n2-b4"]
+    assert studies[0].tables == ("table5", "table4") and studies[0].time_limit_s == 300.0
+    assert [p.time_limit_s for p in studies[1:]] == [75.0] * 4
+
+
+def test_run_settings_have_one_default_each():
+    """TrainConfig, RunSettings, BenchmarkConfig and the studies' parameters share their run settings' defaults;
+    ctem train, benchmark-models and ctem studies show the same epoch default (the command line's 100)."""
+    import typer
+
+    from ctem.cli import app
+    from ctem.seg.config import PROFILE_SIZE, RunSettings, TrainConfig
+    from ctem.seg.studies import StudiesParams
+
+    for f in ("size", "device", "batch_size", "seed", "workers", "threads", "augment"):
+        assert RunSettings.default(f) == TrainConfig.default(f) == BenchmarkConfig.default(f) \
+            == StudiesParams.default(f), f
+    for f in ("ratio_images", "ratios", "profile_size", "profile_threads", "fps_warmup", "fps_repeats", "overlays",
+              "fresh_process"):
+        assert RunSettings.default(f) == BenchmarkConfig.default(f) == StudiesParams.default(f), f
+    assert BenchmarkConfig.default("profile_size") == PROFILE_SIZE == (540, 960)
+    assert TrainConfig().epochs == BenchmarkConfig().epochs == StudiesParams().max_epochs == 100
+    commands = typer.main.get_command(app).commands
+    defaults = {name: {p.name: p.default for p in commands[name].params} for name in ("train", "benchmark-models",
+                                                                                      "studies", "models")}
+    assert defaults["train"]["epochs"] == defaults["benchmark-models"]["epochs"] == 100
+    assert defaults["studies"]["max_epochs"] == 100
+    assert defaults["benchmark-models"]["profile_size"] == defaults["studies"]["profile_size"] == "540x960"
+    assert defaults["models"]["size"] == "540x960"

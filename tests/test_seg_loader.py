@@ -27,7 +27,7 @@ from ctem.seg.augment import (
 )
 from ctem.seg.data import TrainSet, collate_train, open_dataset, to_network, training_items
 from ctem.seg.memory_split import MIB, MemorySplit, plan_memory, split_bytes
-from ctem.seg.train import TrainConfig, _config_from_json, train
+from ctem.seg.train import TrainConfig, train
 from ctem.stage import ParamError
 
 FAST = dict(batch_size=4, threads=1, size=(32, 48), validate=False)
@@ -201,14 +201,14 @@ def test_default_workers_and_amp_round_trip(dataset, tmp_path):
     meta = read_json(tmp_path / "auto" / "train.json", "train")
     assert meta["config"]["workers"] == 0 and meta["loader"] == {**meta["loader"], "in_memory": True, "workers": 0}
     assert meta["config"]["amp"] == "off" and meta["config"]["memory_budget"] == 4096.0
-    assert _config_from_json(meta["config"]) == TrainConfig(epochs=1, **{**FAST, "workers": 0})
+    assert TrainConfig.from_json(meta["config"]) == TrainConfig(epochs=1, **{**FAST, "workers": 0})
     plan_only = TrainConfig(epochs=1, **FAST, memory_budget=0)
-    from ctem.seg.train import _plan_data
+    from ctem.seg.train import plan_data
 
-    plan, workers = _plan_data(plan_only, training_items(open_dataset(dataset).split("train")), torch.device("cpu"))
+    plan, workers = plan_data(plan_only, training_items(open_dataset(dataset).split("train")), torch.device("cpu"))
     assert not plan.in_memory and workers == 2
     gpu = TrainConfig(device="cuda", amp="fp16", memory_budget=512.0)
-    assert _config_from_json(gpu.to_json()) == gpu
+    assert TrainConfig.from_json(gpu.to_json()) == gpu
 
 
 def test_amp_is_refused_off_cuda(dataset, tmp_path, capsys):

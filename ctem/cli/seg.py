@@ -13,14 +13,14 @@ from ctem.cli.app import app
 from ctem.cli.options import option
 from ctem.console import console, is_quiet
 from ctem.seg.benchmark_table import NAME_COLUMNS, columns, legend
-from ctem.seg.config import BenchmarkConfig, TrainConfig
+from ctem.seg.config import PROFILE_SIZE, BenchmarkConfig, TrainConfig
 from ctem.stage import ParamError
 
 if TYPE_CHECKING:
     from ctem.seg.benchmark import BenchmarkReport
 
 
-def _size(text: str | None, name: str = "size") -> tuple[int, int] | None:
+def parse_size(text: str | None, name: str = "size") -> tuple[int, int] | None:
     """``"HxW"`` -> (H, W) for parameter ``name`` (range checks are the parameters')."""
     if text is None:
         return None
@@ -40,31 +40,32 @@ def _ints(text: str, name: str) -> tuple[int, ...]:
         raise ParamError(name, f"must be comma-separated integers, got {text!r}") from None
 
 
-def _floats(text: str, name: str) -> tuple[float, ...]:
+def parse_floats(text: str, name: str) -> tuple[float, ...]:
     try:
         return tuple(float(v) for v in text.split(",") if v.strip())
     except ValueError:
         raise ParamError(name, f"must be comma-separated numbers, got {text!r}") from None
 
 
-def _hxw(size: tuple[int, int] | None) -> str | None:
+def hxw(size: tuple[int, int] | None) -> str | None:
+    """(H, W) -> ``"HxW"``; None stays None."""
     return None if size is None else f"{size[0]}x{size[1]}"
 
 
 #: the defaults of the options that parse text (a list, a size)
 _RATIOS = ",".join(f"{r:g}" for r in BenchmarkConfig.default("ratios"))
-_PROFILE_SIZE = _hxw(BenchmarkConfig.default("profile_size"))
+_PROFILE_SIZE = hxw(BenchmarkConfig.default("profile_size"))
 
 
 @app.command("models")
 def models_cmd(
-    size: str = typer.Option("540x960", "--size", help="Input size HxW for the complexity count."),
+    size: str = typer.Option(hxw(PROFILE_SIZE), "--size", help="Input size HxW for the complexity count."),
     classes: int = typer.Option(6, "--classes", help="Number of classes.", min=1),
 ) -> None:
     """List the registered segmentation models: parameters and complexity (ptflops GMac and torch GFLOPs)."""
     from ctem.seg.profile import model_summaries
 
-    h, w = _size(size)  # type: ignore[misc]
+    h, w = parse_size(size)  # type: ignore[misc]
     show_models(model_summaries(h, w, classes), h, w, classes)
 
 
@@ -89,7 +90,7 @@ def train_cmd(
     out: Path = typer.Argument(..., help="Output folder: checkpoint.pt and train.json."),
     model: str = option(TrainConfig, "model"),
     modules: str | None = typer.Option(None, "--modules", help="DABNet module counts M,N (e.g. 2,4)."),
-    epochs: int = option(TrainConfig, "epochs", default=100),
+    epochs: int = option(TrainConfig, "epochs"),
     batch_size: int = option(TrainConfig, "batch_size"),
     size: str | None = option(TrainConfig, "size", default=None, help="Training size HxW (default: the images' own)."),
     device: str = option(TrainConfig, "device"),
@@ -108,7 +109,7 @@ def train_cmd(
 
     options = {"modules": list(_ints(modules, "modules"))} if modules else {}
     config = TrainConfig(
-        model=model, options=options, epochs=epochs, batch_size=batch_size, size=_size(size), device=device,
+        model=model, options=options, epochs=epochs, batch_size=batch_size, size=parse_size(size), device=device,
         workers=workers, threads=threads, seed=seed, augment=not no_augment, validate=not no_validate,
         memory_budget=memory_budget, amp=amp,
     )
@@ -119,7 +120,8 @@ def show_benchmark(report: BenchmarkReport) -> None:
     """The study's tables: the main columns, then the per-class IoU, and the legend."""
     if is_quiet():
         return
-    head, body = columns(report)
+    data = report.to_json()
+    head, body = columns(data)
     n_class = len(report.classes)
     n_main = len(head) - n_class
     n_key = n_main - 4 - len(report.profile["devices"])  # the identifying columns
@@ -133,7 +135,7 @@ def show_benchmark(report: BenchmarkReport) -> None:
         for row in body:
             table.add_row(*(row[i] for i in cols))
         console.print(table)
-    for ln in legend(report):
+    for ln in legend(data):
         console.print(ln, soft_wrap=True)
 
 
@@ -169,9 +171,10 @@ def benchmark_cmd(
 
     config = BenchmarkConfig(
         models=tuple(m.strip() for m in models.split(",") if m.strip()) if models else None,
-        study=study, epochs=epochs, size=_size(size), device=device, batch_size=batch_size, seed=seed,
+        study=study, epochs=epochs, size=parse_size(size), device=device, batch_size=batch_size, seed=seed,
         workers=workers, threads=threads, augment=not no_augment, ratio_images=ratio_images,
-        ratios=_floats(ratios, "ratios"), profile_size=_size(profile_size, "profile_size"),  # type: ignore[arg-type]
+        ratios=parse_floats(ratios, "ratios"),
+        profile_size=parse_size(profile_size, "profile_size"),  # type: ignore[arg-type]
         fps_repeats=fps_repeats, cluster=cluster,
     )
     report = benchmark_models(dataset, out, config=config, overwrite=overwrite)

@@ -1,18 +1,16 @@
-"""The tables of a benchmark (:class:`ctem.seg.benchmark.BenchmarkReport`): the columns of each study (Table V,
-Table IV, Fig. 11's table), the legend that states the budget and the conventions, and ``table.md``.
+"""The tables of a benchmark as data, from the content of ``benchmark.json`` (``BenchmarkReport.to_json()``): the
+columns of each study (Table V, Table IV, Fig. 11's table) as text cells, the legend that states the budget and
+the conventions, and ``table.md``, the one file of the stage that is Markdown.
 
 The same :func:`columns` and :func:`legend` serve ``table.md`` (:func:`markdown_table`) and the command line's
-rich tables, so the two never disagree.
+rich tables, so the two never disagree. This module imports nothing of the benchmark's (no cycle).
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Any
 
 import numpy as np
-
-if TYPE_CHECKING:
-    from ctem.seg.benchmark import BenchmarkReport
 
 TITLES = {"none": "Comparison of segmentation models (cf. Table V)",
           "blocks": "DABNet with different DAB module counts (cf. Table IV)",
@@ -26,11 +24,11 @@ def fmt(v: float | None, scale: float = 1.0, digits: int = 1) -> str:
     return "-" if v is None or not np.isfinite(v) else f"{v * scale:.{digits}f}"
 
 
-def columns(report: BenchmarkReport) -> tuple[list[str], list[list[str]]]:
+def columns(report: dict[str, Any]) -> tuple[list[str], list[list[str]]]:
     """Header and rows of the study's table (strings): the identifying columns, mIoU, Params (M), FLOPs (G),
     torch GFLOPs, FPS per device, then IoU per class."""
-    study = report.study
-    devices = report.profile["devices"]
+    study = report["study"]
+    devices = report["profile"]["devices"]
     head: list[str]
     if study == "blocks":
         head = ["M", "N", "Batch-size"]
@@ -40,9 +38,9 @@ def columns(report: BenchmarkReport) -> tuple[list[str], list[list[str]]]:
         head = ["Method"]
     head += ["mIoU (%)", "Params (M)", "FLOPs (G)", "torch GFLOPs"]
     head += [f"FPS ({d})" for d in devices]
-    head += [f"IoU {c}" for c in report.classes]
+    head += [f"IoU {c}" for c in report["classes"]]
     body = []
-    for r in report.runs:
+    for r in report["runs"]:
         if study == "blocks":
             cells = [str(r["modules"][0]), str(r["modules"][1]), str(r["batch_size"])]
         elif study == "partial-ratio":
@@ -56,12 +54,12 @@ def columns(report: BenchmarkReport) -> tuple[list[str], list[list[str]]]:
     return head, body
 
 
-def legend(report: BenchmarkReport) -> list[str]:
+def legend(report: dict[str, Any]) -> list[str]:
     """Lines under the table: the budget (and its note), the conventions of FLOPs and FPS."""
-    b, p = report.budget, report.profile
+    b, p = report["budget"], report["profile"]
     ph, pw = p["size"]
     lines = [
-        f"Dataset {report.dataset}; trained {b['epochs']} epoch(s) at {b['size'][0]}x{b['size'][1]} on "
+        f"Dataset {report['dataset']}; trained {b['epochs']} epoch(s) at {b['size'][0]}x{b['size'][1]} on "
         f"{b['device']}, batch {b['batch_size']}, seed {b['seed']}, augmentation {'on' if b['augment'] else 'off'}; "
         "evaluated on the test split (mIoU and IoU in the mmsegmentation convention).",
         f"FLOPs (G): ptflops multiply-adds at {ph}x{pw} (the paper's convention); torch GFLOPs: FlopCounterMode "
@@ -73,10 +71,10 @@ def legend(report: BenchmarkReport) -> list[str]:
     return lines
 
 
-def markdown_table(report: BenchmarkReport) -> str:
+def markdown_table(report: dict[str, Any]) -> str:
     """The study's table as Markdown (``table.md``), with its budget and conventions."""
     head, body = columns(report)
-    lines = [f"# {TITLES[report.study]}", ""] + [ln + "\n" for ln in legend(report)]
+    lines = [f"# {TITLES[report['study']]}", ""] + [ln + "\n" for ln in legend(report)]
     lines.append("| " + " | ".join(head) + " |")
     lines.append("|" + "|".join("---" for _ in head) + "|")
     lines += ["| " + " | ".join(row) + " |" for row in body]

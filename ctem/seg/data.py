@@ -41,8 +41,7 @@ from ctem.seg.augment import (
     place_pair,
     resize_image,
 )
-
-SPLITS = ("train", "val", "test")
+from ctem.splits.validate import validate_dataset
 
 
 @dataclass(frozen=True)
@@ -88,62 +87,12 @@ def _read_meta(path: Path, schema: str) -> Any:
         raise CtemError(f"{path}: not valid JSON (line {e.lineno}, column {e.colno}: {e.msg})") from None
 
 
-def _basic_problems(root: Path) -> list[str]:
-    """Minimal checks of the layout (used when ctem.splits.validate is not available)."""
-    problems: list[str] = []
-    for name in ("classes.json", "splits.json", "stats.json"):
-        if not (root / name).is_file():
-            problems.append(f"{root / name}: file not found")
-    if problems:
-        return problems
-    try:
-        classes = ClassMap.load(root / "classes.json")
-        splits = _read_meta(root / "splits.json", "splits")
-        stats = _read_meta(root / "stats.json", "stats")
-    except CtemError as e:
-        return [str(e)]
-    samples = splits.get("samples") if isinstance(splits, dict) else None
-    if not isinstance(samples, list):
-        return [f"{root / 'splits.json'}: field samples: missing or not a list"]
-    for i, s in enumerate(samples):
-        if not isinstance(s, dict):
-            problems.append(f"{root / 'splits.json'}: samples/{i}: not an object")
-            continue
-        for key in ("stem", "split", "image", "annotation"):
-            if key not in s:
-                problems.append(f"{root / 'splits.json'}: samples/{i}: field {key} missing")
-        if s.get("split") not in SPLITS:
-            problems.append(f"{root / 'splits.json'}: samples/{i}: field split: {s.get('split')!r} not in {SPLITS}")
-        for key in ("image", "annotation", "full_annotation", "partial_annotation"):
-            rel = s.get(key)
-            if rel and not (root / rel).is_file():
-                problems.append(f"{root / rel}: file not found (splits.json samples/{i} field {key})")
-        if len(problems) > 20:
-            break
-    train_stats = stats.get("splits", {}).get("train", {}) if isinstance(stats, dict) else {}
-    props = train_stats.get("class_proportions") if isinstance(train_stats, dict) else None
-    if props is None:
-        problems.append(f"{root / 'stats.json'}: field splits/train/class_proportions missing")
-    elif len(props) != classes.num_classes:
-        problems.append(
-            f"{root / 'stats.json'}: field splits/train/class_proportions has {len(props)} entries for "
-            f"{classes.num_classes} classes"
-        )
-    return problems
-
-
 def check_dataset(root: Path | str) -> None:
-    """Raise CtemError if the dataset at ``root`` fails validation (``ctem validate``'s checks when available,
-    else checks of the files and fields this module reads)."""
+    """Raise CtemError if the dataset at ``root`` fails validation (``ctem validate``'s checks)."""
     root = Path(root)
     if not root.is_dir():
         raise CtemError(f"{root}: dataset folder not found")
-    try:
-        from ctem.splits.validate import validate_dataset  # issue 6's validator
-    except ImportError:
-        problems = _basic_problems(root)
-    else:
-        problems = list(validate_dataset(root))
+    problems = list(validate_dataset(root))
     if problems:
         more = f" (and {len(problems) - 3} more)" if len(problems) > 3 else ""
         raise CtemError(f"{root}: dataset fails validation: {'; '.join(problems[:3])}{more}")
@@ -192,14 +141,10 @@ def open_dataset(root: Path | str, validate: bool = True) -> SegDataset:
 
 
 def native_size(image: Path) -> tuple[int, int]:
-    """(H, W) of an image file."""
-    from PIL import Image
+    """(H, W) of an image file, from its header (a regular file, at most :data:`ctem.io.inputs.MAX_PIXELS`)."""
+    from ctem.io.inputs import image_size
 
-    try:
-        with Image.open(image) as im:
-            return im.height, im.width
-    except (FileNotFoundError, OSError) as e:
-        raise CtemError(f"{image}: not a readable image ({e})") from None
+    return image_size(image, "image")
 
 
 def class_proportions(labels: list[Path], classes: ClassMap) -> np.ndarray:

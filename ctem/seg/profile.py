@@ -27,6 +27,7 @@ import torch
 import torch.nn as nn
 
 from ctem.errors import CtemError
+from ctem.seg.config import PROFILE_SIZE
 from ctem.stage import ParamError
 
 
@@ -146,8 +147,8 @@ def measure_latency(
 def profile_model(
     name: str,
     num_classes: int,
-    height: int = 540,
-    width: int = 960,
+    height: int = PROFILE_SIZE[0],
+    width: int = PROFILE_SIZE[1],
     options: dict[str, Any] | None = None,
     devices: tuple[str, ...] = ("cpu",),
     warmup: int = 3,
@@ -188,8 +189,8 @@ def profile_model(
 def profile_in_fresh_process(
     name: str,
     num_classes: int,
-    height: int = 540,
-    width: int = 960,
+    height: int = PROFILE_SIZE[0],
+    width: int = PROFILE_SIZE[1],
     options: dict[str, Any] | None = None,
     devices: tuple[str, ...] = ("cpu",),
     warmup: int = 3,
@@ -253,7 +254,8 @@ def _child_main(spec_json: str) -> int:
     return 0
 
 
-def model_summaries(height: int = 540, width: int = 960, num_classes: int = 6) -> list[dict[str, Any]]:
+def model_summaries(height: int = PROFILE_SIZE[0], width: int = PROFILE_SIZE[1],
+                    num_classes: int = 6) -> list[dict[str, Any]]:
     """``[{"name", "params", "gmac", "torch_gflops"}]`` for every registered model at 3xHxW (no timing)."""
     from ctem.seg.models import build, names
 

@@ -21,13 +21,7 @@ one would.
 On 2 CPU cores, loader processes take cores from torch's threads: with the split in memory, ``workers = 0``
 (the default there) trains fastest (``tools/bench_training.py``).
 
-Mixed precision (``amp``, CUDA only): ``bf16`` or ``fp16`` autocast of the forward pass and the loss
-(convolutions and matrix products in 16 bits, batch norm, softmax and the loss in float32; weights, gradients
-and Adam's state stay float32; ``fp16`` scales the loss against gradient underflow). It is exact enough for
-training these networks, where the step's noise (batch, augmentation) dwarfs a 16-bit rounding (bf16 keeps
-8 significant bits, fp16 11), but not for comparing runs bit for bit: an amp run is reproducible on one GPU
-model and software stack, yet differs from the float32 run and from amp on other hardware. Keep ``off`` for
-the determinism checks and for numbers to be compared with float32 ones.
+Mixed precision (``amp``, CUDA only): :mod:`ctem.seg.precision`; keep ``off`` for the determinism checks.
 
 Under ``torchrun`` (``WORLD_SIZE`` > 1) training runs through DistributedDataParallel (NCCL on CUDA, gloo on
 CPU); ``batch_size`` is the global batch, split evenly over the processes; only rank 0 writes, validates and
@@ -36,7 +30,6 @@ shows progress.
 
 from __future__ import annotations
 
-import contextlib
 import os
 import time
 from dataclasses import dataclass, field, replace
@@ -72,6 +65,7 @@ from ctem.seg.data import (
 from ctem.seg.losses import WeightedCrossEntropy, class_weights
 from ctem.seg.memory_split import MIB, MemoryPlan, MemorySplit, plan_memory
 from ctem.seg.metrics import evaluate, scores
+from ctem.seg.precision import autocast_context, grad_scaler, optimizer_step
 from ctem.seg.profile import resolve_device
 from ctem.stage import ParamError
 
@@ -104,13 +98,6 @@ def _dist_context() -> tuple[int, int, int]:
     return world, rank, local
 
 
-def _config_from_json(d: dict[str, Any]) -> TrainConfig:
-    d = dict(d)
-    d["size"] = tuple(d["size"]) if d.get("size") else None
-    known = set(TrainConfig.__dataclass_fields__)
-    return TrainConfig(**{k: v for k, v in d.items() if k in known})
-
-
 def _build_model(config: TrainConfig, num_classes: int) -> nn.Module:
     from ctem.seg.models import build
 
@@ -120,21 +107,16 @@ def _build_model(config: TrainConfig, num_classes: int) -> nn.Module:
 
 def load_checkpoint(path: Path | str, device: str = "cpu") -> tuple[nn.Module, dict[str, Any]]:
     """Rebuild the network of a ``checkpoint.pt``; returns (model in eval mode on ``device``, checkpoint dict)."""
-    path = Path(path)
+    from ctem.seg.checkpoint import load_state, read_checkpoint
+
+    ckpt = read_checkpoint(path, CHECKPOINT_FORMAT)  # weights_only; fields checked; one line naming the file
     try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except FileNotFoundError:
-        raise CtemError(f"{path}: checkpoint not found") from None
-    except IsADirectoryError:
-        raise CtemError(f"{path}: a folder, not a ctem checkpoint (checkpoint.pt of ctem train)") from None
-    except Exception:  # torch's multi-line unpickling message would only confuse: say what the file is not
-        raise CtemError(f"{path}: not a ctem checkpoint (checkpoint.pt of ctem train); it could not be read "
-                        "as one") from None
-    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
-        raise CtemError(f"{path}: not a ctem segmentation checkpoint (field format)")
-    config = _config_from_json(ckpt["config"])
-    model = _build_model(config, int(ckpt["num_classes"]))
-    model.load_state_dict(ckpt["model_state"])
+        config = TrainConfig.from_json(ckpt["config"])
+        model = _build_model(config, int(ckpt["num_classes"]))
+    except (CtemError, TypeError, ValueError, KeyError, AttributeError) as e:
+        raise CtemError(f"{path}: field config does not describe a network ({' '.join(str(e).split())[:160]})") \
+            from None
+    load_state(model, ckpt["model_state"], path, config.model)
     return model.to(resolve_device(device)).eval(), ckpt
 
 
@@ -170,7 +152,7 @@ def train(
             raise CtemError(f"{ckpt_path}: no checkpoint to resume from")
         _, ckpt = load_checkpoint(ckpt_path)
         config = replace(
-            _config_from_json(ckpt["config"]),
+            TrainConfig.from_json(ckpt["config"]),
             epochs=config.epochs,
             time_limit_s=config.time_limit_s,
             device=config.device,
@@ -198,7 +180,7 @@ def train(
     device = resolve_device(config.device)
     if config.amp == "bf16" and not torch.cuda.is_bf16_supported():
         raise ParamError("amp", f"bf16: {torch.cuda.get_device_name(device)} has no bfloat16; use fp16")
-    plan, workers = _plan_data(config, train_items, device)
+    plan, workers = plan_data(config, train_items, device)
     config = replace(config, workers=workers)
     if device.type == "cuda" and world > 1:
         device = torch.device("cuda", local_rank)
@@ -228,7 +210,7 @@ def train(
             dist.destroy_process_group()
 
 
-def _plan_data(config: TrainConfig, items: list[tuple[Path, Path]], device: torch.device) -> tuple[MemoryPlan, int]:
+def plan_data(config: TrainConfig, items: list[tuple[Path, Path]], device: torch.device) -> tuple[MemoryPlan, int]:
     """Whether the train split is held in memory, and the loader workers (``config.workers``, or the default:
     0 on CPU with the split in memory, 2 reading from disk, min(4, cores - 1) on CUDA)."""
     assert config.size is not None
@@ -242,18 +224,6 @@ def _plan_data(config: TrainConfig, items: list[tuple[Path, Path]], device: torc
         plan = plan_memory(items, config.size, config.augment, config.memory_budget, 0)
         workers = 0 if plan.in_memory else 2
     return plan, workers
-
-
-def optimizer_step(loss: torch.Tensor, optimizer: torch.optim.Optimizer, scaler: Any | None) -> None:
-    """Gradients of ``loss`` and one optimiser step, through the fp16 gradient scaler when there is one."""
-    optimizer.zero_grad(set_to_none=True)
-    if scaler is not None:
-        scaler.scale(loss).backward()
-        scaler.step(optimizer)
-        scaler.update()
-    else:
-        loss.backward()
-        optimizer.step()
 
 
 @dataclass(frozen=True)
@@ -524,19 +494,5 @@ class _Run:
         write_json(setup.out_dir / METADATA, meta, "train")
 
 
-def autocast_context(amp: str, device: torch.device) -> Any:
-    """The autocast context of ``amp`` on ``device`` (a no-op context for ``off``)."""
-    if amp == "off":
-        return contextlib.nullcontext()
-    return torch.autocast(device_type=device.type, dtype=torch.bfloat16 if amp == "bf16" else torch.float16)
-
-
-def grad_scaler() -> Any:
-    """A CUDA gradient scaler (``torch.amp.GradScaler`` where torch has it, else its older home)."""
-    if hasattr(torch.amp, "GradScaler"):
-        return torch.amp.GradScaler("cuda")
-    return torch.cuda.amp.GradScaler()  # pragma: no cover - torch < 2.3
-
-
 __all__ = ["CHECKPOINT", "CHECKPOINT_FORMAT", "METADATA", "TrainConfig", "TrainResult", "autocast_context",
-           "grad_scaler", "history_seconds", "load_checkpoint", "train"]
+           "grad_scaler", "history_seconds", "load_checkpoint", "optimizer_step", "plan_data", "train"]

@@ -26,18 +26,20 @@ the same ``spec``; a record made under another spec (budget, size, dataset, ...)
 ``overwrite``. Training folders (checkpoints) live in ``WORK/<run>/`` with a ``progress.json`` (schema
 ``studies_progress``: what the checkpoint trains, written before training starts): an interrupted run resumes from
 its last finished epoch. The invocation itself is ``RESULTS/studies.json`` (schema ``studies``: command, parameters,
-plan, dataset, date, commit), from which with the records alone :func:`write_results` regenerates the pictures and
-the Markdown.
+plan, dataset, date, commit), from which with the records alone :func:`draw_pictures` draws the pictures again
+and the command line renders ``docs/results.md`` (:mod:`ctem.cli.studies_page`).
 
-Nothing is printed but progress and one line per run (``ctem.console.info``); the command is
-``tools/run_studies.py``.
+The runs are those of the plan and the runner that ``benchmark-models`` uses too
+(:func:`ctem.seg.benchmark_plan.plan_runs`, :class:`ctem.seg.benchmark_runner.Runner`): ``benchmark-models`` is
+the case of one study without a budget or a headline run. Nothing is printed but progress and one line per run
+(``ctem.console.info``); the command is ``ctem studies``.
 
 Where each part lives: :mod:`~ctem.seg.studies.params` (the parameters, the headline model, the CPU defaults),
 :mod:`.plan` (the runs and their time limits), :mod:`.run` (running them: training within the limit, resumable,
 evaluation, profiling, the colour classifier, the report), :mod:`.store` (the run records and their provenance),
 :mod:`.paper` (the paper's figures), :mod:`.fit` (the saturating fit of a learning curve), :mod:`.goals` (the
-reproduction's goals and verdicts), :mod:`.page` (the pictures and the Markdown), :mod:`.text` (how numbers are
-written there).
+reproduction's goals and verdicts), :mod:`.pictures` (the pictures, and the kept JSON read back), :mod:`.text`
+(how numbers are written).
 """
 
 from ctem.seg.studies.fit import SaturatingFit, saturating_fit
@@ -50,7 +52,6 @@ from ctem.seg.studies.goals import (
     GOAL_PARTIAL_GAP,
     goals,
 )
-from ctem.seg.studies.page import results_markdown, write_results
 from ctem.seg.studies.paper import (
     PAPER_FIG11_SKETCH,
     PAPER_FIG11_TEXT,
@@ -60,9 +61,11 @@ from ctem.seg.studies.paper import (
     PAPER_TABLE_V,
 )
 from ctem.seg.studies.params import CPU_BUDGET_MINUTES, CPU_SIZE, HEADLINE, TABLES, StudiesParams, full_budget_hint
+from ctem.seg.studies.pictures import StudiesResults, draw_pictures, load_results
 from ctem.seg.studies.plan import RunPlan, plan_runs, table5_models
-from ctem.seg.studies.run import PROFILE_FIELDS, StudiesReport, run_studies
+from ctem.seg.studies.run import StudiesReport, run_studies
 from ctem.seg.studies.store import dataset_fingerprint, git_commit, read_records, record_path
+from ctem.seg.studies.text import minutes, pct
 
 __all__ = [
     "CPU_BUDGET_MINUTES",
@@ -80,22 +83,24 @@ __all__ = [
     "PAPER_RECALL",
     "PAPER_TABLE_IV",
     "PAPER_TABLE_V",
-    "PROFILE_FIELDS",
     "TABLES",
     "RunPlan",
     "SaturatingFit",
     "StudiesParams",
     "StudiesReport",
+    "StudiesResults",
     "dataset_fingerprint",
+    "draw_pictures",
     "full_budget_hint",
     "git_commit",
     "goals",
+    "load_results",
+    "minutes",
+    "pct",
     "plan_runs",
     "read_records",
     "record_path",
-    "results_markdown",
     "run_studies",
     "saturating_fit",
     "table5_models",
-    "write_results",
 ]

@@ -9,7 +9,7 @@ import numpy as np
 
 from ctem.seg.studies.fit import saturating_fit
 from ctem.seg.studies.params import HEADLINE
-from ctem.seg.studies.text import _pct
+from ctem.seg.studies.text import pct
 
 GOAL_MIOU = 0.85
 GOAL_CLASS_IOU = 0.60
@@ -54,13 +54,13 @@ def goals(records: dict[str, dict[str, Any]], classes: Sequence[str]) -> list[di
         m = head["miou"]
         met = m is not None and m >= GOAL_MIOU
         out.append({"goal": "DABNet-Lite test mIoU", "target": f">= {100 * GOAL_MIOU:.0f} %",
-                    "measured": f"{_pct(m)} %", "verdict": _verdict(met, GOAL_MIOU - (m or 0.0)),
+                    "measured": f"{pct(m)} %", "verdict": _verdict(met, GOAL_MIOU - (m or 0.0)),
                     "outlook": "" if met else outlook_for(GOAL_MIOU)})
         present = [(c, v) for c, v in zip(classes, head["iou"], strict=False) if v is not None]
         worst = min(present, key=lambda cv: cv[1]) if present else None
-        below = [f"{c} {_pct(v)} %" for c, v in present if v < GOAL_CLASS_IOU]
+        below = [f"{c} {pct(v)} %" for c, v in present if v < GOAL_CLASS_IOU]
         met = worst is not None and worst[1] >= GOAL_CLASS_IOU
-        measured = f"lowest {worst[0]} {_pct(worst[1])} %" if worst else "no class in the test split"
+        measured = f"lowest {worst[0]} {pct(worst[1])} %" if worst else "no class in the test split"
         absent = [c for c, v in zip(classes, head["iou"], strict=False) if v is None]
         if absent:
             measured += f" ({', '.join(absent)}: not in the test split)"
@@ -76,7 +76,7 @@ def goals(records: dict[str, dict[str, Any]], classes: Sequence[str]) -> list[di
         c = head["colour"]["miou"]
         met = c is not None and c <= GOAL_COLOUR_MIOU
         out.append({"goal": "colour classifier test mIoU (same training set)",
-                    "target": f"<= {100 * GOAL_COLOUR_MIOU:.0f} %", "measured": f"{_pct(c)} %",
+                    "target": f"<= {100 * GOAL_COLOUR_MIOU:.0f} %", "measured": f"{pct(c)} %",
                     "verdict": _verdict(met, (c or 0.0) - GOAL_COLOUR_MIOU),
                     "outlook": "" if met else "The colour classifier has no training budget: above the goal, the "
                                               "classes of this dataset are separable by colour alone to that extent."})

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ctem.seg.config import RATIOS
-from ctem.stage import ParamError, Params, param
+from ctem.seg.config import RunSettings, TrainConfig, check_sizes
+from ctem.stage import Params, param, same_as
 
 HEADLINE = "dabnet-lite"
 CPU_SIZE = (135, 240)
@@ -16,45 +16,41 @@ TABLES = ("table5", "table4", "fig11")
 
 @dataclass(frozen=True)
 class StudiesParams(Params):
-    """Parameters of :func:`run_studies`."""
+    """Parameters of :func:`run_studies` (the run settings ``same_as`` :class:`ctem.seg.config.RunSettings`)."""
 
     budget_minutes: float | None = param(None, "Training wall time for the whole set, in minutes; default: 180 on "
                                                "cpu, none on cuda (every run trains max_epochs).", gt=0,
                                          optional=True)
     headline_share: float = param(1 / 3, "Share of the budget DABNet-Lite's headline run may use (the other runs "
                                          "share the rest equally).", gt=0, lt=1)
-    max_epochs: int = param(100, "Most epochs of a run (the paper states none; 100 is ours).", ge=1)
-    size: tuple[int, int] | None = param(None, "Training size (H, W); default: 135x240 on cpu, the images' own on "
-                                               "cuda.", ge=1, optional=True)
-    device: str = param("cpu", "cpu or cuda (or cuda:N).")
+    max_epochs: int = same_as(TrainConfig, "epochs", doc="Most epochs of a run (the paper states none; 100 is ours).")
+    size: tuple[int, int] | None = same_as(RunSettings, "size", doc="Training size (H, W); default: 135x240 on cpu, "
+                                           "the images' own on cuda.")
+    device: str = same_as(RunSettings, "device")
     models: tuple[str, ...] | None = param(None, "Models of Table V; default: every registered model "
                                                  "(DABNet-Lite always runs: it is the headline run).",
                                            optional=True)
     studies: tuple[str, ...] = param(TABLES, "Studies to run: table5, table4, fig11 (the headline run always runs).",
                                      choices=TABLES)
-    ratios: tuple[float, ...] = param(RATIOS, "Fully labelled shares (%) of Fig. 11 (none: skip Fig. 11).", ge=0,
-                                      le=100)
-    ratio_images: int = param(500, "Training images of Fig. 11.", ge=1)
-    batch_size: int = param(8, "Batch size (Table IV: the grid's own).", ge=1)
-    seed: int = param(0, "Seed of the training and of Fig. 11's selection.", ge=0)
-    augment: bool = param(True, "Scale, flip and brightness augmentation.")
-    profile_size: tuple[int, int] = param((540, 960), "Size (H, W) for FLOPs and FPS.", ge=1)
-    profile_threads: int = param(2, "CPU threads of the FPS measurement.", ge=1)
-    fps_warmup: int = param(3, "Untimed forwards before the timed ones.", ge=0)
-    fps_repeats: int = param(10, "Timed forwards per model (median reported).", ge=1)
-    overlays: int = param(4, "Test images in the headline run's predictions picture.", ge=0)
-    workers: int | None = param(None, "Data-loader worker processes; default: training's own choice, none for "
-                                      "evaluation.", ge=0, optional=True, record=False)
-    threads: int | None = param(None, "Torch CPU threads for training; default: every core this process may use.",
-                                ge=1, optional=True, record=False)
-    fresh_process: bool = param(True, "Profile each model in a new Python process (False: in this one).",
-                                record=False)
+    ratios: tuple[float, ...] = same_as(RunSettings, "ratios", doc="Fully labelled shares (%) of Fig. 11 (none: skip "
+                                        "Fig. 11).")
+    ratio_images: int = same_as(RunSettings, "ratio_images", doc="Training images of Fig. 11.")
+    batch_size: int = same_as(RunSettings, "batch_size", doc="Batch size (Table IV: the grid's own).")
+    seed: int = same_as(RunSettings, "seed", doc="Seed of the training and of Fig. 11's selection.")
+    augment: bool = same_as(RunSettings, "augment")
+    profile_size: tuple[int, int] = same_as(RunSettings, "profile_size")
+    profile_threads: int = same_as(RunSettings, "profile_threads")
+    fps_warmup: int = same_as(RunSettings, "fps_warmup")
+    fps_repeats: int = same_as(RunSettings, "fps_repeats")
+    overlays: int = same_as(RunSettings, "overlays", doc="Test images in the headline run's predictions picture.")
+    workers: int | None = same_as(RunSettings, "workers", doc="Data-loader worker processes; default: training's own "
+                                  "choice, none for evaluation.", record=False)
+    threads: int | None = same_as(RunSettings, "threads", record=False)
+    fresh_process: bool = same_as(RunSettings, "fresh_process", doc="Profile each model in a new Python process "
+                                  "(False: in this one).", record=False)
 
     def cross_check(self) -> None:
-        for name in ("size", "profile_size"):
-            v = getattr(self, name)
-            if v is not None and (not isinstance(v, tuple) or len(v) != 2):
-                raise ParamError(name, f"must be two numbers (H, W), got {v}")
+        check_sizes(self)
 
     @property
     def cuda(self) -> bool:
@@ -74,7 +70,7 @@ class StudiesParams(Params):
 
 def full_budget_hint() -> str:
     """The command and the time that give the figures of ``docs/results.md`` (for the demo to name)."""
-    return (f"python tools/run_studies.py DATASET  (--budget-minutes {CPU_BUDGET_MINUTES:g} by default: "
+    return (f"ctem studies DATASET  (--budget-minutes {CPU_BUDGET_MINUTES:g} by default: "
             f"{CPU_BUDGET_MINUTES / 60:g} h of training on the CPU at {CPU_SIZE[0]}x{CPU_SIZE[1]}, plus evaluation "
             f"and profiling; with --device cuda: {StudiesParams.default('max_epochs')} epochs per run at the "
             "images' own size)")

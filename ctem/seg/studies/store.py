@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from ctem.io.schema import read_json
-from ctem.seg.studies.plan import RunPlan
+from ctem.seg.benchmark_plan import RunPlan
 
 
 def git_commit(start: Path | str | None = None) -> str | None:
@@ -59,7 +59,8 @@ def _is_sha(text: str) -> bool:
     return len(text) in (40, 64) and all(c in "0123456789abcdef" for c in text.lower())
 
 
-def _now() -> str:
+def now() -> str:
+    """The time now (UTC), to the second, as ISO 8601 text with a Z."""
     return _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat().replace("+00:00", "Z")
 
 
@@ -73,7 +74,8 @@ def dataset_fingerprint(root: Path) -> str:
     return h.hexdigest()[:16]
 
 
-def _normalise(obj: Any) -> Any:
+def normalise(obj: Any) -> Any:
+    """``obj`` as JSON reads it back (tuples as lists, keys as text): what a stored record is compared with."""
     return json.loads(json.dumps(obj))
 
 

@@ -1,5 +1,6 @@
-"""``docs/results.md`` and its pictures from ``RESULTS/studies.json`` and the run records alone
-(:func:`write_results`; the text: :func:`results_markdown`)."""
+"""``docs/results.md``: the studies' results folder (``studies.json``, ``runs/*.json`` and the pictures) rendered
+as Markdown, here on the command line's side (the library draws the pictures and judges the goals:
+:mod:`ctem.seg.studies`). :func:`write_page` writes the document; :func:`results_markdown` is its text."""
 
 from __future__ import annotations
 
@@ -9,82 +10,37 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from ctem.io.atomic import write_bytes
-from ctem.io.schema import read_json
+from ctem.seg.benchmark_plan import RunPlan
 from ctem.seg.benchmark_table import fmt
 from ctem.seg.config import BLOCKS_GRID
-from ctem.seg.studies.fit import saturating_fit
-from ctem.seg.studies.goals import GOAL_MIOU, goals
-from ctem.seg.studies.paper import (
-    PAPER_FIG11_SKETCH,
+from ctem.seg.studies import (
+    HEADLINE,
     PAPER_FIG11_TEXT,
     PAPER_FULL_MIOU,
     PAPER_RECALL,
     PAPER_TABLE_IV,
     PAPER_TABLE_V,
+    StudiesResults,
+    goals,
+    minutes,
+    pct,
+    saturating_fit,
 )
-from ctem.seg.studies.params import HEADLINE
-from ctem.seg.studies.plan import RunPlan
-from ctem.seg.studies.store import read_records
-from ctem.seg.studies.text import _min, _pct
 
 
 def _rel(path: Path, doc: Path) -> str:
     return Path(os.path.relpath(path, doc.parent)).as_posix()
 
 
-def write_results(results: Path | str, doc: Path | str | None = None) -> str:
-    """Regenerate the pictures (those that need no network) and the Markdown from ``results/studies.json`` and
-    the run records alone; write ``doc`` (default ``results`` + ``.md``); return its text."""
-    from ctem.seg.plots import plot_confusion, plot_learning_curve, plot_ratio_curve, plot_val_curves
-
-    results = Path(results)
-    doc = Path(doc) if doc is not None else results.with_suffix(".md")
-    meta = read_json(results / "studies.json", "studies")
-    plans = [RunPlan(name=p["name"], model=p["model"], options=tuple(sorted(
-        (k, tuple(v) if isinstance(v, list) else v) for k, v in p["options"].items())), batch_size=p["batch_size"],
-        tables=tuple(p["tables"]), ratio=p["ratio"], headline=p["headline"], time_limit_s=p["time_limit_s"])
-        for p in meta["plan"]]
-    records = read_records(results, plans)
-    classes = meta["dataset"]["classes"]
-    pictures: dict[str, str] = {}
-    head = records.get(HEADLINE)
-    if head is not None:
-        fit = saturating_fit(head["history"])
-        extra = None
-        if fit is not None and fit.determined:
-            last = head["epochs"]
-            stop = int(max(last * 3, (fit.epochs_to(GOAL_MIOU) or 0) * 1.1, last + 5))
-            xs = list(np.linspace(1, stop, 60))
-            extra = (xs, [100 * fit.value(x) for x in xs], f"fit a - b exp(-(e-1)/tau): asymptote "
-                                                           f"{100 * fit.a:.1f} % (extrapolation)")
-        pictures["learning"] = "learning_curve.png"
-        plot_learning_curve(head["history"], results / pictures["learning"],
-                            f"DABNet-Lite (headline run): {head['epochs']} epoch(s), "
-                            f"{head['train_seconds'] / 60:.0f} min", extrapolation=extra,
-                            goal=(100 * GOAL_MIOU, f"goal {100 * GOAL_MIOU:.0f} %"))
-        pictures["confusion"] = f"confusion_{HEADLINE}.png"
-        plot_confusion(np.asarray(head["confusion"]), classes, results / pictures["confusion"],
-                       "DABNet-Lite: confusion on the test split (% of each true class)")
-    t5 = {p.name: records[p.name] for p in plans if "table5" in p.tables and p.name in records}
-    curves = {n: ([h["epoch"] for h in r["history"] if h.get("val_miou") is not None],
-                  [100 * h["val_miou"] for h in r["history"] if h.get("val_miou") is not None]) for n, r in t5.items()}
-    if any(len(c[0]) for c in curves.values()):
-        pictures["table5_curves"] = "table5_val_curves.png"
-        plot_val_curves(curves, results / pictures["table5_curves"], "Table V runs: validation mIoU per epoch")
-    ratio = sorted((r for r in records.values() if r.get("full_ratio") is not None), key=lambda r: r["full_ratio"])
-    ratio = [r for r in ratio if r["miou"] is not None]
-    if ratio:
-        pictures["ratio"] = "ratio_curve.png"
-        n_img = ratio[0]["train_images"]
-        plot_ratio_curve({"DABNet-Lite (ours)": ([r["full_ratio"] for r in ratio], [100 * r["miou"] for r in ratio])},
-                         results / pictures["ratio"], f"test mIoU vs fully labelled share ({n_img} training images)",
-                         reference={"paper (sketch from its text: >88, +4, flat after 20 %)": PAPER_FIG11_SKETCH})
-    text = results_markdown(meta, plans, records, {k: _rel(results / v, doc) for k, v in pictures.items()},
+def write_page(results: Path | str, doc: Path | str, loaded: StudiesResults, pictures: dict[str, str]) -> str:
+    """Write ``doc`` from the results folder ``results`` (``loaded``: its JSON; ``pictures``: the files that
+    :func:`ctem.seg.studies.draw_pictures` drew there, by kind), with links relative to ``doc``; return its text."""
+    results, doc = Path(results), Path(doc)
+    text = results_markdown(loaded.meta, loaded.plans, loaded.records,
+                            {k: _rel(results / v, doc) for k, v in pictures.items()},
                             {n: {k: _rel(results / v, doc) for k, v in r.get("pictures", {}).items()}
-                             for n, r in records.items()})
+                             for n, r in loaded.records.items()})
     write_bytes(doc, text.encode())
     return text
 
@@ -99,11 +55,10 @@ def results_markdown(meta: dict[str, Any], plans: Sequence[RunPlan], records: di
     add = L.append
     add("# Results: the paper's segmentation studies at a stated budget")
     add("")
-    add("<!-- Generated by tools/run_studies.py from studies.json and runs/*.json of its results folder; do not edit. "
-        "Regenerate the text and pictures from the kept JSON alone with: python tools/run_studies.py --report-only "
-        "-->")
+    add("<!-- Generated by ctem studies from studies.json and runs/*.json of its results folder; do not edit. "
+        "Regenerate the text and pictures from the kept JSON alone with: ctem studies --report-only -->")
     add("")
-    add(f"Command: `{meta['command'] or 'tools/run_studies.py'}`")
+    add(f"Command: `{meta['command'] or 'ctem studies'}`")
     add("")
     dates = sorted(r["date"] for r in records.values())
     commits = sorted({r["commit"] or "unknown" for r in records.values()})
@@ -148,16 +103,16 @@ def results_markdown(meta: dict[str, Any], plans: Sequence[RunPlan], records: di
     if head is None:
         add("Not run yet.")
     else:
-        add(f"{head['epochs']} epoch(s) on {head['train_images']} training images in {_min(head['train_seconds'])} "
+        add(f"{head['epochs']} epoch(s) on {head['train_images']} training images in {minutes(head['train_seconds'])} "
             f"min of training ({_limit(head)}; stopped by {head['stopped_by'].replace('_', ' ')}); test mIoU "
-            f"**{_pct(head['miou'])} %** (paper: {PAPER_FULL_MIOU} %), pixel accuracy {_pct(head['pixel_accuracy'])} "
-            f"%, colour classifier on the same training set {_pct(head['colour']['miou'])} %.")
+            f"**{pct(head['miou'])} %** (paper: {PAPER_FULL_MIOU} %), pixel accuracy {pct(head['pixel_accuracy'])} "
+            f"%, colour classifier on the same training set {pct(head['colour']['miou'])} %.")
         add("")
         add("| class | IoU (%) | recall (%) | colour classifier IoU (%) | colour classifier recall (%) |")
         add("|---|---|---|---|---|")
         for i, c in enumerate(classes):
-            add(f"| {c} | {_pct(head['iou'][i])} | {_pct(head['recall'][i])} | {_pct(head['colour']['iou'][i])} | "
-                f"{_pct(head['colour']['recall'][i])} |")
+            add(f"| {c} | {pct(head['iou'][i])} | {pct(head['recall'][i])} | {pct(head['colour']['iou'][i])} | "
+                f"{pct(head['colour']['recall'][i])} |")
         add("")
         add(f"The paper (Fig. 8) reports a recall above {PAPER_RECALL:g} % for every terrain class.")
         add("")
@@ -178,7 +133,7 @@ def results_markdown(meta: dict[str, Any], plans: Sequence[RunPlan], records: di
         add("| epoch | loss | lr | validation mIoU (%) | seconds |")
         add("|---|---|---|---|---|")
         for h in head["history"]:
-            add(f"| {h['epoch']} | {h['loss']:.4f} | {h['lr']:.3g} | {_pct(h.get('val_miou'))} | {h['seconds']:.0f} |")
+            add(f"| {h['epoch']} | {h['loss']:.4f} | {h['lr']:.3g} | {pct(h.get('val_miou'))} | {h['seconds']:.0f} |")
         add("")
 
     add("## Table V: comparison with the state of the art")
@@ -199,8 +154,8 @@ def results_markdown(meta: dict[str, Any], plans: Sequence[RunPlan], records: di
                 + " | ".join("-" for _ in devices) + f" | {pm[3]} | - | - |")
             continue
         fps = " | ".join(fmt(r["fps"].get(d)) for d in devices)
-        add(f"| {name} | {_pct(r['miou'])} | {pm[0]} | {r['params'] / 1e6:.2f} | {pm[1]} | {r['gmac']:.2f} | {pm[2]} "
-            f"| {fps} | {pm[3]} | {r['epochs']} | {_min(r['train_seconds'])} |")
+        add(f"| {name} | {pct(r['miou'])} | {pm[0]} | {r['params'] / 1e6:.2f} | {pm[1]} | {r['gmac']:.2f} | {pm[2]} "
+            f"| {fps} | {pm[3]} | {r['epochs']} | {minutes(r['train_seconds'])} |")
     add("")
     add(_conventions(meta))
     add("")
@@ -224,7 +179,7 @@ def results_markdown(meta: dict[str, Any], plans: Sequence[RunPlan], records: di
                 f"{p.name if p else '-'} |")
             continue
         fps = " | ".join(fmt(r["fps"].get(d)) for d in devices)
-        add(f"| {m} | {n} | {b} | {_pct(r['miou'])} | {pm} | {r['params'] / 1e6:.2f} | {paper4[1]:.2f} | "
+        add(f"| {m} | {n} | {b} | {pct(r['miou'])} | {pm} | {r['params'] / 1e6:.2f} | {paper4[1]:.2f} | "
             f"{r['gmac']:.2f} | {paper4[2]:.1f} | {fps} | {paper4[3]:.1f} | {r['epochs']} | {p.name} |")
     add("")
 
@@ -243,8 +198,8 @@ def results_markdown(meta: dict[str, Any], plans: Sequence[RunPlan], records: di
             if r is None:
                 add(f"| {p.ratio:g} | - | - | not run yet | {paper} | - | - | - |")
                 continue
-            add(f"| {p.ratio:g} | {r['n_full']} | {r['n_partial']} | {_pct(r['miou'])} | {paper} | "
-                f"{_pct(r['colour']['miou'])} | {r['epochs']} | {_min(r['train_seconds'])} |")
+            add(f"| {p.ratio:g} | {r['n_full']} | {r['n_partial']} | {pct(r['miou'])} | {paper} | "
+                f"{pct(r['colour']['miou'])} | {r['epochs']} | {minutes(r['train_seconds'])} |")
         add("")
         add("The paper prints no values for Fig. 11; its text says: above 88 % mIoU with partial labels only, about "
             "+4 points at 10 % full, the rise slowing at 20 % and about +1 point more up to 100 %, on 500 training "
@@ -261,8 +216,8 @@ def results_markdown(meta: dict[str, Any], plans: Sequence[RunPlan], records: di
     add("|" + "---|" * (3 + 2 * len(classes)))
     for p in done:
         r = records[p.name]
-        add(f"| {p.name} | {_pct(r['miou'])} | " + " | ".join(_pct(v) for v in r["iou"]) + " | "
-            + " | ".join(_pct(v) for v in r["recall"]) + f" | {_pct(r['colour']['miou'])} |")
+        add(f"| {p.name} | {pct(r['miou'])} | " + " | ".join(pct(v) for v in r["iou"]) + " | "
+            + " | ".join(pct(v) for v in r["recall"]) + f" | {pct(r['colour']['miou'])} |")
     add("")
 
     add("## Runs and their budget")
@@ -273,18 +228,18 @@ def results_markdown(meta: dict[str, Any], plans: Sequence[RunPlan], records: di
     earlier = []
     for p in plans:
         r = records.get(p.name)
-        lim = _min(p.time_limit_s) if p.time_limit_s is not None else "none"
+        lim = minutes(p.time_limit_s) if p.time_limit_s is not None else "none"
         tables = ", ".join({"table5": "V", "table4": "IV", "fig11": "Fig. 11"}[t] for t in p.tables)
         if r is None:
             add(f"| {p.name} | {tables} | - | {lim} | not run yet | - | - | - | - | - | - |")
             continue
         if r["time_limit_s"] != p.time_limit_s or r["max_epochs"] != prm["max_epochs"]:
             earlier.append(p.name)
-            lim = _min(r["time_limit_s"]) if r["time_limit_s"] is not None else "none"
+            lim = minutes(r["time_limit_s"]) if r["time_limit_s"] is not None else "none"
         extra = sum(r["seconds"].values())
-        add(f"| {p.name} | {tables} | {r['train_images']} | {lim} | {_min(r['train_seconds'])} | {r['epochs']} | "
-            f"{r['stopped_by'].replace('_', ' ')} | {r['resumed_from_epoch'] or '-'} | {_min(extra)} | {r['date']} | "
-            f"`{(r['commit'] or 'unknown')[:12]}` |")
+        add(f"| {p.name} | {tables} | {r['train_images']} | {lim} | {minutes(r['train_seconds'])} | {r['epochs']} | "
+            f"{r['stopped_by'].replace('_', ' ')} | {r['resumed_from_epoch'] or '-'} | {minutes(extra)} | "
+            f"{r['date']} | `{(r['commit'] or 'unknown')[:12]}` |")
     add("")
     if earlier:
         add(f"**From an earlier plan** (another time limit or epoch cap; their limit is shown): {', '.join(earlier)}. "
@@ -292,8 +247,8 @@ def results_markdown(meta: dict[str, Any], plans: Sequence[RunPlan], records: di
         add("")
     used = sum(r["train_seconds"] for r in records.values())
     extra = sum(sum(r["seconds"].values()) for r in records.values())
-    add(f"Training used {_min(used)} min in all; validation is inside each run's training time; evaluation on the "
-        f"test split, profiling and the colour classifier took {_min(extra)} min more. Parameters: "
+    add(f"Training used {minutes(used)} min in all; validation is inside each run's training time; evaluation on the "
+        f"test split, profiling and the colour classifier took {minutes(extra)} min more. Parameters: "
         + ", ".join(f"{k} {json.dumps(v)}" for k, v in prm.items()) + ".")
     return "\n".join(L) + "\n"
 
@@ -304,7 +259,7 @@ def _fit_shown(head: dict[str, Any]) -> bool:
 
 
 def _limit(r: dict[str, Any]) -> str:
-    return f"limit {_min(r['time_limit_s'])} min" if r["time_limit_s"] is not None else "no time limit"
+    return f"limit {minutes(r['time_limit_s'])} min" if r["time_limit_s"] is not None else "no time limit"
 
 
 def _budget_text(meta: dict[str, Any], plans: Sequence[RunPlan]) -> str:
@@ -318,9 +273,9 @@ def _budget_text(meta: dict[str, Any], plans: Sequence[RunPlan]) -> str:
         total = sum(p.time_limit_s or 0.0 for p in plans) / 60
         other = [p.time_limit_s for p in plans[1:]]
         budget = (f"Budget: {total:.4g} min of training wall time for the whole set: the headline run up to "
-                  f"{_min(head.time_limit_s)} min, each of the {len(other)} other runs up to "
-                  f"{_min(other[0])} min" if other else
-                  f"Budget: {total:.4g} min of training wall time: the headline run up to {_min(head.time_limit_s)} "
+                  f"{minutes(head.time_limit_s)} min, each of the {len(other)} other runs up to "
+                  f"{minutes(other[0])} min" if other else
+                  f"Budget: {total:.4g} min of training wall time: the headline run up to {minutes(head.time_limit_s)} "
                   "min")
         budget += (f", at most {prm['max_epochs']} epochs per run. A run stops before an epoch that would end past its "
                    "limit at its mean pace so far (at least one epoch, so a run whose first epoch is longer than its "
