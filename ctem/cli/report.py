@@ -15,6 +15,12 @@ from ctem.errors import CtemError
 from ctem.report.build import ReportParams, ReportResult
 
 
+def plain(text: str) -> str:
+    """``text`` for the terminal: control characters (an escape sequence in a trial's name) and lone
+    surrogates shown as ``\\x1b`` etc., never sent to the terminal as they are."""
+    return "".join(c if c.isprintable() or c == " " else ascii(c)[1:-1] for c in str(text))
+
+
 def show_report(result: ReportResult) -> None:
     """What was written: per input its kind, pages, frames and problems; then the index's path, last."""
     if not is_quiet():
@@ -22,16 +28,16 @@ def show_report(result: ReportResult) -> None:
         for col in ("input", "kind", "pages", "frames", "shown", "problems"):
             table.add_column(col, justify="left" if col in ("input", "kind") else "right")
         for s in result.sections:
-            table.add_row(Text(s.source), s.kind, str(len(s.pages)), str(s.frames or ""),
+            table.add_row(Text(plain(s.source)), s.kind, str(len(s.pages)), str(s.frames or ""),
                           str(s.frames_shown or ""), str(len(s.problems)))
         console.print(table)
         for p in result.problems[:20]:
-            console.print(Text.assemble(("missing:", "yellow"), " ", p), soft_wrap=True)
+            console.print(Text.assemble(("missing:", "yellow"), " ", plain(p)), soft_wrap=True)
         if len(result.problems) > 20:
             console.print(Text.assemble(("missing:", "yellow"), f" ... {len(result.problems) - 20} more (see the "
                                                                  "report)"))
         console.print(f"{result.files} files, {result.bytes / 1e6:.1f} MB")
-    typer.echo(str(result.out / result.index))
+    typer.echo(plain(str(result.out / result.index)))
 
 
 @app.command("report")

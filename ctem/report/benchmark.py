@@ -4,11 +4,14 @@ view) and the pictures the benchmark drew. Every number is read from ``benchmark
 
 from __future__ import annotations
 
+import json
+import os
 from pathlib import Path
 from typing import Any
 
-from ctem.report.common import Section, copy_file, try_read_json
+from ctem.report.common import Section, try_read_json
 from ctem.report.html import cell, details, esc, fmt, page, raw, table
+from ctem.report.safe import MAX_TEXT_BYTES, PICTURE_SUFFIXES, Namer, copy_input, href, read_input
 
 TITLES = {"none": "Comparison of segmentation models (cf. Table V)",
           "blocks": "DABNet with different DAB module counts (cf. Table IV)",
@@ -75,19 +78,55 @@ def _confusion(r: dict[str, Any], classes: list[str]) -> str:
         cells = []
         for j, v in enumerate(row):
             share = v / total if total else 0.0
-            shade = f"background:rgba(43,108,176,{share:.3f});" + ("color:#fff;" if share > 0.55 else "")
-            cells.append(f'<td class="num" data-field="{esc(r["name"])}.confusion.{i}.{j}" data-value="{v}" '
-                         f'style="{shade}" title="{share * 100:.1f}% of true {esc(classes[i])}">{fmt(v)}</td>')
+            shade = f"cm-{round(min(1.0, max(0.0, share)) * 20)}" + (" cm-dark" if share > 0.55 else "")
+            true = classes[i] if i < len(classes) else i
+            cells.append(f'<td class="num {shade}" data-field="{esc(r["name"])}.confusion.{i}.{j}" '
+                         f'data-value="{esc(json.dumps(v))}" title="{share * 100:.1f}% of true {esc(true)}">'
+                         f"{fmt(v)}</td>")
         rows.append([f"<th>{esc(classes[i] if i < len(classes) else i)}</th>"] + cells
                     + [cell(r["recall"][i] if i < len(r["recall"]) else None, digits=1, scale=100)])
     return table(head, rows, cls="confusion")
+
+
+def _pictures(src: Path, sdir: Path, names: list[Any], namer: Namer, problems: list[str]) -> list[str]:
+    """Copy the pictures ``benchmark.json`` lists (PNG or JPEG files inside the benchmark folder only) under
+    safe names; the figures' HTML."""
+    figs = []
+    for name in names:
+        p = src / str(name)
+        suffix = p.suffix.lower()
+        if suffix not in PICTURE_SUFFIXES:
+            problems.append(f"{p}: listed in benchmark.json files.pictures but not a PNG or JPEG file: not copied")
+            continue
+        if not os.path.lexists(p):
+            problems.append(f"{p}: listed in benchmark.json files.pictures but absent")
+            continue
+        dst = namer(p.stem, suffix)
+        if copy_input(p, src, sdir / dst, problems):
+            figs.append(f'<figure><img src="{esc(href(dst))}" alt="{esc(name)}" loading="lazy">'
+                        f"<figcaption>{esc(name)}</figcaption></figure>")
+    return figs
+
+
+def _table_file(src: Path, sdir: Path, name: Any, namer: Namer, problems: list[str]) -> str | None:
+    """The text of the benchmark's table file (inside the benchmark folder, at most MAX_TEXT_BYTES), copied as
+    ``.md`` (or ``.txt``: never as a file a browser would run); None when absent or refused."""
+    p = src / str(name)
+    if not os.path.lexists(p):
+        return None
+    data = read_input(p, src, problems, what="table", limit=MAX_TEXT_BYTES)
+    if data is None:
+        return None
+    dst = sdir / namer(p.stem, ".md" if p.suffix.lower() == ".md" else ".txt")
+    dst.write_bytes(data)
+    return data.decode("utf-8", errors="replace")
 
 
 def build_benchmark(section: Section, out: Path, params: Any, nav: list[tuple[str, str]]) -> None:
     src = section.source
     sdir = out / section.slug
     sdir.mkdir(parents=True, exist_ok=True)
-    b = try_read_json(src / "benchmark.json", "benchmark", section.problems)
+    b = try_read_json(src / "benchmark.json", "benchmark", section.problems, root=src)
     body = []
     if b is None:
         body.append('<ul class="problems">' + "".join(f"<li>{esc(p)}</li>" for p in section.problems) + "</ul>")
@@ -112,23 +151,15 @@ def build_benchmark(section: Section, out: Path, params: Any, nav: list[tuple[st
         cms = "".join(f"<h3>{esc(r['name'])}</h3>{_confusion(r, b['classes'])}" for r in b["runs"])
         body.append(f'<section id="confusion"><h2>Confusion matrices (rows: true class; shade: share of the row)'
                     f"</h2>{cms}</section>")
-        figs = []
-        for name in b["files"]["pictures"]:
-            p = src / name
-            if p.is_file():
-                copy_file(p, sdir / name)
-                figs.append(f'<figure><img src="{esc(name)}" alt="{esc(name)}" loading="lazy">'
-                            f"<figcaption>{esc(name)}</figcaption></figure>")
-            else:
-                section.problems.append(f"{p}: listed in benchmark.json files.pictures but absent")
+        namer = Namer(reserved=("index", "index.html"))
+        figs = _pictures(src, sdir, b["files"]["pictures"], namer, section.problems)
         if figs:
             body.append(f'<section><h2>Pictures</h2>{"".join(figs)}</section>')
-        tpath = src / b["files"]["table"]
-        if tpath.is_file():
-            copy_file(tpath, sdir / Path(b["files"]["table"]).name)
+        table_text = _table_file(src, sdir, b["files"]["table"], namer, section.problems)
+        if table_text is not None:
             body.append("<section><h2>Table</h2>" + details(
-                f"{b['files']['table']} (as ctem benchmark-models wrote it)",
-                f'<pre>{esc(tpath.read_text(encoding="utf-8", errors="replace"))}</pre>') + "</section>")
+                f"{b['files']['table']} (as ctem benchmark-models wrote it)", f"<pre>{esc(table_text)}</pre>")
+                + "</section>")
         if section.problems:
             body.append('<section id="missing"><h2>Problems</h2><ul class="problems">'
                         + "".join(f"<li>{esc(p)}</li>" for p in section.problems) + "</ul></section>")

@@ -4,6 +4,10 @@
 (:mod:`ctem.report.discover`), writes ``OUT/index.html``, a page per input (and per trial of a collection), the
 pictures they show and ``OUT/assets/`` (our CSS and JavaScript): a static folder that opens from disk with no
 server and no network. OUT is built under a temporary name and renamed into place.
+
+The inputs may come from elsewhere and the report may be opened by others: every page escapes the strings of
+the data and carries a Content Security Policy (:mod:`ctem.report.html`); file names made from data, URLs and the
+files copied from the inputs are checked in :mod:`ctem.report.safe`.
 """
 
 from __future__ import annotations
@@ -12,6 +16,7 @@ import dataclasses
 import os
 import re
 import shutil
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -26,10 +31,16 @@ from ctem.report.dataset import build_dataset
 from ctem.report.discover import Source, discover
 from ctem.report.html import ASSETS, esc, page, table
 from ctem.report.properties import build_properties
+from ctem.report.safe import href
 from ctem.stage import Params, Report, not_in_json, param
 
 ASSET_DIR = Path(__file__).parent / "assets"
 TITLES = {"collection": "Collection", "dataset": "Dataset", "benchmark": "Benchmark", "properties": "Properties"}
+BUILDERS: dict[str, Callable[..., None]] = {
+    "dataset": build_dataset, "benchmark": build_benchmark, "properties": build_properties}
+"""The page builder of each kind of input but a collection (which also advances the progress bar): one module
+per section, ``build_x(section, out, params, nav)`` writing ``out/<section.slug>/`` and filling ``section``. A
+new section is a new module, a kind in :mod:`ctem.report.discover` and a line here."""
 
 
 @dataclass(frozen=True)
@@ -81,12 +92,14 @@ class ReportResult(Report):
 
 
 def _slug(kind: str, path: Path, used: set[str]) -> str:
-    name = re.sub(r"[^A-Za-z0-9_.-]+", "-", path.resolve().name).strip("-.") or "input"
+    """The section's folder in OUT: ``<kind>-<folder name>`` reduced to ``[A-Za-z0-9_.-]`` (at most 80
+    characters), distinct (ignoring case) from the other sections'."""
+    name = re.sub(r"[^A-Za-z0-9_.-]+", "-", path.resolve().name).strip("-.")[:80].strip("-.") or "input"
     slug = f"{kind}-{name}"
     k = 2
-    while slug in used:
+    while slug.casefold() in used:
         slug, k = f"{kind}-{name}-{k}", k + 1
-    used.add(slug)
+    used.add(slug.casefold())
     return slug
 
 
@@ -149,7 +162,7 @@ def run_report(paths: list[Path | str], out: Path | str, *, params: ReportParams
         slug = _slug(s.kind, s.path, used)
         sections.append(Section(s.kind, s.path, slug, f"{TITLES[s.kind]}: {s.path.resolve().name}",
                                 _shown(s.path, out)))
-    nav = [("index.html", "Overview")] + [(f"{s.slug}/index.html", s.title) for s in sections]
+    nav = [("index.html", "Overview")] + [(href(s.slug, "index.html"), s.title) for s in sections]
     with atomic_dir(out, overwrite) as tmp:
         shutil.copytree(ASSET_DIR, tmp / ASSETS, ignore=shutil.ignore_patterns("__pycache__", "*.py"))
         total = sum(frames_to_show(s.source, params.max_frames) for s in sections if s.kind == "collection")
@@ -158,12 +171,8 @@ def run_report(paths: list[Path | str], out: Path | str, *, params: ReportParams
             for s in sections:
                 if s.kind == "collection":
                     build_collection(s, tmp, params, nav, advance=lambda: progress.advance(task))
-                elif s.kind == "dataset":
-                    build_dataset(s, tmp, params, nav)
-                elif s.kind == "benchmark":
-                    build_benchmark(s, tmp, params, nav)
                 else:
-                    build_properties(s, tmp, params, nav)
+                    BUILDERS[s.kind](s, tmp, params, nav)
         (tmp / "index.html").write_text(_index(sections, nav), encoding="utf-8")
         files = nbytes = 0
         for root, _dirs, names in os.walk(tmp):

@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 import json
-import shutil
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from ctem.errors import CtemError
 from ctem.io.schema import read_json
+from ctem.report.safe import input_file
+
+MAX_JSON_BYTES = 256 * 1024**2
+"""Largest JSON file of an input that a report reads: 256 MiB."""
 
 
 @dataclass
@@ -32,26 +36,25 @@ class Section:
     frames_shown: int = 0
 
 
-def try_read_json(path: Path, schema: str | None, problems: list[str]) -> Any:
+def try_read_json(path: Path, schema: str | None, problems: list[str], *, root: Path | None = None) -> Any:
     """The JSON file ``path`` (validated against ``schema`` if given), or None with a line in ``problems``
-    when it is absent or unreadable: a report shows what there is instead of failing."""
-    if not path.is_file():
+    when it is unreadable: a report shows what there is instead of failing. Absent: None, no line. With
+    ``root`` (the input folder) a file that leads out of it is not read; a FIFO or device never is; nor a file
+    over :data:`MAX_JSON_BYTES`."""
+    if not os.path.lexists(path):
+        return None
+    if not input_file(path, root if root is not None else path.parent, problems, what="JSON file",
+                      limit=MAX_JSON_BYTES, done="read"):
         return None
     try:
         if schema is None:
-            return json.loads(path.read_text())
+            return json.loads(path.read_text(encoding="utf-8"))
         return read_json(path, schema)
     except CtemError as e:  # names the file already
         problems.append(str(e).splitlines()[0][:300])
-    except (json.JSONDecodeError, OSError) as e:
-        problems.append(f"{path}: unreadable ({str(e).splitlines()[0][:300]})")
+    except (ValueError, OSError, RecursionError) as e:  # JSONDecodeError, UnicodeDecodeError are ValueErrors
+        problems.append(f"{path}: unreadable ({(str(e).splitlines() or [type(e).__name__])[0][:300]})")
     return None
 
 
-def copy_file(src: Path, dst: Path) -> Path:
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(src, dst)
-    return dst
-
-
-__all__ = ["Section", "copy_file", "try_read_json"]
+__all__ = ["MAX_JSON_BYTES", "Section", "try_read_json"]

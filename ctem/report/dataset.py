@@ -4,6 +4,7 @@ split with their labels, the frame selection per trial and the validate verdict.
 
 from __future__ import annotations
 
+import os
 from collections import Counter
 from pathlib import Path
 from typing import Any
@@ -14,8 +15,9 @@ from ctem.errors import CtemError
 from ctem.io.classes import ClassMap
 from ctem.io.labels import read_label, read_rgb
 from ctem.report import images
-from ctem.report.common import Section, copy_file, try_read_json
+from ctem.report.common import Section, try_read_json
 from ctem.report.html import bars_svg, cell, details, esc, page, pre_json, raw, swatch, table
+from ctem.report.safe import Namer, copy_input, href, input_file, inside
 
 SPLITS = ("train", "val", "test")
 
@@ -34,15 +36,22 @@ def _verdict(path: Path) -> tuple[bool | None, list[str]]:
 
 def _samples(section: Section, sdir: Path, samples: list[dict[str, Any]], classes: ClassMap, params: Any,
              split: str) -> str:
+    """A grid of samples of ``split``: image and label re-encoded (read only from inside the dataset), written
+    under safe names (:class:`ctem.report.safe.Namer`)."""
     chosen = [s for s in samples if s["split"] == split]
     if not chosen or params.samples_per_split == 0:
         return '<p class="note">no samples</p>' if not chosen else ""
     idx = np.unique(np.round(np.linspace(0, len(chosen) - 1, min(params.samples_per_split, len(chosen)))).astype(int))
     colors, ignore = classes.colors(), classes.ignore_index
     cells = []
+    namer = Namer()
     for i in idx:
         s = chosen[int(i)]
         root = section.source
+        outside = [p for p in (root / s["image"], root / s["annotation"]) if not inside(p, root)]
+        if outside:
+            section.problems.append(f"{outside[0]}: sample {s['stem']!r} leads outside the dataset {root}: not shown")
+            continue
         try:
             rgb = read_rgb(root / s["image"])
             label = read_label(root / s["annotation"])
@@ -53,15 +62,16 @@ def _samples(section: Section, sdir: Path, samples: list[dict[str, Any]], classe
             section.problems.append(f"{root / s['annotation']}: label size differs from its image: not shown")
             continue
         size = images.scaled_size(rgb.shape[:2], params.sample_width)
-        stem = s["stem"]
-        images.write(sdir / "samples" / split / f"{stem}.jpg", images.jpeg_bytes(rgb, size, params.jpeg_quality))
-        images.write(sdir / "samples" / split / f"{stem}.png", images.label_png(label, colors, ignore, size))
+        stem, name = s["stem"], namer(str(s["stem"]))
+        images.write(sdir / "samples" / split / f"{name}.jpg", images.jpeg_bytes(rgb, size, params.jpeg_quality))
+        images.write(sdir / "samples" / split / f"{name}.png", images.label_png(label, colors, ignore, size))
         labelled = float((label != ignore).mean())
         w, h = size
+        jpg, png = href("samples", split, f"{name}.jpg"), href("samples", split, f"{name}.png")
         cells.append(
             f'<figure class="sample"><div class="pair">'
-            f'<img src="samples/{split}/{esc(stem)}.jpg" width="{w}" height="{h}" loading="lazy" alt="{esc(stem)}">'
-            f'<img class="lbl" src="samples/{split}/{esc(stem)}.png" width="{w}" height="{h}" loading="lazy" '
+            f'<img src="{esc(jpg)}" width="{w}" height="{h}" loading="lazy" alt="{esc(stem)}">'
+            f'<img class="lbl" src="{esc(png)}" width="{w}" height="{h}" loading="lazy" '
             f'alt="label of {esc(stem)}"></div>'
             f"<figcaption>{esc(stem)} · {esc(s['kind'])} · {labelled * 100:.0f}% labelled</figcaption></figure>")
     return f'<div class="grid">{"".join(cells)}</div>'
@@ -72,10 +82,11 @@ def build_dataset(section: Section, out: Path, params: Any, nav: list[tuple[str,
     sdir = out / section.slug
     sdir.mkdir(parents=True, exist_ok=True)
     problems = section.problems
-    stats = try_read_json(src / "stats.json", "stats", problems)
-    splits = try_read_json(src / "splits.json", "splits", problems)
+    stats = try_read_json(src / "stats.json", "stats", problems, root=src)
+    splits = try_read_json(src / "splits.json", "splits", problems, root=src)
     classes = None
-    if (src / "classes.json").is_file():
+    if os.path.lexists(src / "classes.json") and input_file(src / "classes.json", src, problems,
+                                                             what="class map", done="read"):
         try:
             classes = ClassMap.load(src / "classes.json")
         except CtemError as e:
@@ -112,8 +123,8 @@ def build_dataset(section: Section, out: Path, params: Any, nav: list[tuple[str,
                                         scale=100, unit=" %") for sp in SPLITS])
         chart = bars_svg(names, {sp: stats["splits"][sp]["class_proportions"] for sp in SPLITS}, colors)
         pic = ""
-        if (src / "class_proportions.png").is_file():
-            copy_file(src / "class_proportions.png", sdir / "class_proportions.png")
+        if os.path.lexists(src / "class_proportions.png") and copy_input(
+                src / "class_proportions.png", src, sdir / "class_proportions.png", problems):
             pic = details("class_proportions.png (the chart ctem build-splits drew)",
                           '<figure><img src="class_proportions.png" alt="class proportions" loading="lazy">'
                           "</figure>")

@@ -3,6 +3,13 @@
 Every page is plain HTML5 with our own CSS and JavaScript (``assets/``), nothing from the network. Numbers
 that the tests compare with the JSON files carry ``data-field`` (what they are) and ``data-value`` (the value
 as read, full precision).
+
+Safety (the inputs may come from elsewhere, the report may be opened by others): every string from data goes
+through :func:`esc` (HTML text and quoted attributes; SVG text alike); data for the page's script only as JSON
+in a ``<script type="application/json">`` element with ``<``, ``>``, ``&`` and U+2028/U+2029 escaped
+(:func:`json_for_script`); URLs through :func:`ctem.report.safe.href`. Every page carries :data:`CSP`: no
+inline script, no inline style, no event handler attribute, nothing remote; so colours from data are SVG
+``fill`` attributes (:func:`swatch`) and sizes are set by ``report.js`` from ``data-*`` attributes.
 """
 
 from __future__ import annotations
@@ -14,10 +21,29 @@ from collections.abc import Iterable, Sequence
 from typing import Any
 
 ASSETS = "assets"
+CSP = ("default-src 'none'; script-src 'self'; style-src 'self'; img-src 'self' data:; base-uri 'none'; "
+       "form-action 'none'")
+"""The Content Security Policy of every page: scripts and style sheets only from the report's own files (no
+inline script, style or event handler), pictures from its files (and the empty ``data:`` icon), nothing else."""
 
 
 def esc(text: Any) -> str:
-    return html.escape(str(text), quote=True)
+    """``text`` for HTML text or a quoted attribute: ``& < > " '`` escaped; a lone surrogate (a file name that
+    is not UTF-8) shown as ``\\udcxx`` instead of failing the write."""
+    s = str(text)
+    try:
+        s.encode("utf-8")
+    except UnicodeEncodeError:
+        s = s.encode("utf-8", "backslashreplace").decode("utf-8")
+    return html.escape(s, quote=True)
+
+
+def json_for_script(data: Any) -> str:
+    """``data`` as JSON that is safe inside ``<script type="application/json">``: ASCII only (U+2028/2029 and
+    every other non-ASCII character escaped), ``<``, ``>`` and ``&`` as ``\\u003c`` etc., so no ``</script>``
+    or ``<!--`` can end or change the element."""
+    text = json.dumps(data, separators=(",", ":"), allow_nan=False, ensure_ascii=True)
+    return text.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
 
 
 def fmt(value: Any, digits: int = 3, scale: float = 1.0, unit: str = "") -> str:
@@ -84,8 +110,11 @@ def table(head: Sequence[str], rows: Iterable[Sequence[Any]], *, id: str | None 
 
 
 def swatch(rgb: Sequence[int]) -> str:
-    r, g, b = (int(c) for c in rgb)
-    return f'<span class="swatch" style="background:rgb({r},{g},{b})"></span>'
+    """A small square of colour ``rgb`` (inline SVG: a ``fill`` attribute is not an inline style, so the CSP
+    allows it; the three numbers are ints, never text from data)."""
+    r, g, b = (max(0, min(255, int(c))) for c in rgb)
+    return (f'<svg class="swatch" viewBox="0 0 12 12" aria-hidden="true"><rect width="12" height="12" '
+            f'fill="rgb({r},{g},{b})"/></svg>')
 
 
 def bars_svg(names: Sequence[str], groups: dict[str, Sequence[float]], colors: Sequence[Sequence[int]] | None = None,
@@ -115,30 +144,33 @@ def bars_svg(names: Sequence[str], groups: dict[str, Sequence[float]], colors: S
         x = left + (i + 0.5) * slot
         sw = ""
         if colors is not None:
-            r, gg, b = colors[i]
+            r, gg, b = (max(0, min(255, int(c))) for c in colors[i])
             sw = f'<rect x="{x - 4:.1f}" y="{height - bottom + 4}" width="8" height="8" fill="rgb({r},{gg},{b})"/>'
         parts.append(f'{sw}<text x="{x:.1f}" y="{height - 8}" class="axis" text-anchor="middle">{esc(name)}</text>')
     parts.append("</svg>")
-    legend = "".join(f'<span class="key"><span class="swatch" style="background:{shades[gi % len(shades)]}">'
-                     f"</span>{esc(gname)}</span>" for gi, gname in enumerate(groups))
+    legend = "".join(f'<span class="key"><span class="swatch shade-{gi % len(shades)}"></span>{esc(gname)}</span>'
+                     for gi, gname in enumerate(groups))
     return "".join(parts) + f'<div class="legend">{legend}</div>'
 
 
 def page(title: str, body: str, *, root: str, nav: Sequence[tuple[str, str]], current: str | None = None,
          data: Any = None, subtitle: str = "") -> str:
     """A whole page. ``root`` is the relative path from the page to OUT (``""`` or ``"../"``); ``nav`` lists
-    (href relative to OUT, label); ``data`` (JSON) goes in ``<script id="ctem-data">`` for report.js."""
+    (href relative to OUT, made by :func:`ctem.report.safe.href`, label); ``data`` (JSON) goes in
+    ``<script id="ctem-data" type="application/json">`` for report.js; ``subtitle`` is HTML (escape its data).
+    The CSP comes first in ``<head>``: it applies to everything after it."""
     links = []
     for href, label in nav:
         here = ' aria-current="page"' if href == current else ""
         links.append(f'<a href="{esc(root + href)}"{here}>{esc(label)}</a>')
     data_tag = ""
     if data is not None:
-        text = json.dumps(data, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
-        data_tag = f'<script id="ctem-data" type="application/json">{text}</script>\n'
+        data_tag = f'<script id="ctem-data" type="application/json">{json_for_script(data)}</script>\n'
     sub = f'<p class="subtitle">{subtitle}</p>' if subtitle else ""
     return (
         "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
+        f'<meta http-equiv="Content-Security-Policy" content="{esc(CSP)}">\n'
+        '<meta name="referrer" content="no-referrer">\n'
         '<meta name="viewport" content="width=device-width, initial-scale=1">\n'
         f"<title>{esc(title)} · ctem report</title>\n"
         f'<link rel="stylesheet" href="{root}{ASSETS}/report.css">\n'
@@ -174,5 +206,5 @@ def frame_ranges(frames: Sequence[int], limit: int = 40) -> str:
     return ", ".join(text)
 
 
-__all__ = ["ASSETS", "bars_svg", "cell", "details", "esc", "fmt", "frame_ranges", "page", "pre_json", "raw",
-           "swatch", "table"]
+__all__ = ["ASSETS", "CSP", "bars_svg", "cell", "details", "esc", "fmt", "frame_ranges", "json_for_script", "page",
+           "pre_json", "raw", "swatch", "table"]

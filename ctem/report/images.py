@@ -112,11 +112,5 @@ def write(path: Path, data: bytes) -> None:
         path.write_bytes(data)
 
 
-def image_size(path: Path) -> tuple[int, int]:
-    """(width, height) of an image file."""
-    with Image.open(path) as im:
-        return im.size
-
-
-__all__ = ["blend", "colormap", "error_png", "image_size", "jpeg_bytes", "label_png", "palette_png_bytes",
+__all__ = ["blend", "colormap", "error_png", "jpeg_bytes", "label_png", "palette_png_bytes",
            "scaled_size", "write"]

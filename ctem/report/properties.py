@@ -4,19 +4,30 @@ paper's. Numbers come from ``properties.json`` and ``routes.json``; pictures are
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
 from ctem.io.classes import default_ctem
-from ctem.report.common import Section, copy_file, try_read_json
+from ctem.report.common import Section, try_read_json
 from ctem.report.discover import PROPERTY_FILES
 from ctem.report.html import cell, details, esc, page, pre_json, table
+from ctem.report.safe import Namer, copy_input, href, inside
 
 
-def _folders(src: Path) -> list[Path]:
+def _folders(src: Path, problems: list[str]) -> list[Path]:
+    """``src`` or its subfolders that hold a properties output; a subfolder that leads outside ``src`` (a link)
+    is not read (a line in ``problems``)."""
     if any((src / f).is_file() for f in PROPERTY_FILES):
         return [src]
-    return [p for p in sorted(src.iterdir()) if p.is_dir() and any((p / f).is_file() for f in PROPERTY_FILES)]
+    out = []
+    for p in sorted(src.iterdir()):
+        if p.is_dir() and any((p / f).is_file() for f in PROPERTY_FILES):
+            if inside(p, src):
+                out.append(p)
+            else:
+                problems.append(f"{p}: a link that leads outside the input {src}: not read")
+    return out
 
 
 def _paper() -> dict[str, dict[str, Any]]:
@@ -83,24 +94,28 @@ def build_properties(section: Section, out: Path, params: Any, nav: list[tuple[s
     sdir.mkdir(parents=True, exist_ok=True)
     body = []
     props = routes = None
-    pictures: list[tuple[str, list[str]]] = []
-    for folder in _folders(src):
+    pictures: list[tuple[str, list[tuple[str, str]]]] = []  # (folder shown, [(URL, name shown)])
+    folder_names = Namer()
+    for folder in _folders(src, section.problems):
         rel = folder.relative_to(src)
-        if props is None and (folder / "properties.json").is_file():
-            props = try_read_json(folder / "properties.json", "properties", section.problems)
-        if routes is None and (folder / "routes.json").is_file():
-            routes = try_read_json(folder / "routes.json", "routes", section.problems)
-        pngs = sorted(folder.glob("*.png")) + sorted((folder / "pictures").glob("*.png"))
+        if props is None and os.path.lexists(folder / "properties.json"):
+            props = try_read_json(folder / "properties.json", "properties", section.problems, root=src)
+        if routes is None and os.path.lexists(folder / "routes.json"):
+            routes = try_read_json(folder / "routes.json", "routes", section.problems, root=src)
+        parts = ("pictures",) + ((folder_names(rel.as_posix()),) if rel.parts else ())
         names = []
-        for png in pngs:
-            dst = Path("pictures") / rel / png.relative_to(folder)
-            copy_file(png, sdir / dst)
-            names.append(dst.as_posix())
+        for sub in ((), ("pictures",)):
+            namer = Namer()
+            for png in sorted(folder.joinpath(*sub).glob("*.png")):
+                dst = (*parts, *sub, namer(png.stem, ".png"))
+                if copy_input(png, src, sdir.joinpath(*dst), section.problems):
+                    names.append((href(*dst), png.relative_to(folder).as_posix()))
         if names:
-            pictures.append((str(rel) if str(rel) != "." else folder.name, names))
+            pictures.append((str(rel) if rel.parts else folder.name, names))
     if props is not None:
         d = props.get("data", {})
-        used = f" from {d['used_samples']:,} of {d['wheel_samples']:,} wheel samples" if "used_samples" in d else ""
+        used = f" from {d['used_samples']:,} of {d['wheel_samples']:,} wheel samples" if (
+            "used_samples" in d and "wheel_samples" in d) else ""
         body.append(f'<section><h2>Table VI: terrain properties per class</h2>{_table_vi(props)}'
                     f'<p class="note">Gaussian fits of the sinkage exponent N and the internal friction angle φ'
                     f"{esc(used)}; the paper's values are those of the CTEM class map.</p>")
@@ -116,8 +131,8 @@ def build_properties(section: Section, out: Path, params: Any, nav: list[tuple[s
         body.append(f"<section><h2>Routes: predicted properties of the ground ahead vs in-situ</h2>{_routes(routes)}"
                     "</section>")
     for name, names in pictures:
-        figs = "".join(f'<figure><img src="{esc(n)}" alt="{esc(n)}" loading="lazy"><figcaption>{esc(Path(n).name)}'
-                       "</figcaption></figure>" for n in names)
+        figs = "".join(f'<figure><img src="{esc(url)}" alt="{esc(shown)}" loading="lazy"><figcaption>'
+                       f"{esc(Path(shown).name)}</figcaption></figure>" for url, shown in names)
         body.append(f'<section><h2>Pictures: {esc(name)}</h2><div class="figs">{figs}</div></section>')
     if props is not None and props.get("estimator"):
         body.append("<section><h2>Estimator</h2>" + details("properties.json estimator", pre_json(props["estimator"]))

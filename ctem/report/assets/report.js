@@ -1,5 +1,7 @@
 /* ctem report: the frame viewer of a trial page (timeline, thumbnails, layer toggles, arrow keys).
-   Our own code, no library. Data: <script id="ctem-data" type="application/json"> written by ctem report. */
+   Our own code, no library. Data: <script id="ctem-data" type="application/json"> written by ctem report,
+   read with JSON.parse (never evaluated); text from data is set with textContent only. The pages' Content
+   Security Policy allows no inline script or style: sizes come from data-* attributes and are set here. */
 (function () {
   "use strict";
   var el = document.getElementById("ctem-data");
@@ -16,6 +18,9 @@
   var has = {};
   Object.keys(D.layers).forEach(function (name) { has[name] = new Set(D.layers[name].frames); });
   var stage = document.getElementById("stage");
+  var sw = Number(stage.dataset.width), sh = Number(stage.dataset.height), smax = Number(stage.dataset.maxWidth);
+  if (sw > 0 && sh > 0) stage.style.aspectRatio = sw + " / " + sh;
+  if (smax > 0) stage.style.maxWidth = smax + "px";
   var imgs = Array.prototype.slice.call(stage.querySelectorAll("img.layer"));
   var boxes = Array.prototype.slice.call(document.querySelectorAll("#toggles input[data-layer]"));
   var title = document.getElementById("frame-title");
