@@ -173,7 +173,7 @@ def fit_properties(
         plot_histograms(by_class, table, tmp / HISTOGRAMS_FILE)
         _write_estimates(tmp / ESTIMATES_FILE, cat, used.has_truth)
     log.info(f"fitted {sum(c.source == 'fit' for c in table.classes)} class(es) from {N.size} of {used.total} wheel "
-         f"samples; wrote {out}")
+             f"samples; wrote {out}")
     return FitReport(PropertyTable(table.classes, meta, str(out / PROPERTIES_FILE)), out / PROPERTIES_FILE)
 
 

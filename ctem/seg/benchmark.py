@@ -34,13 +34,13 @@ Nothing is printed but progress: the tables (:mod:`ctem.seg.benchmark_table`) ar
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ctem.console import info, warn
 from ctem.errors import CtemError
 from ctem.io.atomic import atomic_dir, check_overwrite, write_bytes
 from ctem.io.schema import write_json
@@ -60,6 +60,8 @@ from ctem.seg.data import native_size, open_dataset
 from ctem.seg.metrics import jsonable
 from ctem.seg.profile import resolve_device
 from ctem.stage import ParamError, Report, not_in_json
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -111,8 +113,8 @@ def run_one(runner: Runner, plan: RunPlan, epochs: int, items: list[tuple[Path, 
     ``pictures``: write ``confusion_<run>.png`` and ``predictions_<run>.png``."""
     s = runner.settings
     name, model, options = plan.name, plan.model, plan.options_dict
-    info(f"run {name}: {model} {options or ''} batch {plan.batch_size}, {epochs} epoch(s) at "
-         f"{runner.size[0]}x{runner.size[1]} on {s.device}", style="bold")
+    log.info(f"run {name}: {model} {options or ''} batch {plan.batch_size}, {epochs} epoch(s) at "
+             f"{runner.size[0]}x{runner.size[1]} on {s.device}", style="bold")
     result = runner.train(plan, runner.out / "runs" / name, epochs=epochs, items=items)
     cm, sc, kept = runner.evaluate(result.model, pictures)
     row: dict[str, Any] = {
@@ -142,8 +144,8 @@ def run_one(runner: Runner, plan: RunPlan, epochs: int, items: list[tuple[Path, 
     if pictures:
         runner.draw(name, cm, kept)
     if profile:
-        info(f"run {name}: test mIoU {fmt(row['miou'], 100)} %, {row['params']:,} params, "
-             f"{row['gmac']:.2f} GMac, {row['fps']['cpu']:.1f} FPS (cpu)")
+        log.info(f"run {name}: test mIoU {fmt(row['miou'], 100)} %, {row['params']:,} params, "
+                 f"{row['gmac']:.2f} GMac, {row['fps']['cpu']:.1f} FPS (cpu)")
     return row
 
 
@@ -193,7 +195,7 @@ def benchmark_models(
     if config.study == "blocks":
         non_dab = [m for m in models if m not in ("dabnet", "dabnet-lite")]
         if non_dab:
-            warn(f"study blocks runs DABNet's (M, N) grid; ignoring models {', '.join(non_dab)}")
+            log.warning(f"study blocks runs DABNet's (M, N) grid; ignoring models {', '.join(non_dab)}")
     if resolve_cluster(config.cluster) is None or not config.device.startswith("cuda"):
         resolve_device(config.device)  # on a cluster the workers, not this machine, need CUDA
     out_dir = Path(out_dir)
@@ -251,7 +253,7 @@ def benchmark_models(
         )
         write_json(tmp / "benchmark.json", report.to_json(), "benchmark")
         write_bytes(tmp / "table.md", markdown_table(report.to_json()).encode())
-    info(f"wrote {out_dir / 'benchmark.json'}, {out_dir / 'table.md'} and {len(pictures)} picture(s)")
+    log.info(f"wrote {out_dir / 'benchmark.json'}, {out_dir / 'table.md'} and {len(pictures)} picture(s)")
     return report
 
 

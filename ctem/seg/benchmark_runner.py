@@ -6,6 +6,7 @@ training sets of the partial-ratio study (:func:`partial_ratio_selection`)."""
 from __future__ import annotations
 
 import json
+import logging
 import multiprocessing
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,7 +17,6 @@ import torch
 import torch.nn as nn
 from torch.utils.data import DataLoader
 
-from ctem.console import info
 from ctem.errors import CtemError
 from ctem.io.schema import read_json, write_json
 from ctem.seg.benchmark_plan import RunPlan, jsonable_options
@@ -26,6 +26,8 @@ from ctem.seg.metrics import evaluate, scores
 from ctem.seg.profile import profile_in_fresh_process, profile_model, resolve_device
 from ctem.seg.train import CHECKPOINT, history_seconds, load_checkpoint, train
 from ctem.stage import check_value
+
+log = logging.getLogger(__name__)
 
 PROFILE_FIELDS = ("params", "gmac", "torch_gflops", "latency_ms", "fps")
 """The fields of a run that come from the profile of its network."""
@@ -123,7 +125,7 @@ class Runner:
             s = self.settings
             h, w = s.profile_size
             where = "in a fresh process" if s.fresh_process else "in this process"
-            info(f"profiling {model} {options or ''} at {h}x{w} {where}")
+            log.info(f"profiling {model} {options or ''} at {h}x{w} {where}")
             profiler = profile_in_fresh_process if s.fresh_process else profile_model
             prof = profiler(model, self.ds.classes.num_classes, h, w, options, self.devices, s.fps_warmup,
                             s.fps_repeats, s.profile_threads)
@@ -163,7 +165,7 @@ class Runner:
                     c = None
                 if c is not None:
                     resumed_from, elapsed = int(c["epoch"]), history_seconds(c["history"])
-                    info(f"{run_dir.name}: resuming after epoch {resumed_from} ({elapsed / 60:.1f} min trained)")
+                    log.info(f"{run_dir.name}: resuming after epoch {resumed_from} ({elapsed / 60:.1f} min trained)")
         if resumed_from == 0 and run_dir.exists():  # another run's checkpoint, or none: start afresh
             ckpt.unlink(missing_ok=True)
         run_dir.mkdir(parents=True, exist_ok=True)

@@ -30,6 +30,7 @@ shows progress.
 
 from __future__ import annotations
 
+import logging
 import os
 import time
 from dataclasses import dataclass, field, replace
@@ -43,7 +44,7 @@ import torch.nn as nn
 from torch.utils.data import DataLoader, RandomSampler
 
 from ctem.compute import available_cpus
-from ctem.console import field_column, info, make_progress
+from ctem.console import field_column, make_progress
 from ctem.errors import CtemError
 from ctem.io.atomic import atomic_file, check_overwrite, prepare_parent
 from ctem.io.schema import write_json
@@ -68,6 +69,8 @@ from ctem.seg.metrics import evaluate, scores
 from ctem.seg.precision import autocast_context, grad_scaler, optimizer_step
 from ctem.seg.profile import resolve_device
 from ctem.stage import ParamError
+
+log = logging.getLogger(__name__)
 
 CHECKPOINT = "checkpoint.pt"
 METADATA = "train.json"
@@ -280,7 +283,7 @@ class _Run:
             run.history = list(ckpt["history"])
             run.start_epoch = int(ckpt["epoch"])
             if setup.main:
-                info(f"resuming {config.model} from epoch {run.start_epoch} ({setup.out_dir / CHECKPOINT})")
+                log.info(f"resuming {config.model} from epoch {run.start_epoch} ({setup.out_dir / CHECKPOINT})")
         return run
 
     def train(self, train_items: list[tuple[Path, Path]], val_items: list[tuple[Path, Path]]) -> TrainResult:
@@ -301,7 +304,7 @@ class _Run:
         self.loading = {"in_memory": memory is not None, "decoded_mib": plan.bytes / MIB,
                         "decode_seconds": time.perf_counter() - t0, "workers": config.workers}
         if setup.main:
-            info(f"train split: {plan.reason}; {config.workers} loader worker(s)")
+            log.info(f"train split: {plan.reason}; {config.workers} loader worker(s)")
         train_set = TrainSet(train_items, config.size, classes, augment, config.seed, memory,
                              finish_here=setup.device.type == "cpu")
         val_set = EvalSet(val_items, config.size, classes) if val_items else None
@@ -313,8 +316,9 @@ class _Run:
             if out_of_time:
                 stopped_by = "time"
                 if setup.main:
-                    info(f"stopping after epoch {epoch}: another epoch, at the mean pace so far, would end past the "
-                         f"time limit ({history_seconds(self.history):.0f} s of {config.time_limit_s:g} s trained)")
+                    log.info(f"stopping after epoch {epoch}: another epoch, at the mean pace so far, would end "
+                             f"past the time limit ({history_seconds(self.history):.0f} s of {config.time_limit_s:g} s "
+                             "trained)")
                 break
             record = self._epoch(net, loader, sampler, epoch)
             if setup.main and val_set is not None:
@@ -325,7 +329,7 @@ class _Run:
             self.history.append(record)
             if setup.main:
                 val = f", val mIoU {100 * record['val_miou']:.1f} %" if record["val_miou"] is not None else ""
-                info(
+                log.info(
                     f"epoch {epoch + 1}/{config.epochs}: loss {record['loss']:.4f}, lr {record['lr']:.3g}, "
                     f"{record['images_per_second']:.1f} img/s (loader wait {100 * record['loader_share']:.0f} %)"
                     f"{val}"

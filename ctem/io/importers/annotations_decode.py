@@ -10,6 +10,7 @@ the frame's size; in a task, ``imagePath`` must be the plain name of the task's 
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,7 +18,6 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageDraw
 
-from ctem.console import warn
 from ctem.errors import CtemError
 from ctem.io import inputs
 from ctem.io.classes import ClassMap
@@ -25,6 +25,8 @@ from ctem.io.exporters.task import LABELME_IGNORE, load_json
 from ctem.io.labels import read_label, read_rgb
 from ctem.io.names import plain_name, renamed
 from ctem.io.schema import read_json
+
+log = logging.getLogger(__name__)
 
 SCHEMA = "class_mapping"
 CVAT_BACKGROUND = ("background", (0, 0, 0))
@@ -279,7 +281,7 @@ def decode_labelme(path: Path, classes: ClassMap, mapping: ClassMapping | None,
         else:
             skipped += 1
     if skipped:
-        warn(f"{path}: {skipped} shape(s) without area (line, point, ...) skipped")
+        log.warning(f"{path}: {skipped} shape(s) without area (line, point, ...) skipped")
     return np.asarray(canvas).copy()
 
 

@@ -16,11 +16,12 @@ pixel, or a labelled fraction below ``min_labelled``, are left out and listed in
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import numpy as np
 
-from ctem.console import track, warn
+from ctem.console import track
 from ctem.errors import CtemError
 from ctem.io.importers.annotations import ClassMapping, decode_index_png
 from ctem.io.importers.destination import collection_classes, trial_destination, trial_id_from_name
@@ -30,6 +31,8 @@ from ctem.io.importers.params import ImportImagesParams, ImportReport
 from ctem.io.importers.rgbd import read_color_file
 from ctem.io.labels import write_label, write_rgb
 from ctem.io.layout import frame_name
+
+log = logging.getLogger(__name__)
 
 
 def tile_origins(size: int, tile: int) -> list[int]:
@@ -116,7 +119,7 @@ def import_images(
         if not frames:
             raise CtemError(f"{src}: no image (or crop) has labelled pixels; nothing to import")
         if dropped:
-            warn(f"{src}: {len(dropped)} image(s)/crop(s) without enough labelled pixels left out")
+            log.warning(f"{src}: {len(dropped)} image(s)/crop(s) without enough labelled pixels left out")
         options = {"images_dir": images_dir, "masks_dir": masks_dir, "min_labelled": min_labelled}
         if tile:
             options["tile"] = [tile[0], tile[1]]

@@ -18,6 +18,7 @@ Distortion (the calibration's ``distortion``): colour is resampled bilinearly, d
 from __future__ import annotations
 
 import json
+import logging
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,7 +27,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from ctem.console import track, warn
+from ctem.console import track
 from ctem.errors import CtemError
 from ctem.geometry.trajectory import gap_rule_text, pose_gap_limit
 from ctem.io.importers.calibration import Calibration
@@ -35,6 +36,8 @@ from ctem.io.importers.manifest import write_manifest
 from ctem.io.importers.params import MAX_LOST, ImportReport, ImportRgbdParams
 from ctem.io.inputs import decode_image, image_size, read_bytes
 from ctem.io.recording import RecordingWriter
+
+log = logging.getLogger(__name__)
 
 MAX_POSE_GAP = 0.1  # s, the least allowed pose gap (ctem.geometry.trajectory.MIN_POSE_GAP)
 JPEG_SUFFIXES = (".jpg", ".jpeg")
@@ -180,10 +183,11 @@ def frames_with_poses(src: RgbdSource, ps: np.ndarray, max_pose_gap: float | Non
             raise CtemError(f"{src.source}: {len(lost)} of {len(src.stamps)} frames have no pose, more than max_lost "
                             f"{max_lost:.0%} of the trial; the first, {first}")
         for i in lost[:5]:
-            warn(f"{src.source}: {src.names[i][0]} left out: {why[i]}")
+            log.warning(f"{src.source}: {src.names[i][0]} left out: {why[i]}")
         if len(lost) > 5:
-            warn(f"{src.source}: {len(lost) - 5} more frames left out for want of a pose (import.json lists them)")
-        warn(f"{src.source}: {len(lost)} of {len(src.stamps)} frames have no pose and are left out")
+            log.warning(f"{src.source}: {len(lost) - 5} more frames left out for want of a pose "
+                        "(import.json lists them)")
+        log.warning(f"{src.source}: {len(lost)} of {len(src.stamps)} frames have no pose and are left out")
     dropped = [{"name": src.names[i][0], "reason": f"no pose: {why[i]}"} for i in lost]
     return np.array([i for i, w in enumerate(why) if w is None], int), dropped
 

@@ -15,19 +15,21 @@ ROS defaults (fx = fy = 525, cx = 319.5, cy = 239.5), as the benchmark recommend
 
 from __future__ import annotations
 
+import logging
 import re
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
 
-from ctem.console import warn
 from ctem.errors import CtemError
 from ctem.io.importers import register_reader
 from ctem.io.importers.calibration import Calibration, read_calibration
 from ctem.io.importers.rgbd import RgbdSource, check_increasing, load_pair, normalise_quaternions
 from ctem.io.importers.stamps import pair_colour_depth
 from ctem.io.inputs import read_text
+
+log = logging.getLogger(__name__)
 
 DEPTH_SCALE = 5000.0
 # published intrinsics of the benchmark's cameras (fx, fy, cx, cy)
@@ -94,8 +96,8 @@ def default_calibration(src: Path) -> Calibration:
         fx, fy, cx, cy = FREIBURG[m.group(0)]
     else:
         fx, fy, cx, cy = ROS_DEFAULT
-        warn(f"{src}: no freiburg1/2/3 in the path; using the ROS default intrinsics (fx = fy = 525, "
-             "cx = 319.5, cy = 239.5); give a calibration file (calibration) for others")
+        log.warning(f"{src}: no freiburg1/2/3 in the path; using the ROS default intrinsics (fx = fy = 525, "
+                    "cx = 319.5, cy = 239.5); give a calibration file (calibration) for others")
     K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
     return Calibration(K=K, depth_scale=DEPTH_SCALE, where=f"{src} (TUM intrinsics)")
 
@@ -118,7 +120,7 @@ def read_tum(src: Path | str, calibration: Path | str | None = None, max_dt: flo
     check_increasing(stamps, [n for n, _ in names], str(src / "rgb.txt"))
     calib = read_calibration(calibration) if calibration is not None else default_calibration(src)
     if calibration is not None and calib.depth_scale != DEPTH_SCALE:
-        warn(f"{calibration}: depth_scale {calib.depth_scale} differs from TUM's {DEPTH_SCALE}")
+        log.warning(f"{calibration}: depth_scale {calib.depth_scale} differs from TUM's {DEPTH_SCALE}")
     if np.any(calib.T_body_camera != np.eye(4)):
         raise CtemError(f"{calibration}: TUM poses are camera poses; T_body_camera must be the identity")
 

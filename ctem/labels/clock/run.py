@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import io
+import logging
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -12,7 +13,6 @@ from typing import Any
 import h5py
 import numpy as np
 
-from ctem.console import warn
 from ctem.errors import CtemError
 from ctem.io.atomic import atomic_file, write_bytes
 from ctem.io.layout import Collection
@@ -21,6 +21,8 @@ from ctem.io.schema import write_json
 from ctem.labels.clock.estimate import WEAK, ClockOffsetEstimate, estimate_clock_offset
 from ctem.labels.clock.params import ClockOffsetParams
 from ctem.stage import Report, not_in_json
+
+log = logging.getLogger(__name__)
 
 REPORT_SCHEMA = "clock_offset"
 REPORT_NAME = "clock_offset.json"
@@ -133,11 +135,11 @@ def estimate_clock_offsets(
     for r in results:
         e = r.estimate
         if 1.96 * e.stderr > WEAK:
-            warn(f"trial {r.trial}: the motion hardly constrains the offset (standard error {e.stderr * 1e3:.1f} "
-                 "ms); a longer trial with turns or bumps pins it better")
+            log.warning(f"trial {r.trial}: the motion hardly constrains the offset (standard error "
+                        f"{e.stderr * 1e3:.1f} ms); a longer trial with turns or bumps pins it better")
         if e.at_edge:
-            warn(f"trial {r.trial}: the peak is at the edge of the search window; the true offset may lie outside "
-                 "(widen the search)")
+            log.warning(f"trial {r.trial}: the peak is at the edge of the search window; the true offset may "
+                        "lie outside (widen the search)")
     return ClockOffsetReport(results)
 
 

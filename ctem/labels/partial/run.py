@@ -321,7 +321,7 @@ def make_partial_collection(
                 continue
             s = rep.summary
             log.info(f"trial {t.id}: {s['frames']} partial labels, mean coverage {100 * s['coverage']['mean']:.1f} %, "
-                 f"{s['shapes']} shapes -> {t.folder('partial')}")
+                     f"{s['shapes']} shapes -> {t.folder('partial')}")
             done.append(rep)
         if failures:
             head = f"{len(failures)} of {len(selected)} trial(s) produced nothing" + (

@@ -5,6 +5,7 @@ stored and the report written."""
 from __future__ import annotations
 
 import json
+import logging
 import platform
 import time
 from collections.abc import Callable
@@ -14,7 +15,6 @@ from typing import Any
 
 import numpy as np
 
-from ctem.console import info
 from ctem.errors import CtemError
 from ctem.io.schema import write_json
 from ctem.seg.benchmark_plan import RunPlan, jsonable_options
@@ -25,6 +25,8 @@ from ctem.seg.studies.pictures import draw_pictures
 from ctem.seg.studies.plan import plan_runs
 from ctem.seg.studies.store import dataset_fingerprint, git_commit, normalise, now, read_records, record_path
 from ctem.stage import Report, not_in_json
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -201,8 +203,8 @@ def _run_one(ctx: _Context, runner: Any, plan: RunPlan, spec: dict[str, Any], it
 
     p, ds = ctx.params, ctx.ds
     limit = f"up to {plan.time_limit_s / 60:.1f} min" if plan.time_limit_s is not None else "no time limit"
-    info(f"run {plan.name}: {plan.model} {plan.options_dict or ''} batch {plan.batch_size} at "
-         f"{ctx.size[0]}x{ctx.size[1]} on {p.device}, {limit}, at most {p.max_epochs} epoch(s)", style="bold")
+    log.info(f"run {plan.name}: {plan.model} {plan.options_dict or ''} batch {plan.batch_size} at "
+             f"{ctx.size[0]}x{ctx.size[1]} on {p.device}, {limit}, at most {p.max_epochs} epoch(s)", style="bold")
     trained = runner.train(plan, ctx.work / plan.name, epochs=p.max_epochs, items=items,
                            time_limit_s=plan.time_limit_s, resume_key=normalise(_train_key(spec)))
 
@@ -223,7 +225,7 @@ def _run_one(ctx: _Context, runner: Any, plan: RunPlan, spec: dict[str, Any], it
     colour_key = normalise({"train_set": spec["train_set"], "size": list(ctx.size), "seed": p.seed})
     ckey = json.dumps(colour_key)
     if ckey not in colours:
-        info(f"run {plan.name}: colour classifier on the same {len(train_items)} training images")
+        log.info(f"run {plan.name}: colour classifier on the same {len(train_items)} training images")
         colours[ckey] = colour_baseline(train_items, [(s.image, s.annotation) for s in ds.split("test")],
                                         ds.classes, ctx.size, p.seed)
     colour_s = time.perf_counter() - t0
@@ -265,7 +267,7 @@ def _run_one(ctx: _Context, runner: Any, plan: RunPlan, spec: dict[str, Any], it
         "commit": ctx.commit,
         "checkpoint": str(ctx.work / plan.name / "checkpoint.pt"),
     }
-    info(f"run {plan.name}: {rec['epochs']} epoch(s) in {rec['train_seconds'] / 60:.1f} min (stopped by "
-         f"{rec['stopped_by'].replace('_', ' ')}), test mIoU {fmt(rec['miou'], 100)} %, colour classifier "
-         f"{fmt(rec['colour']['miou'], 100)} %")
+    log.info(f"run {plan.name}: {rec['epochs']} epoch(s) in {rec['train_seconds'] / 60:.1f} min (stopped by "
+             f"{rec['stopped_by'].replace('_', ' ')}), test mIoU {fmt(rec['miou'], 100)} %, colour classifier "
+             f"{fmt(rec['colour']['miou'], 100)} %")
     return rec
