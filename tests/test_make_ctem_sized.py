@@ -47,19 +47,19 @@ def test_refuses_a_foreign_folder_or_another_plan_and_remembers_steps(tmp_path):
     tool = _tool()
     plan = tool.Plan(0.1, 0, 36, 64, 10, 14, 5)
     out = tmp_path / "ctem"
-    tool._start(out, plan, overwrite=False)
-    tool._start(out, plan, overwrite=False)  # the same plan: goes on
+    tool.start(out, plan, overwrite=False)
+    tool.start(out, plan, overwrite=False)  # the same plan: goes on
     steps = tool.Steps(out)
     steps.add("synth campaign1: 2 trials x 10 frames", 12.5, 4096)
     assert tool.Steps(out).done == {"synth campaign1: 2 trials x 10 frames": (12.5, 4096)}
     with pytest.raises(SystemExit, match="made with another plan"):
-        tool._start(out, tool.Plan(0.1, 1, 36, 64, 10, 14, 5), overwrite=False)
-    tool._start(out, tool.Plan(0.1, 1, 36, 64, 10, 14, 5), overwrite=True)  # afresh
+        tool.start(out, tool.Plan(0.1, 1, 36, 64, 10, 14, 5), overwrite=False)
+    tool.start(out, tool.Plan(0.1, 1, 36, 64, 10, 14, 5), overwrite=True)  # afresh
     assert tool.Steps(out).done == {} and "seed = 1" in (out / "plan.txt").read_text()
     other = tmp_path / "other"
     other.mkdir()
     with pytest.raises(SystemExit, match="not made by this tool"):
-        tool._start(other, plan, overwrite=False)
+        tool.start(other, plan, overwrite=False)
     with pytest.raises(SystemExit, match="build-splits needs val and test trials"):
         tool.Plan(0.02, 0, 36, 64, 10, 14, 5).parts()
 

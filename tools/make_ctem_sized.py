@@ -146,7 +146,7 @@ class Steps:
             os.fsync(f.fileno())
 
 
-def _start(out: Path, plan: Plan, overwrite: bool) -> None:
+def start(out: Path, plan: Plan, overwrite: bool) -> None:
     """Create OUT with its plan, or check that an existing OUT was made by this tool with this plan."""
     from ctem.io.atomic import atomic_file
 
@@ -189,7 +189,7 @@ def make(out: Path, plan: Plan, workers: int, overwrite: bool = False, console: 
     from ctem.synth.generate import SynthParams, synth_collection
 
     console = console or Console(quiet=True)
-    _start(out, plan, overwrite)
+    start(out, plan, overwrite)
     steps = Steps(out)
 
     def step(name: str, fn) -> None:

@@ -102,7 +102,7 @@ def _local_fits(stamps: np.ndarray, trans: np.ndarray, rots: Rotation, t: np.nda
     return T_wb
 
 
-def _loo_errors(stamps: np.ndarray, trans: np.ndarray, rots: Rotation, sel: np.ndarray, half_window: float) -> float:
+def loo_errors(stamps: np.ndarray, trans: np.ndarray, rots: Rotation, sel: np.ndarray, half_window: float) -> float:
     """Mean squared leave-one-out error (m^2, rotation as LEVER x angle) of predicting the samples ``sel`` from
     their neighbours by the half-window's estimator (see :func:`choose_half_window`).
 
@@ -151,7 +151,7 @@ def choose_half_window(recording: Recording, clock_offset: float | None = None) 
     if len(span) < 3:
         span = np.arange(len(stamps))
     sel = span[np.unique(np.linspace(0, len(span) - 1, min(CV_SAMPLES, len(span))).round().astype(int))]
-    errors = {h: _loo_errors(stamps, trans, rots, sel, h) for h in HALF_WINDOWS}
+    errors = {h: loo_errors(stamps, trans, rots, sel, h) for h in HALF_WINDOWS}
     best = min(errors.values())
     chosen = min(h for h, e in errors.items() if e <= best * (1 + CV_SLACK))
     return float(chosen), {f"{h:g}": round(float(np.sqrt(e)) * 1000.0, 4) for h, e in errors.items()}
