@@ -137,3 +137,21 @@ def test_no_arrow_up():
 
 def test_cycle_finder_finds_a_cycle():
     assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+
+
+#: what only the command line (ctem/cli, ctem/demo.py) and ctem/console.py itself may take from ctem.console:
+#: printing and the global quiet flag; library modules report through logging and may draw progress bars
+CONSOLE_ONLY = {"info", "warn", "error", "console", "set_quiet", "is_quiet", "labelled"}
+
+
+def test_library_reports_through_logging():
+    offenders = []
+    for module, path in MODULES.items():
+        if module.startswith("ctem.cli") or module in ("ctem.console", "ctem.demo"):
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module == "ctem.console":
+                taken = {a.name for a in node.names} & CONSOLE_ONLY
+                if taken:
+                    offenders.append(f"{module}: {', '.join(sorted(taken))}")
+    assert not offenders, "library modules that print instead of logging: " + "; ".join(offenders)

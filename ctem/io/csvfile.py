@@ -37,4 +37,15 @@ def read_csv_rows(path: Path | str, what: str = "CSV file") -> list[list[str]]:
     return rows
 
 
-__all__ = ["read_csv_rows", "write_csv"]
+
+
+def is_number(text: str) -> bool:
+    """Whether ``text`` reads as a number (``float`` accepts it: also ``nan`` and ``inf``)."""
+    try:
+        float(text)
+        return True
+    except ValueError:
+        return False
+
+
+__all__ = ["is_number", "read_csv_rows", "write_csv"]

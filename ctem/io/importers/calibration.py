@@ -28,6 +28,7 @@ import numpy as np
 
 from ctem.errors import CtemError
 from ctem.geometry.camera import PinholeCamera
+from ctem.io.csvfile import is_number
 from ctem.io.recording import CameraInfo
 from ctem.io.schema import dumps, read_json, validate, write_json
 
@@ -183,7 +184,6 @@ def calibration_from_json(obj: dict, path: Path | str) -> Calibration:
 
 def _text_matrix(path: Path, shape: tuple[int, ...] | None, what: str) -> np.ndarray:
     """Numbers of a whitespace- or comma-separated text file (checked finite, and of ``shape`` when given)."""
-    from ctem.io.importers.rgbd import is_number
 
     if not path.is_file():
         raise CtemError(f"{path}: file not found")

@@ -27,8 +27,8 @@ from pathlib import Path
 import numpy as np
 
 from ctem.errors import CtemError
-from ctem.io.csvfile import read_csv_rows
-from ctem.io.importers.rgbd import is_number, normalise_quaternions
+from ctem.io.csvfile import is_number, read_csv_rows
+from ctem.io.importers.rgbd import normalise_quaternions
 
 PLAIN_COLUMNS = ("stamp", "tx", "ty", "tz", "qx", "qy", "qz", "qw")
 LENGTH_UNITS = {"meters": 1.0, "metres": 1.0, "centimeters": 0.01, "millimeters": 0.001}

@@ -100,15 +100,6 @@ class RgbdSource:
     dropped: list[dict[str, str]] = field(default_factory=list)
 
 
-def is_number(text: str) -> bool:
-    """Whether ``text`` reads as a number (``float`` accepts it: also ``nan`` and ``inf``)."""
-    try:
-        float(text)
-        return True
-    except ValueError:
-        return False
-
-
 def check_increasing(stamps: np.ndarray, names: Sequence[str], where: str) -> None:
     """Raise CtemError naming the first frame whose stamp does not increase."""
     d = np.diff(stamps)

@@ -22,9 +22,10 @@ import numpy as np
 from ctem.errors import CtemError
 from ctem.geometry.rotation import continuous
 from ctem.geometry.se3 import make, to_quat_trans
+from ctem.io.csvfile import is_number
 from ctem.io.importers import register_reader
 from ctem.io.importers.calibration import Calibration, read_calibration
-from ctem.io.importers.rgbd import RgbdSource, is_number, load_pair
+from ctem.io.importers.rgbd import RgbdSource, load_pair
 from ctem.io.inputs import read_text
 from ctem.stage import ParamError
 
