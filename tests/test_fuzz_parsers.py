@@ -12,15 +12,14 @@ import io
 import os
 import random
 import re
-import signal
 import struct
 import zlib
 from collections.abc import Callable
-from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 import pytest
+from fuzz_tools import time_bound
 from PIL import Image
 
 from ctem.errors import CtemError
@@ -34,24 +33,6 @@ TOKENS = [b"1e400", b"-1e400", b"NaN", b"nan", b"Infinity", b"inf", b"-0", b"9" 
 NUMBER = re.compile(rb"-?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?")
 # a warning (numpy's overflow, Pillow's) would print lines beside the one error line: here it fails the case
 pytestmark = pytest.mark.filterwarnings("error")
-
-
-class CaseTimeout(Exception):
-    pass
-
-
-@contextmanager
-def time_bound(seconds: float):
-    def _raise(signum, frame):
-        raise CaseTimeout(f"a case ran past {seconds} s")
-
-    old = signal.signal(signal.SIGALRM, _raise)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
-    try:
-        yield
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, old)
 
 
 def mutate_text(data: bytes, rng: random.Random) -> bytes:

@@ -12,7 +12,6 @@ import hashlib
 import json
 import random
 import shutil
-import signal
 import tempfile
 import zipfile
 from collections.abc import Callable, Iterator
@@ -20,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from fuzz_tools import time_bound
 
 from ctem.cli import main
 from ctem.errors import CtemError
@@ -39,20 +39,6 @@ HOSTILE: list[Any] = [None, True, False, -1, 0, 2**64, -(2**63), 1e308, -1e-308,
                       {"a": [1]}, "trial_000", "JPEGImages/../../x.png", "sha256:" + "0" * 64, [None] * 4]
 TOKENS = [b'"../"', b"NaN", b"Infinity", b"1e999", b"[" * 3000, b"{" * 3000, b"-1", b"9" * 5000, b"null", b"{}",
           b"\x00", b"\xff\xfe", b'"\\u0000"', b"PK\x03\x04", b"\x89PNG\r\n\x1a\n"]
-
-
-@contextlib.contextmanager
-def bounded(seconds: int) -> Iterator[None]:
-    """Fail (not hang) when the block runs longer than ``seconds``."""
-    def stop(signum, frame):
-        raise TimeoutError(f"a case ran longer than {seconds} s (a hang?)")
-    old = signal.signal(signal.SIGALRM, stop)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
-    try:
-        yield
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, old)
 
 
 def mutate_bytes(data: bytes, rng: random.Random) -> bytes:
@@ -144,7 +130,7 @@ def run_cases(name: str, make: Callable[[random.Random], bytes], parse: Callable
         src.write_bytes(make(rng))
         before = snapshot(sandbox, out)
         try:
-            with bounded(CASE_SECONDS):
+            with time_bound(CASE_SECONDS):
                 parse(src, out)
             outcomes["ok"] += 1
         except CtemError as e:

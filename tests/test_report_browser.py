@@ -36,8 +36,8 @@ def _browser() -> tuple[str, str] | str:
     return chromium, driver
 
 
-@pytest.fixture(scope="module")
-def driver(tmp_path_factory):
+def start_driver(tmp_path_factory):
+    """Headless Chromium under selenium, with its browser log (skipped locally, failed under CI, without one)."""
     found = _browser()
     if isinstance(found, str):
         if os.environ.get("CI"):
@@ -55,6 +55,12 @@ def driver(tmp_path_factory):
     opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
     d = webdriver.Chrome(service=Service(chromedriver), options=opts)
     d.set_page_load_timeout(30)
+    return d
+
+
+@pytest.fixture(scope="module")
+def driver(tmp_path_factory):
+    d = start_driver(tmp_path_factory)
     yield d
     d.quit()
 

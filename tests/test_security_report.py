@@ -290,25 +290,9 @@ def test_names_urls_and_json_helpers():
 
 @pytest.fixture(scope="module")
 def driver(tmp_path_factory):
-    from test_report_browser import FLAGS, _browser
+    from test_report_browser import start_driver
 
-    found = _browser()
-    if isinstance(found, str):
-        if os.environ.get("CI"):
-            pytest.fail(f"browser tests must run under CI: {found}")
-        pytest.skip(found)
-    from selenium import webdriver
-    from selenium.webdriver.chrome.service import Service
-
-    chromium, chromedriver = found
-    opts = webdriver.ChromeOptions()
-    opts.binary_location = chromium
-    for flag in FLAGS:
-        opts.add_argument(flag)
-    opts.add_argument(f"--user-data-dir={tmp_path_factory.mktemp('chromium-profile')}")
-    opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
-    d = webdriver.Chrome(service=Service(chromedriver), options=opts)
-    d.set_page_load_timeout(30)
+    d = start_driver(tmp_path_factory)
     yield d
     d.quit()
 
