@@ -92,7 +92,8 @@ def test_propagation_matches_ground_truth_on_a_synthetic_trial(coll):
             interior[1] += np.count_nonzero(mi)
             # coverage: the share of depth pixels labelled, as reported, and most of what the keys can see at all
             valid = rec.depth(i) > 0
-            assert f["coverage"] == pytest.approx(np.mean(lab[valid] != 255), abs=1e-6)
+            assert f["coverage_valid_depth"] == pytest.approx(np.mean(lab[valid] != 255), abs=1e-6)
+            assert f["coverage"] == pytest.approx(np.mean(lab != 255), abs=1e-6)  # of the whole frame
             seen = _in_some_key_view(rec, poses, i, f["keys"])
             assert np.count_nonzero(valid & (lab != 255) & ~seen) == 0  # nothing labelled out of every key's view
             assert np.count_nonzero(valid & (lab != 255)) >= 0.95 * np.count_nonzero(seen)
@@ -192,7 +193,7 @@ def test_plan_keyframes_reaches_the_goal_and_its_prediction_holds(coll):
     assert base["key_frames"] == [0, 10, 20] == trial.frames_in("annotations")
     P.propagate_collection(coll)
     got = read_json(trial.dir / "propagation.json", "propagation")
-    got_cov = np.array([f["coverage"] for f in got["frames"]])
+    got_cov = np.array([f["coverage_valid_depth"] for f in got["frames"]])  # the plan predicts valid-depth pixels
     assert base["min_coverage"] == pytest.approx(got_cov.min(), abs=0.03)
     assert base["mean_coverage"] == pytest.approx(got_cov.mean(), abs=0.02)
     assert base["frames_below_goal"] == np.count_nonzero(got_cov < goal) or abs(got_cov - goal).min() < 0.03
@@ -201,7 +202,8 @@ def test_plan_keyframes_reaches_the_goal_and_its_prediction_holds(coll):
     for k in plan.key_frames:
         write_label(trial.frame_path("annotations", k), read_label(trial.frame_path("ground_truth", k)))
     P.propagate_collection(coll, overwrite=True)
-    actual = np.array([f["coverage"] for f in read_json(trial.dir / "propagation.json", "propagation")["frames"]])
+    actual = np.array([f["coverage_valid_depth"]
+                       for f in read_json(trial.dir / "propagation.json", "propagation")["frames"]])
     assert np.max(np.abs(actual - predicted)) < 0.03
     assert actual.min() >= goal - 0.02
     # a goal the every-10th keys already meet needs no more keys than they are

@@ -10,7 +10,7 @@ from conftest import real_data
 from scipy.spatial.transform import Rotation
 
 from ctem.geometry.camera import PinholeCamera
-from ctem.labels.poses import _loo_errors
+from ctem.labels.poses import loo_errors
 from ctem.labels.propagation import KeyFrame, PropagationParams, propagate_frame
 from ctem.labels.propagation.residual import (
     MAX_RESIDUAL,
@@ -149,10 +149,11 @@ def test_pixels_without_depth_get_labels_at_lower_confidence():
     assert np.all(none.label[hole] == 255)
 
 
-def test_a_hole_admits_its_filled_depths_error_but_not_an_occluder_the_key_sees():
-    """A hole's depth is filled from its surroundings (2.0 m here): where the key sees the surface 6 % farther
-    (two tolerances, within the fill's admitted error) the hole gets the key's label; where the key sees an
-    occluder 20 % nearer, it gets none."""
+def test_a_hole_is_completed_from_the_keys_measured_depth():
+    """A hole's depth is completed from the key's measured points first (issue 28), the rest filled from its
+    surroundings (2.0 m here): from the key's own viewpoint the target sees what the key sees, the recess 6 %
+    farther and the box 20 % nearer, so both get the key's label. (A box the key sees in front of a surface the
+    target sees from elsewhere is rejected: tests/test_propagation_holes.py.)"""
     H, W = CAM.height, CAM.width
     key_depth = np.full((H, W), 2.0, np.float32)
     key_depth[30:60, 20:60] = 2.12  # a recess: the fill of the target's hole will say 2.0
@@ -167,9 +168,8 @@ def test_a_hole_admits_its_filled_depths_error_but_not_an_occluder_the_key_sees(
     holed[25:65, 95:145] = 0.0
     assert np.allclose(fill_depth(holed)[30:60, 20:60], 2.0, rtol=0.01)
     res = propagate_frame(holed, np.eye(4), 1, [key], CAM, NEW_METHOD, target_color=color)
-    assert np.all(res.label[32:58, 22:58] == 3)  # 6 % off: the fill's error, admitted
-    assert np.all(res.label[32:58, 102:138] == 255)  # the occluder: 25 % off, rejected
-    assert not np.any(res.label == 5)
+    assert np.all(res.label[32:58, 22:58] == 3)
+    assert np.all(res.label[32:58, 102:138] == 5)
 
 
 # --- pose smoothing chosen by the data ----------------------------------------------------------------
@@ -199,7 +199,7 @@ def test_pose_smoother_auto_smooths_jittery_mocap_and_leaves_frame_rate_poses_al
     smooth = np.stack([0.3 * t, 0.05 * t**2, 0.01 * t], 1)  # a rover driving on, accelerating
     rv = np.stack([0 * t, 0 * t, 0.05 * t], 1)
     # exact on smooth motion: a quadratic is predicted without error by every fit
-    assert _loo_errors(t, smooth, Rotation.from_rotvec(rv), np.arange(100, 600, 50), 0.2) < 1e-20
+    assert loo_errors(t, smooth, Rotation.from_rotvec(rv), np.arange(100, 600, 50), 0.2) < 1e-20
     jitter = smooth + rng.normal(0, 0.0005, smooth.shape)
     h = _choose(t, jitter, rv + rng.normal(0, np.radians(0.05), rv.shape))
     assert h >= 0.15  # 120 Hz jitter: a wide fit, as the former fixed 0.2 s

@@ -20,6 +20,7 @@ The machine may be shared: the load average is printed before and after each tim
 less load-sensitive figure.
 
     python tools/bench_propagation.py [--trials 2] [--frames 41] [--size 540x960] [--work DIR] [--keep]
+        [--accuracy-only]
 """
 
 from __future__ import annotations
@@ -194,7 +195,8 @@ def _in_view(rec, poses: np.ndarray, t: int, keys: list[int], valid: np.ndarray)
 def _add(table: dict, d: int, pred: np.ndarray, gt: np.ndarray, valid: np.ndarray, seen: np.ndarray, k: int) -> None:
     """Count a frame into ``table[d]``: its valid-depth pixels, and apart its pixels without depth ("hole_*")."""
     e = table.setdefault(d, {"cm": np.zeros((k, k), np.int64), "lab": 0, "valid": 0, "seen": 0, "n": 0,
-                             "hole_cm": np.zeros((k, k), np.int64), "hole_lab": 0, "holes": 0})
+                             "hole_cm": np.zeros((k, k), np.int64), "hole_lab": 0, "holes": 0, "all_lab": 0,
+                             "all": 0})
     e["cm"] += _cm(pred, gt, valid, k)
     e["lab"] += int(np.count_nonzero(valid & (pred != 255)))
     e["valid"] += int(np.count_nonzero(valid))
@@ -204,6 +206,8 @@ def _add(table: dict, d: int, pred: np.ndarray, gt: np.ndarray, valid: np.ndarra
     e["hole_cm"] += _cm(pred, gt, hole, k)
     e["hole_lab"] += int(np.count_nonzero(hole & (pred != 255)))
     e["holes"] += int(np.count_nonzero(hole))
+    e["all_lab"] += int(np.count_nonzero(pred != 255))
+    e["all"] += int(pred.size)
 
 
 def accuracy_by_distance(yard: Path, work: Path, frames: int, params: dict) -> tuple[dict, dict, dict, dict]:
@@ -273,7 +277,8 @@ def _hole_scores(e: dict) -> tuple[float, float]:
 
 
 def _merge(entries: list[dict]) -> dict:
-    out = {"cm": 0, "lab": 0, "valid": 0, "seen": 0, "n": 0, "hole_cm": 0, "hole_lab": 0, "holes": 0}
+    out = {"cm": 0, "lab": 0, "valid": 0, "seen": 0, "n": 0, "hole_cm": 0, "hole_lab": 0, "holes": 0, "all_lab": 0,
+           "all": 0}
     for e in entries:
         for key in out:
             out[key] = out[key] + e[key]
@@ -334,6 +339,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--work", type=Path, default=None, help="work folder (kept; the yard is reused when it matches)")
     ap.add_argument("--keep", action="store_true", help="keep the temporary work folder")
     ap.add_argument("--repeats", type=int, default=3, help="rounds of the end-to-end speed runs (medians printed)")
+    ap.add_argument("--accuracy-only", action="store_true", help="section 1 only (no speed runs, no key plan)")
     ap.add_argument("--child", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
@@ -354,7 +360,7 @@ def main(argv: list[str] | None = None) -> int:
               f"target (annotated every 20th frame), all targets within 10 frames of a key")
         shown = [d for d in (1, 2, 3, 5, 10, 15, 20) if d <= min(40, args.frames - 1) // 2]
         head = f"{'sensor':<10} {'method':<28}" + "".join(f"{'d=' + str(d):>14}" for d in shown)
-        print(head + f" | {'(b) d<=10 acc':>13} {'cov':>7} | ahead of flow from d=3")
+        print(head + f" | {'(b) d<=10 acc':>13} {'cov':>7} {'frame':>7} | ahead of flow from d=3")
         summary, holes = {}, {}
         for sensor, root in yards.items():
             flow_row = None
@@ -368,19 +374,23 @@ def main(argv: list[str] | None = None) -> int:
                 for d in sorted(ours):
                     if d >= 3 and ours[d]["lab"] > 0 and not _scores(ours[d])[0] > _scores(flow[d])[0]:
                         behind.append(d)
-                a10, c10, _, _ = _scores(_merge([both[d] for d in both if d <= 10]))
+                b10 = _merge([both[d] for d in both if d <= 10])
+                a10, c10, _, _ = _scores(b10)
+                f10 = b10["all_lab"] / max(1, b10["all"])
                 summary[(sensor, name)] = (a10, c10, behind, sp)
                 if name == DEFAULT:  # the methods without residual alignment label no hole (fill="flow" needs it)
                     holes[sensor] = (_hole_scores(_merge([ours[d] for d in ours if d <= 10])),
-                                     _hole_scores(_merge([flow[d] for d in flow if d <= 10])))
+                                     _hole_scores(_merge([flow[d] for d in flow if d <= 10])), _hole_scores(b10))
                 print(f"{sensor:<10} {name:<28}" + "".join(f"{c:>14}" for c in cells)
-                      + f" | {a10:>13.3%} {c10:>7.2%} | {'yes' if not behind else 'no, not at ' + str(behind)}")
+                      + f" | {a10:>13.3%} {c10:>7.2%} {f10:>7.2%} | "
+                      f"{'yes' if not behind else 'no, not at ' + str(behind)}")
                 flow_row = flow
             print(f"{sensor:<10} {'DIS flow (medium, chained)':<28}"
                   + "".join(f"{_scores(flow_row[d])[0]:.2%}/{_scores(flow_row[d])[1]:.0%}".rjust(14) for d in shown))
-        for sensor, ((a, c), (fa, fc)) in holes.items():
-            print(f"{sensor:<10} pixels without depth (not counted above), run (a) within 10 frames, against the "
-                  f"ground truth: default {a:.2%}/{c:.0%}, DIS flow {fa:.2%}/{fc:.0%}")
+        for sensor, ((a, c), (fa, fc), (ba, bc)) in holes.items():
+            print(f"{sensor:<10} pixels without depth (not counted above), within 10 frames, against the ground "
+                  f"truth: run (a) default {a:.2%}/{c:.0%}, DIS flow {fa:.2%}/{fc:.0%}; run (b) default "
+                  f"{ba:.2%}/{bc:.0%}")
         a10, c10, behind, sp = summary[("realistic", DEFAULT)]
         print(f"targets (realistic sensor, default method): within 10 frames accuracy {a10:.3%} (>= 99.0 %: "
               f"{'met' if a10 >= 0.99 else 'NOT met'}), coverage {c10:.2%} (>= 95 %: "
@@ -394,6 +404,8 @@ def main(argv: list[str] | None = None) -> int:
         step = residual_step_cost(yard)
         print(f"the residual step alone (refine_correspondence, one key, {w}x{h}): {1000 * step:.1f} ms per frame "
               f"and key")
+        if args.accuracy_only:
+            return 0
 
         print(f"\n2. speed end to end (HDF5 reads, PNG writes, report), keys every 10th frame = 2 keys per target, "
               f"{w}x{h}, each run in a fresh process, {args.repeats} round(s) over all runs (interleaved, so that "
@@ -452,7 +464,7 @@ def main(argv: list[str] | None = None) -> int:
             rows.append((plan.plans[0].to_json(), goal))
         for i, (p, goal) in enumerate(rows):
             planned = linked_collection(yard, work / f"planned{i}", {p["trial"]: p["key_frames"]})
-            cov = [f["coverage"] for f in propagate_collection(planned).trials[0].frames]
+            cov = [f["coverage_valid_depth"] for f in propagate_collection(planned).trials[0].frames]
             b = p["baseline"]
             print(f"{p['trial']:<10} {goal:>6.1%} {len(p['key_frames']):>9} {p['predicted']['min_coverage']:>8.2%} "
                   f"{p['predicted']['mean_coverage']:>9.2%} {min(cov):>10.2%} {np.mean(cov):>11.2%} | "

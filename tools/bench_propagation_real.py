@@ -1,5 +1,5 @@
-"""Label propagation on real RGB-D (7-Scenes redkitchen, frames 150-179, ../shared/data): ctem beside DIS optical
-flow and no warp, by distance to the key.
+"""Label propagation on real RGB-D (7-Scenes redkitchen, frames 150-179, and DTTD v1 scene 002, frames 287-346,
+../shared/data): ctem beside DIS optical flow and no warp, by distance to the key.
 
 The "annotation": six k-means colour clusters (Lab) of frame 0; each later frame is compared with its own
 quantisation by the same codebook (agreement on the labelled pixels; coverage = labelled share of all pixels).
@@ -9,7 +9,13 @@ without residual alignment, DIS flow (preset medium, target to key in one hop, n
 coverage = pixels landing inside the key image) and no warp. Also the pose smoothing that ``auto`` chose and
 the poses' distance from plain interpolation.
 
+DTTD (an Azure Kinect tracked by OptiTrack, 1280x720, 23-60 % of each frame with depth): read directly by
+:func:`load_dttd` (no import: one pose per frame, as the tracker wrote it), the same proxy with the key at frame
+287 and targets 5, 10 and 20 frames later, ``--window 20 --max-keys 1``; coverage is of the whole frame, with
+the coverage of the valid-depth pixels beside it.
+
     python tools/bench_propagation_real.py [--data ../shared/data/7scenes-redkitchen]
+        [--dttd ../shared/data/dttd-scene002] [--skip-7scenes]
 """
 
 from __future__ import annotations
@@ -46,6 +52,107 @@ def flow_label(key_color: np.ndarray, color: np.ndarray, key_label: np.ndarray) 
     return np.where(inside, key_label[vi, ui], 255).astype(np.uint8)
 
 
+def load_dttd(root: Path, frames: list[int]) -> tuple[np.ndarray, list[np.ndarray], list[np.ndarray], np.ndarray]:
+    """DTTD frames as ctem needs them: (K (3, 3), colours (H, W, 3) RGB, depths (H, W) float32 m, poses (N, 4, 4)
+    T_world_camera).
+
+    ``synchronized_camera_poses.csv`` holds the tracked body's pose per frame (quaternion x, y, z, w and position
+    in metres); the camera is ``T_world_body @ inv(extrinsic)``: of the eight ways to combine the pose and
+    ``camera/extrinsic.txt``, this one brings the geometric warp closest to the images (median distance to DIS
+    flow 6.9 / 18.9 / 31.2 px at 5 / 10 / 20 frames; ``T_world_body @ extrinsic`` 19.6 / 24.1 / 74.0, the others
+    over 100). The images are used as stored: undistorting colour and depth with ``camera/distortion.txt``
+    (OpenCV's rational model) made the warp's colour error worse (5 frames: 8.2 vs 7.5 grey levels), so the
+    stored frames are taken to be consistent with K as they are."""
+    import csv
+
+    from scipy.spatial.transform import Rotation
+
+    K = np.loadtxt(root / "camera" / "intrinsic.txt")
+    E = np.loadtxt(root / "camera" / "extrinsic.txt")
+    poses = {}
+    with open(root / "synchronized_camera_poses.csv", newline="") as f:
+        for row in csv.DictReader(f):
+            T = np.eye(4)
+            T[:3, :3] = Rotation.from_quat([float(row[f"camera_Rotation_{a}"]) for a in "XYZW"]).as_matrix()
+            T[:3, 3] = [float(row[f"camera_Position_{a}"]) for a in "XYZ"]
+            poses[int(row["Frame"])] = T @ np.linalg.inv(E)
+    colors, depths = [], []
+    for i in frames:
+        colors.append(cv2.cvtColor(cv2.imread(str(root / "data" / f"{i:05d}_color.jpg")), cv2.COLOR_BGR2RGB))
+        depths.append(cv2.imread(str(root / "data" / f"{i:05d}_depth.png"), cv2.IMREAD_UNCHANGED).astype(np.float32)
+                      / np.float32(1000.0))
+    return K, colors, depths, np.array([poses[i] for i in frames])
+
+
+DTTD_KEY = 287
+DTTD_DISTANCES = (5, 10, 20)
+
+
+def dttd_rows(root: Path) -> tuple[dict[str, dict[int, tuple[float, float, float]]], dict[str, float]]:
+    """{method: {distance: (agreement, coverage of the frame, coverage of valid-depth pixels)}} on DTTD, and the
+    seconds per target frame."""
+    from ctem.geometry.camera import PinholeCamera
+    from ctem.labels.colour_clusters import colour_codebook, quantise_colours
+    from ctem.labels.propagation import KeyFrame, PropagationParams, propagate_frame
+
+    frames = [DTTD_KEY] + [DTTD_KEY + d for d in DTTD_DISTANCES]
+    K, colors, depths, poses = load_dttd(root, frames)
+    H, W = depths[0].shape
+    camera = PinholeCamera(K, W, H)
+    centres = colour_codebook(colors[0])
+    key_label = quantise_colours(colors[0], centres)
+    own = [quantise_colours(c, centres) for c in colors]
+    runs = {DEFAULT: PropagationParams(window=20, max_keys=1),
+            "ctem default, --no-pose-refine": PropagationParams(window=20, max_keys=1, pose_refine=False),
+            "ctem, --fill none": PropagationParams(window=20, max_keys=1, fill="none")}
+    rows: dict[str, dict[int, tuple[float, float, float]]] = {}
+    secs: dict[str, float] = {}
+    for name, params in runs.items():
+        key = KeyFrame.build(0, key_label, depths[0], poses[0], color=colors[0], depth_tol=params.depth_tol,
+                             fill_all=params.fill == "flow")
+        rows[name] = {}
+        t0 = time.perf_counter()
+        for j, d in enumerate(DTTD_DISTANCES, 1):
+            res = propagate_frame(depths[j], poses[j], d, [key], camera, params, target_color=colors[j])
+            m = res.label != 255
+            rows[name][d] = (float(np.mean(res.label[m] == own[j][m])), float(m.mean()), res.coverage_valid_depth)
+        secs[name] = (time.perf_counter() - t0) / len(DTTD_DISTANCES)
+    rows[FLOW] = {}
+    t0 = time.perf_counter()
+    for j, d in enumerate(DTTD_DISTANCES, 1):
+        lab = flow_label(colors[0], colors[j], key_label)
+        m = lab != 255
+        valid = depths[j] > 0
+        rows[FLOW][d] = (float(np.mean(lab[m] == own[j][m])), float(m.mean()), float(m[valid].mean()))
+    secs[FLOW] = (time.perf_counter() - t0) / len(DTTD_DISTANCES)
+    rows["no warp"] = {d: (float(np.mean(key_label == own[j])), 1.0, 1.0) for j, d in enumerate(DTTD_DISTANCES, 1)}
+    rows["share of the frame with depth"] = {d: (float("nan"), float(np.mean(depths[j] > 0)), 1.0)
+                                             for j, d in enumerate(DTTD_DISTANCES, 1)}
+    return rows, secs
+
+
+def print_dttd(root: Path) -> None:
+    rows, secs = dttd_rows(root)
+    names = list(rows)
+    print(f"\nDTTD v1 scene 002, key frame {DTTD_KEY} (k-means colour clusters), agreement (coverage of the whole "
+          f"frame / of valid-depth pixels), 1280x720, --window 20 --max-keys 1")
+    print("| frames from the key | " + " | ".join(names) + " |")
+    print("|---" * (len(names) + 1) + "|")
+    for d in DTTD_DISTANCES:
+        print(f"| {d} | " + " | ".join(f"{rows[n][d][0]:.3f} ({rows[n][d][1]:.2f} / {rows[n][d][2]:.2f})"
+                                       if n != "share of the frame with depth" else f"{rows[n][d][1]:.2f}"
+                                       for n in names) + " |")
+    print("| s per frame | " + " | ".join(f"{secs[n]:.3f}" if n in secs else "-" for n in names) + " |")
+    new, flow = rows[DEFAULT], rows[FLOW]
+    print("\nDTTD targets (ctem default agreement >= flow's, coverage of the whole frame >= flow's - 0.05):")
+    for d in DTTD_DISTANCES:
+        a_ok = new[d][0] >= flow[d][0]
+        c_ok = new[d][1] >= flow[d][1] - 0.05
+        print(f"  {d:>2} frames: agreement {new[d][0]:.3f} vs {flow[d][0]:.3f} -> {'met' if a_ok else 'MISSED'}"
+              f" ({new[d][0] - flow[d][0]:+.3f}); coverage {new[d][1]:.2f} vs {flow[d][1]:.2f} - 0.05 -> "
+              f"{'met' if c_ok else 'MISSED'} ({new[d][1] - flow[d][1] + 0.05:+.3f})")
+
+
 def _in_key_view(depth: np.ndarray, T_world_key: np.ndarray, T_world_target: np.ndarray, camera) -> np.ndarray:
     """(H, W) bool: target pixels whose point (depth holes filled) projects into the key image, in front of it."""
     from ctem.labels.propagation.residual import fill_depth
@@ -65,11 +172,21 @@ def _pose_error(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=Path, default=ROOT.parent / "shared" / "data" / "7scenes-redkitchen")
+    ap.add_argument("--dttd", type=Path, default=ROOT.parent / "shared" / "data" / "dttd-scene002")
+    ap.add_argument("--skip-7scenes", action="store_true")
     args = ap.parse_args(argv)
-    if not args.data.is_dir():
-        print(f"real data not available: {args.data} is absent")
-        return 1
+    for path in ([] if args.skip_7scenes else [args.data]) + [args.dttd]:
+        if not path.is_dir():
+            print(f"real data not available: {path} is absent")
+            return 1
     set_quiet(True)
+    if not args.skip_7scenes:
+        print_7scenes(args.data)
+    print_dttd(args.dttd)
+    return 0
+
+
+def print_7scenes(data: Path) -> None:
     from ctem.io.importers import import_rgbd
     from ctem.io.importers.params import ImportRgbdParams
     from ctem.io.recording import Recording
@@ -79,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
 
     work = Path(tempfile.mkdtemp(prefix="bench_propagation_real_"))
     try:
-        out = import_rgbd(args.data, work / "coll", "redkitchen", params=ImportRgbdParams(format="7scenes")).path
+        out = import_rgbd(data, work / "coll", "redkitchen", params=ImportRgbdParams(format="7scenes")).path
         with Recording(out / "recording.h5") as rec:
             chosen, cv = choose_half_window(rec)
             plain = rec.camera_poses()
@@ -159,7 +276,6 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {t:>2} frames: agreement {new[t][0]:.3f} vs {flow[t][0]:.3f} -> {'met' if a_ok else 'MISSED'}"
               f" ({new[t][0] - flow[t][0]:+.3f}); coverage {new[t][1]:.2f} vs {flow[t][1]:.2f} - 0.05 -> "
               f"{'met' if c_ok else 'MISSED'} ({new[t][1] - flow[t][1] + 0.05:+.3f})")
-    return 0
 
 
 if __name__ == "__main__":

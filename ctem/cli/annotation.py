@@ -54,8 +54,9 @@ def review_queue(
         return
     for t in report.trials:
         table = Table(title=f"review queue of {t.trial} ({len(t.queue)} propagated frames, {t.key_frames} keys)")
-        for col in ("rank", "frame", "doubt", "reasons"):
+        for col in ("rank", "frame", "doubt", "cover", "cover depth", "reasons"):
             table.add_column(col, justify="left" if col == "reasons" else "right")
         for f in t.queue[: params.top]:
-            table.add_row(str(f["rank"]), str(f["frame"]), f"{f['doubt']:.3f}", "; ".join(f["reasons"]))
+            cov = [f"{f[k]:.0%}" if k in f else "-" for k in ("coverage", "coverage_valid_depth")]
+            table.add_row(str(f["rank"]), str(f["frame"]), f"{f['doubt']:.3f}", *cov, "; ".join(f["reasons"]))
         console.print(table)

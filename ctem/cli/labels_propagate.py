@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
+from rich import box
 from rich.table import Table
 
 from ctem.cli.app import app
@@ -29,6 +30,7 @@ def propagate_labels(
     residual_align: bool = option(PropagationParams, "residual_align"),
     residual_resolution: str = option(PropagationParams, "residual_resolution"),
     reject_mixed: bool = option(PropagationParams, "reject_mixed"),
+    pose_refine: bool = option(PropagationParams, "pose_refine"),
     overwrite: bool = typer.Option(False, "--overwrite",
                                    help="Replace existing labels/, confidence/ and propagation.json."),
 ) -> None:
@@ -37,7 +39,8 @@ def propagate_labels(
 
     params = build(PropagationParams, window=window, max_keys=max_keys, depth_tol=depth_tol, fill=fill,
                    workers=workers, cluster=cluster, time_offset=time_offset, pose_smoothing=pose_smoothing,
-                   residual_align=residual_align, residual_resolution=residual_resolution, reject_mixed=reject_mixed)
+                   residual_align=residual_align, residual_resolution=residual_resolution, reject_mixed=reject_mixed,
+                   pose_refine=pose_refine)
     show_propagation(propagate_collection(collection, params=params, trials=trial or None, overwrite=overwrite))
 
 
@@ -45,15 +48,18 @@ def show_propagation(result) -> None:
     """The table of a propagation run (a :class:`ctem.labels.propagation.PropagationReport`)."""
     if is_quiet():
         return
-    table = Table(title=f"propagated labels ({result.seconds:.1f} s)")
-    for col in ("trial", "frames", "keys", "coverage mean", "min", "contested", "confidence", "no key"):
+    table = Table(title=f"propagated labels ({result.seconds:.1f} s)", box=box.SIMPLE_HEAD, collapse_padding=True,
+                  pad_edge=False)  # readable at 80 columns
+    for col in ("trial", "frames", "keys", "cover", "min", "depth", "filled", "contested", "conf", "no key"):
         table.add_column(col, justify="left" if col == "trial" else "right")
     for t in result.trials:
         s = t.summary
-        table.add_row(t.trial, str(s["frames"]), str(s["key_frames"]), f"{s['mean_coverage']:.2%}",
-                      f"{s['min_coverage']:.2%}", f"{s['mean_contested']:.2%}", f"{s['mean_confidence']:.3f}",
-                      str(s["targets_without_keys"]))
+        table.add_row(t.trial, str(s["frames"]), str(s["key_frames"]), f"{s['mean_coverage']:.1%}",
+                      f"{s['min_coverage']:.1%}", f"{s['mean_coverage_valid_depth']:.1%}", f"{s['mean_filled']:.1%}",
+                      f"{s['mean_contested']:.1%}", f"{s['mean_confidence']:.2f}", str(s["targets_without_keys"]))
     console.print(table)
+    console.print("cover: labelled share of the whole frame (mean over the targets; min: the least); depth: of "
+                  "the pixels with valid depth; filled: share of the frame labelled without depth of its own")
 
 
 @app.command("plan-keyframes")

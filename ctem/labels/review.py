@@ -6,7 +6,8 @@ so it costs nothing to compute::
     doubt = W_UNLABELLED * unlabelled + W_UNCERTAIN * uncertain + W_CONTESTED * contested
             + W_DISTANCE * distance + W_DISAGREEMENT * disagreement
 
-* ``unlabelled``: share of the frame's valid-depth pixels left without a label (1 - coverage);
+* ``unlabelled``: share of the frame left without a label (1 - coverage of the whole frame; propagation.json
+  files written before issue 28 counted valid-depth pixels only);
 * ``uncertain``: mean (1 - confidence) over its labelled pixels;
 * ``contested``: share of its valid-depth pixels where the keys voted for different classes;
 * ``distance``: frames to the nearest key, over the propagation window (capped at 1);
@@ -17,7 +18,8 @@ The queue is the frames by doubt, highest first, with one twist: a frame within 
 already queued is put back until every such stretch has had its turn (once one frame near the end of a trial
 is corrected and becomes a key, its neighbours gain most of what they would have). ``review.json`` per trial
 (schema ``review``) lists every non-key frame in queue order: ``{"frames": [{"frame", "doubt", "rank",
-"reasons", "terms"}]}``.
+"reasons", "terms", "coverage", "coverage_valid_depth"}]}``: coverage of the whole frame and, beside it, of
+its valid-depth pixels (from propagation.json; absent where an older file lacks it).
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from ctem.errors import CtemError
 from ctem.io.atomic import check_overwrite
 from ctem.io.layout import Collection, Trial
 from ctem.io.schema import read_json, write_json
+from ctem.io.trial_lock import reading_trials
 from ctem.stage import Params, Report, param
 
 SCHEMA = "review"
@@ -141,6 +144,8 @@ def review_trial(trial: Trial, params: ReviewParams) -> dict[str, Any]:
                         f"{keys_now} of {trial.folder('annotations')}: run ctem propagate-labels again")
     terms = doubt_terms(report)
     doubt = {i: doubt_of(t) for i, t in terms.items()}
+    coverage = {int(f["frame"]): {k: f[k] for k in ("coverage", "coverage_valid_depth") if k in f}
+                for f in report["frames"]}
     frames = []
     for rank, i in enumerate(rank_queue(doubt, params.spacing), 1):
         parts = sorted(((WEIGHTS[k] * v, k) for k, v in terms[i].items()), reverse=True)
@@ -148,7 +153,7 @@ def review_trial(trial: Trial, params: ReviewParams) -> dict[str, Any]:
         reasons = [_reason(k, terms[i][k]) for n, (c, k) in enumerate(parts)
                    if c > 0 and (n == 0 or c >= REASON_SHARE * total)]
         frames.append({"frame": i, "doubt": round(total, 6), "rank": rank, "reasons": reasons,
-                       "terms": {k: round(v, 6) for k, v in terms[i].items()}})
+                       "terms": {k: round(v, 6) for k, v in terms[i].items()}, **coverage[i]})
     return {"version": 1, "trial": trial.id, "ctem_version": __version__,
             "parameters": {"spacing": params.spacing, "weights": dict(WEIGHTS)},
             "num_frames": int(report["num_frames"]), "key_frames": [int(k) for k in report["key_frames"]],
@@ -164,23 +169,22 @@ def run_review(
     before anything is written.
     """
     coll = Collection.open(collection)
-    todo = []
-    for trial in coll.trials(list(trials) if trials else None):
-        check_overwrite(trial.dir / REVIEW_NAME, overwrite)
-        todo.append((trial, review_trial(trial, params)))
+    selected = coll.trials(list(trials) if trials else None)
     out = ReviewReport()
-    for trial, obj in todo:
-        write_json(trial.dir / REVIEW_NAME, obj, SCHEMA)
-        out.trials.append(TrialReview(trial.id, obj["num_frames"], len(obj["key_frames"]), obj["frames"]))
+    with reading_trials((t.dir for t in selected), "review-queue"):  # labels and their report of one propagation
+        todo = []
+        for trial in selected:
+            check_overwrite(trial.dir / REVIEW_NAME, overwrite)
+            todo.append((trial, review_trial(trial, params)))
+        for trial, obj in todo:
+            write_json(trial.dir / REVIEW_NAME, obj, SCHEMA)
+            out.trials.append(TrialReview(trial.id, obj["num_frames"], len(obj["key_frames"]), obj["frames"]))
     return out
 
 
 # --- one round of the loop, with ground truth as the annotator (ctem demo, tools/bench_review.py) ------------
 def repropagate(collection: Path | str, trials: Sequence[str]) -> None:
     """Propagate ``trials`` again (replacing their outputs) with the parameters their propagation.json records."""
-    import dataclasses
-    import inspect
-
     from ctem.compute import available_cpus
 
     try:
@@ -190,14 +194,9 @@ def repropagate(collection: Path | str, trials: Sequence[str]) -> None:
     coll = Collection.open(collection)
     for t in trials:
         recorded = read_json(coll.trial(t).dir / "propagation.json", "propagation")["parameters"]
-        names = {f.name for f in dataclasses.fields(prop.PropagationParams)}
-        values = {k: v for k, v in recorded.items() if k in names}
-        if "workers" in names:
-            values["workers"] = min(2, available_cpus())
-        if "params" in inspect.signature(prop.propagate_collection).parameters:
-            prop.propagate_collection(collection, params=prop.PropagationParams(**values), trials=[t], overwrite=True)
-        else:
-            prop.propagate_collection(collection, trials=[t], overwrite=True, **values)
+        # the record holds more than the parameters (where the time offset and smoothing came from)
+        params = prop.PropagationParams.from_json(recorded, unknown="ignore", workers=min(2, available_cpus()))
+        prop.propagate_collection(collection, params=params, trials=[t], overwrite=True)
 
 
 def correct_from_ground_truth(collection: Path | str, trial: str, frames: Sequence[int], work: Path) -> list[int]:
@@ -211,7 +210,9 @@ def correct_from_ground_truth(collection: Path | str, trial: str, frames: Sequen
     coll = Collection.open(collection)
     t = coll.trial(trial)
     listed = ",".join(str(int(k)) for k in frames)
-    export_annotation(collection, work, trial=trial, params=ExportParams(frames=listed, format="folder"))
+    prelabel = "labels" if all(t.frame_path("labels", k).is_file() for k in frames) else "none"  # a first key
+    export_annotation(collection, work, trial=trial,
+                      params=ExportParams(frames=listed, format="folder", prelabel=prelabel))
     for f in read_json(work / "task.json", "task")["files"]:
         write_label(work / f["annotation"], read_label(t.frame_path("ground_truth", f["frame"])))
     return import_annotations(work, collection)
@@ -282,7 +283,20 @@ def review_round(collection: Path | str, work: Path, *, top: int, trials: Sequen
     return RoundReport(ids, done, before, mean_accuracy_coverage(collection, ids))
 
 
-__all__ = ["REVIEW_NAME", "ReviewParams", "ReviewReport", "TrialReview", "W_CONTESTED", "W_DISAGREEMENT",
-           "W_DISTANCE", "W_UNCERTAIN", "W_UNLABELLED", "RoundReport", "correct_from_ground_truth", "doubt_of",
-           "doubt_terms", "even_frames", "frame_scores", "mean_accuracy_coverage", "rank_queue", "repropagate",
-           "review_round", "review_trial", "run_review"]
+FLAG_DOUBT = 0.12
+"""A frame whose doubt reaches this is flagged "correct me" (measured by tools/bench_effort.py: see its note)."""
+
+
+def flagged_frames(queue: Sequence[dict[str, Any]], coverage: float = 0.95,
+                   doubt: float = FLAG_DOUBT) -> list[int]:
+    """The frames of a review queue (``review.json``'s ``frames``) that need a person, in queue order: those
+    labelled over less than ``coverage`` of the whole frame ("draw me": too little to correct) and those whose
+    doubt reaches ``doubt`` ("correct me"). An empty list: the trial is done."""
+    return [int(f["frame"]) for f in queue
+            if float(f.get("coverage", 1.0 - f["terms"]["unlabelled"])) < coverage or float(f["doubt"]) >= doubt]
+
+
+__all__ = ["FLAG_DOUBT", "REVIEW_NAME", "ReviewParams", "ReviewReport", "TrialReview", "W_CONTESTED",
+           "W_DISAGREEMENT", "W_DISTANCE", "W_UNCERTAIN", "W_UNLABELLED", "RoundReport", "correct_from_ground_truth",
+           "doubt_of", "doubt_terms", "even_frames", "flagged_frames", "frame_scores", "mean_accuracy_coverage",
+           "rank_queue", "repropagate", "review_round", "review_trial", "run_review"]

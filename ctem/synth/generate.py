@@ -153,7 +153,8 @@ def render_frame(trial: SynthTrial, k: int, seed: int, index: int):
     z, _ = sensors.mix_edges(z, np.random.default_rng([seed, index, 5, k]))
     raw = sensors.measure_depth(z, incidence, rng)
     color = sensors.measure_color(r.color, rng)
-    return color, sensors.register_depth(raw, trial.camera, s.T_color_depth_believed), r.label
+    return color, sensors.realistic_holes(sensors.register_depth(raw, trial.camera, s.T_color_depth_believed),
+                                          r.color), r.label
 
 
 def write_trial(trial: SynthTrial, trial_dir: Path, seed: int, index: int, key_every: int, tick=None) -> None:

@@ -204,3 +204,29 @@ def register_depth(mm: np.ndarray, camera, T_color_depth: np.ndarray) -> np.ndar
         crack = (out == 0) & (a > 0) & (b > 0) & (np.abs(a - b) < 0.02 * np.maximum(a, b))
         out[crack] = np.round((a[crack] + b[crack]) / 2)
     return np.clip(out, 0, 65535).astype(np.uint16)
+
+
+REALISTIC_RANGE = 5.0
+"""m: the realistic sensor's returns end here (active-stereo and time-of-flight RGB-D cameras are specified to
+3-6 m; the far field of the yard beyond it is a hole)."""
+DARK_ALBEDO = 0.06
+"""Linear luminance of the colour image below which the realistic sensor returns nothing: dark surfaces absorb the
+projector's infrared (dark rock, shadowed gaps between stones)."""
+FOOTPRINT_CORNER = 1.6
+"""The realistic depth footprint is a hexagon-like shape inside the colour frame: with the frame's normalised
+coordinates x, y in [-1, 1], pixels where |x| + |y| exceeds this have no depth (the four corners, 4 x 0.08 = 8 %
+of the frame; an Azure Kinect's narrow-field depth is a hexagon that leaves the colour frame's corners empty)."""
+
+
+def realistic_holes(mm: np.ndarray, color_linear: np.ndarray) -> np.ndarray:
+    """The realistic sensor's holes of a real kind on registered depth (uint16 mm, colour frame): the far field
+    beyond ``REALISTIC_RANGE``, dark surfaces (``DARK_ALBEDO`` of the rendered linear colour (H, W, 3)) and the
+    footprint's corners (``FOOTPRINT_CORNER``). Returns a copy."""
+    H, W = mm.shape
+    y, x = np.mgrid[0:H, 0:W].astype(np.float32)
+    x = (x + 0.5) / (W / 2) - 1.0
+    y = (y + 0.5) / (H / 2) - 1.0
+    lost = np.abs(x) + np.abs(y) > FOOTPRINT_CORNER
+    lost |= mm > REALISTIC_RANGE * DEPTH_SCALE
+    lost |= np.asarray(color_linear, np.float32).mean(axis=2) < DARK_ALBEDO
+    return np.where(lost, np.uint16(0), mm)

@@ -19,10 +19,19 @@ Real sensors (the defaults since issue 16). Each geometric correspondence is cor
 (``residual_align``, :mod:`.residual`): DIS optical flow from the target to the key, initialised with the
 geometric correspondence, moves it where the move is small, matches the target better and stays on the key
 surface it started on; the depth test is then made at the corrected key pixel. Mixed ("flying") pixels
-between two surfaces get no label and a key's are not used (``reject_mixed``). Pixels without depth are
-warped with a depth filled from their surroundings and vote at lower weight (``fill="flow"``); ``fill="splat"``
-instead moves labelled key points forward into the target, the nearest per pixel (a z-buffer) giving its label
-with confidence ``SPLAT_FACTOR * w_time * w_edge``; ``fill="none"`` leaves them 255. Poses are the mocap at
+between two surfaces get no label and a key's are not used (``reject_mixed``).
+
+Labels where depth is missing (issue 28, ``docs/propagation.md``). Before anything else each key's relative pose
+is corrected by the images where they disagree with it (``pose_refine``, :func:`.residual.refine_pose`: a RANSAC
+fit to a coarse geometry-initialised flow, kept only where more points and the images agree with it). Pixels
+without depth (``fill="flow"``) take the depth of the key's measured points that land on them (a depth
+completion from the key's geometry, :func:`.splat.splat_depth`), the rest a depth filled from the target's own
+valid depth; they are warped and corrected as the others, depth-tested (``HOLE_TOL_FACTOR`` tolerances) where the
+key measured depth at their correspondence, and vote at lower weight. ``fill="splat"`` instead moves labelled key
+points forward into the target, the nearest per pixel (a z-buffer) giving its label; ``fill="none"`` leaves them
+255. The confidence says how a label was obtained: 0.5-1 depth-tested (the pixel has depth), 0.05-0.45 filled.
+Coverage in ``propagation.json`` is of the whole frame (``coverage``) and of the valid-depth pixels
+(``coverage_valid_depth``). Poses are the mocap at
 the frame stamps plus the clock offset (the recording's, a number, or ``"auto"``: estimated), denoised over
 +-``pose_smoothing`` seconds, by default a half-window chosen from the pose stream (:mod:`ctem.labels.poses`).
 

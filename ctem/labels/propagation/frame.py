@@ -17,16 +17,35 @@ from ctem.labels.propagation.residual import (
     CONFIRMED_TOL_FACTOR,
     HOLE_TOL_FACTOR,
     HOLE_VOTE_FACTOR,
+    POSE_FIT_BELOW,
     fill_depth,
     mixed_pixels,
+    pose_agreement,
     refine_correspondence,
+    refine_pose,
     to_gray,
 )
-from ctem.labels.propagation.splat import splat_keys
+from ctem.labels.propagation.splat import splat_depth, splat_keys
 from ctem.labels.propagation.warp import key_coordinates, votes_at, warp_votes
 
 BLOCK_ROWS = 48
 """Rows of a target processed at once: keeps the working arrays in cache."""
+TESTED_MIN = 0.5
+"""A label whose pixel has depth of its own (depth-tested in the key) has a confidence of at least this (stored
+as byte 128 or more)."""
+FILLED_MIN, FILLED_MAX = 0.05, 0.45
+"""A label of a pixel without depth (``fill="flow"`` or ``"splat"``) has a confidence in this range (stored bytes
+13-115): below every depth-tested label's, and below the partial labels' default threshold."""
+COMPLETE_FROM_KEY = True
+"""``fill="flow"``: a target's holes are completed from the key's measured points (moved into the target, the
+nearest per pixel) before the rest is filled from the surroundings."""
+HOLE_TEST = "key-measured"
+"""How a pixel without depth is tested: "key-measured" (its completed depth against the key's, ``HOLE_TOL_FACTOR``
+tolerances, where the key measured depth; untested where the key has none either: both depths would be fills) or
+"depth" (against the key's depth, measured or filled, everywhere). DTTD at 5 / 10 / 20 frames, agreement (coverage
+of the frame): key-measured 0.939 (0.90) / 0.917 (0.87) / 0.873 (0.75), depth 0.939 (0.88) / 0.925 (0.83) / 0.882
+(0.72); a third rule, the key's point at the correspondence moved back into the target within 3 px of the pixel,
+0.946 (0.78) / 0.935 (0.60) / 0.859 (0.47), was dropped."""
 
 
 @dataclass
@@ -38,22 +57,26 @@ class FrameResult:
     confidence: np.ndarray
     keys: list[int]
     coverage: float
+    coverage_valid_depth: float
     contested: float
     filled: float
     mean_confidence: float
 
     @classmethod
-    def measure(cls, label: np.ndarray, conf: np.ndarray, valid: np.ndarray, contested_n: int, filled_n: int,
+    def measure(cls, label: np.ndarray, conf: np.ndarray, valid: np.ndarray, contested_n: int,
                 keys: list[int]) -> FrameResult:
-        """The result with its statistics: coverage = labelled share of the valid-depth pixels, contested =
-        ``contested_n`` of them, filled = ``filled_n`` of all pixels, mean confidence of the labelled pixels."""
+        """The result with its statistics: coverage = labelled share of all pixels of the frame (what a person
+        sees), coverage_valid_depth = labelled share of the pixels with valid depth, contested = ``contested_n``
+        of the valid-depth pixels, filled = labelled share of all pixels that have no valid depth (labelled by
+        a fill), mean confidence of the labelled pixels."""
         labelled = label != 255
         n_valid = int(np.count_nonzero(valid))
         n_lab = int(np.count_nonzero(labelled))
-        cov = np.count_nonzero(labelled & valid) / n_valid if n_valid else 0.0
+        n_lab_valid = int(np.count_nonzero(labelled & valid))
+        cov_valid = n_lab_valid / n_valid if n_valid else 0.0
         mean_conf = float(conf.sum(dtype=np.int64)) / (255.0 * n_lab) if n_lab else 0.0  # unlabelled pixels are 0
-        return cls(label, conf, keys, cov, contested_n / n_valid if n_valid else 0.0, filled_n / label.size,
-                   mean_conf)
+        return cls(label, conf, keys, n_lab / label.size, cov_valid, contested_n / n_valid if n_valid else 0.0,
+                   (n_lab - n_lab_valid) / label.size, mean_conf)
 
     def stats(self, frame: int, is_key: bool) -> dict[str, Any]:
         """The frame's entry of ``propagation.json``."""
@@ -62,6 +85,7 @@ class FrameResult:
             "is_key": bool(is_key),
             "keys": [int(k) for k in self.keys],
             "coverage": round(float(self.coverage), 6),
+            "coverage_valid_depth": round(float(self.coverage_valid_depth), 6),
             "contested": round(float(self.contested), 6),
             "filled": round(float(self.filled), 6),
             "mean_confidence": round(float(self.mean_confidence), 6),
@@ -86,7 +110,7 @@ def propagate_frame(
     if len(keys) == 1 and keys[0].index == target:
         label = keys[0].label
         conf = np.where(label != 255, np.uint8(255), np.uint8(0))
-        return FrameResult.measure(label, conf, valid, 0, 0, [target])
+        return FrameResult.measure(label, conf, valid, 0, [target])
     label = np.full((H, W), 255, np.uint8)
     conf = np.zeros((H, W), np.uint8)
     contested_n = 0
@@ -112,24 +136,30 @@ def propagate_frame(
             lab[invalid] = 255
             c[invalid] = 0.0
             label[r0:r1] = lab
-            conf[r0:r1] = confidence_bytes(c)
+            conf[r0:r1] = confidence_bytes(np.where(lab != 255, np.maximum(c, np.float32(TESTED_MIN)), c))
             contested_n += int(np.count_nonzero(contested)) - int(np.count_nonzero(contested & invalid))
     elif keys:
         lab, c, contested = _aligned_votes(depth, usable, mixed, T_world_target, target, keys, camera, params,
                                            target_color if residual else None)
         label[:] = lab
-        conf[:] = confidence_bytes(c)
+        conf[:] = confidence_bytes(banded_confidence(lab, c, usable))
         contested_n = int(np.count_nonzero(contested & usable))
-    filled_n = 0
-    if flow_fill and keys:
-        filled_n = int(np.count_nonzero(~valid & (label != 255)))
     if params.fill == "splat" and keys:
         s_lab, s_conf = splat_keys(keys, target, T_world_target, camera, ~valid.ravel())
         hit = s_lab != 255
         label.ravel()[hit] = s_lab[hit]
-        conf.ravel()[hit] = confidence_bytes(s_conf[hit])
-        filled_n = int(np.count_nonzero(hit))
-    return FrameResult.measure(label, conf, valid, contested_n, filled_n, [k.index for k in keys])
+        conf.ravel()[hit] = confidence_bytes(np.clip(s_conf[hit], FILLED_MIN, FILLED_MAX))
+    return FrameResult.measure(label, conf, valid, contested_n, [k.index for k in keys])
+
+
+def banded_confidence(label: np.ndarray, conf: np.ndarray, tested: np.ndarray) -> np.ndarray:
+    """Confidence that says how a label was obtained: where the target has depth of its own (``tested``) the
+    fused confidence, at least ``TESTED_MIN``; elsewhere (a filled depth) within [``FILLED_MIN``, ``FILLED_MAX``];
+    0 where unlabelled."""
+    lab = label != 255
+    out = np.where(tested, np.maximum(conf, np.float32(TESTED_MIN)),
+                   np.clip(conf, np.float32(FILLED_MIN), np.float32(FILLED_MAX)))
+    return np.where(lab, out, np.float32(0.0)).astype(np.float32)
 
 
 def _aligned_votes(
@@ -142,12 +172,15 @@ def _aligned_votes(
     H, W = camera.height, camera.width
     flow_fill = params.fill == "flow" and target_color is not None
     clean = np.where(usable, depth, np.float32(0.0)).astype(np.float32)
-    warp_depth = fill_depth(clean) if flow_fill else clean
+    complete = flow_fill and COMPLETE_FROM_KEY  # per key, below
+    warp_depth = fill_depth(clean) if flow_fill and not complete else clean
     hole = ~usable & ~mixed & (warp_depth > 0)  # pixels voting with a filled depth
     labs, ws = [], []
     target_gray = None if target_color is None else to_gray(target_color)  # once for every key
     for key in keys:
         T = np.linalg.inv(key.T_world_camera) @ T_world_target
+        if complete:
+            warp_depth, hole = _completed(clean, usable, mixed, key, T, camera)
         if target_color is None:  # the geometric warp alone, block by block (in cache)
             u = np.arange(W, dtype=np.float32)[None, :]
             lab = np.empty((H, W), np.uint8)
@@ -159,15 +192,38 @@ def _aligned_votes(
                                                   params.depth_tol)
         else:
             z_key, gx, gy = key_coordinates(warp_depth, camera, T)
-            x, y, moved = refine_correspondence(target_gray, key.gray, gx, gy, key.depth, params.depth_tol,
-                                                params.residual_resolution)
+            x, y, moved, rx, ry = refine_correspondence(target_gray, key.gray, gx, gy, key.depth, params.depth_tol,
+                                                        params.residual_resolution, raw=True)
+            # the images disagree with the pose: correct it (refine_pose), and warp again with the corrected one
+            if params.pose_refine and pose_agreement(clean, gx, gy, rx, ry) < POSE_FIT_BELOW:
+                T_fit = refine_pose(target_gray, key.gray, clean, camera, T)[0]
+                if T_fit is not T:
+                    T = T_fit
+                    if complete:
+                        warp_depth, hole = _completed(clean, usable, mixed, key, T, camera)
+                    z_key, gx, gy = key_coordinates(warp_depth, camera, T)
+                    x, y, moved = refine_correspondence(target_gray, key.gray, gx, gy, key.depth, params.depth_tol,
+                                                        params.residual_resolution)
             tol = np.where(moved, np.float32(CONFIRMED_TOL_FACTOR * params.depth_tol), np.float32(params.depth_tol))
             tol[hole] = np.float32(max(HOLE_TOL_FACTOR, CONFIRMED_TOL_FACTOR) * params.depth_tol)  # a filled depth
-            lab, w = votes_at(z_key, x, y, key, target - key.index, tol)
+            # no measured depth on either side: nothing to test
+            untested = hole if HOLE_TEST == "key-measured" and hole.any() else None
+            lab, w = votes_at(z_key, x, y, key, target - key.index, tol, untested)
         w = np.where(usable, w, np.where(hole, w * np.float32(HOLE_VOTE_FACTOR), np.float32(0.0)))
         labs.append(lab)
         ws.append(w.astype(np.float32))
     return fuse_votes(labs, ws, [key_priority(target - k.index) for k in keys])
 
 
-__all__ = ["BLOCK_ROWS", "FrameResult", "propagate_frame"]
+def _completed(clean: np.ndarray, usable: np.ndarray, mixed: np.ndarray, key: KeyFrame, T_key_target: np.ndarray,
+               camera: PinholeCamera) -> tuple[np.ndarray, np.ndarray]:
+    """The target's depth for warping into ``key``: its own usable depth, its holes completed from the key's
+    measured points (:func:`~ctem.labels.propagation.splat.splat_depth`), the rest filled from the surroundings;
+    and the pixels that vote with a depth not their own."""
+    holes = ~usable & ~mixed
+    warp_depth = fill_depth(clean + splat_depth(key, np.linalg.inv(T_key_target), camera, holes))
+    return warp_depth, holes & (warp_depth > 0)
+
+
+__all__ = ["BLOCK_ROWS", "FILLED_MAX", "FILLED_MIN", "HOLE_TEST", "TESTED_MIN", "FrameResult",
+           "banded_confidence", "propagate_frame"]

@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 
 from ctem.labels.edges import label_edges
+from ctem.labels.propagation.pixels import fill_depth, mixed_pixels, to_gray
 
 HOLE_RADIUS = 0.02
 """Radius of the key-hole interpolation, as a share of the image width."""
@@ -91,20 +92,16 @@ class KeyFrame:
 
     def __post_init__(self) -> None:
         if self.color is not None and self.gray is None:
-            from ctem.labels.propagation.residual import to_gray
-
             self.gray = to_gray(self.color)
 
     @classmethod
     def build(cls, index: int, label: np.ndarray, depth: np.ndarray, T_world_camera: np.ndarray,
               color: np.ndarray | None = None, depth_tol: float | None = None, fill_all: bool = False) -> KeyFrame:
         """The key prepared for lookups; ``color`` (H, W, 3) RGB is kept for residual alignment;
-        ``depth_tol`` given: its mixed pixels (:func:`ctem.labels.propagation.residual.mixed_pixels`) lose
+        ``depth_tol`` given: its mixed pixels (:func:`ctem.labels.propagation.pixels.mixed_pixels`) lose
         their depth and stay without (a target pixel landing there gets no vote from this key). Small holes are
         filled from their neighbours (:func:`fill_holes`); ``fill_all`` (``fill="flow"``) fills every other hole
-        too (push-pull, :func:`ctem.labels.propagation.residual.fill_depth`), flagged as filled either way."""
-        from ctem.labels.propagation.residual import fill_depth, mixed_pixels
-
+        too (push-pull, :func:`ctem.labels.propagation.pixels.fill_depth`), flagged as filled either way."""
         depth = np.ascontiguousarray(depth, np.float32)
         mixed = mixed_pixels(depth, depth_tol) if depth_tol is not None else None
         if mixed is not None:

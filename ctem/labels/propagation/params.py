@@ -53,8 +53,9 @@ class PropagationParams(Params):
     window: int = param(20, "Use key frames at most this many frames away.", ge=1)
     max_keys: int = param(2, "Key frames fused per target (nearest before and after first).", ge=1)
     depth_tol: float = param(0.03, "Relative depth tolerance of the visibility test.", gt=0, lt=1)
-    fill: str = param("flow", "Pixels without depth: flow (from their residual-corrected correspondence, at lower "
-                      "confidence), splat (by splatting key points) or none (unknown).", choices=FILLS)
+    fill: str = param("flow", "Pixels without depth: flow (a depth completed from the key's points and the "
+                      "frame's own depth, then corrected as the others; confidence 0.05-0.45), splat (by splatting "
+                      "key points) or none (unknown).", choices=FILLS)
     time_offset: float | str | None = param(
         None, "Clock offset for the poses, seconds (mocap = camera + offset), or auto (estimate it first, as "
         "ctem estimate-clock-offset); default: the recording's.", optional=True)
@@ -67,6 +68,9 @@ class PropagationParams(Params):
         "half", "Finest scale of the residual flow: half (then a full-resolution search among the neighbours' "
         "correspondences) or full (four times the flow's cost; on 7-Scenes 0.1-0.2 points of agreement more).",
         choices=RESIDUAL_RESOLUTIONS)
+    pose_refine: bool = param(True, "Where the images disagree with a key's relative pose, correct it (a RANSAC "
+                              "fit to a coarse flow initialised with the geometry), kept where more points and the "
+                              "images agree with it.")
     reject_mixed: bool = param(True, "Give no label to mixed ('flying') pixels between two surfaces, and use none "
                                "of a key's (a local depth range beyond MIXED_RANGE times the depth tolerance).")
     workers: int = param(1, "Processes (frames are split into chunks).", ge=1, record=False)

@@ -41,12 +41,9 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from ctem.labels.propagation.warp import FAR
+from ctem.labels.propagation.pixels import MIXED_RANGE, fill_depth, mixed_pixels, to_gray
+from ctem.labels.propagation.warp import FAR, key_coordinates
 
-MIXED_RANGE = 2.0
-"""A pixel is mixed where its depth differs by more than ``MIXED_RANGE * depth_tol`` times itself from both the
-nearest and the farthest valid depth of its 5x5 neighbourhood: twice the depth test's tolerance, so that a
-surface the test accepts as one (noise, slopes) stays unflagged while a depth between two surfaces is flagged."""
 MAX_RESIDUAL = 24.0
 """Largest correction (px at full resolution) of a geometric correspondence. Registration and pose errors move
 a correspondence by a pixel or two on the yard; on 7-Scenes (uncalibrated depth-to-colour registration) the
@@ -70,7 +67,6 @@ depth test, accuracy 99.22 %, 99.06 %, 99.05 %, 99.04 %. An occluder the key see
 rejected where it is nearer than the fill by more than three tolerances (9 % at 0.03)."""
 HOLE_VOTE_FACTOR = 0.5
 """Vote weight factor for a pixel without depth of its own (its depth filled from the surroundings)."""
-PUSH_PULL_LEVELS = 12
 SEARCH_RADIUS = 1
 """Neighbours (px) whose key positions :func:`neighbour_search` tries: the 8 around a pixel."""
 SEARCH_WINDOW = 3
@@ -95,58 +91,6 @@ def _dis(finest_scale: int = 0) -> cv2.DISOpticalFlow:
     dis.setGradientDescentIterations(DIS_ITERATIONS)
     dis.setPatchStride(DIS_STRIDE)
     return dis
-
-
-def to_gray(color: np.ndarray) -> np.ndarray:
-    """(H, W, 3) uint8 RGB -> (H, W) uint8 grey."""
-    return cv2.cvtColor(np.ascontiguousarray(color), cv2.COLOR_RGB2GRAY)
-
-
-def mixed_pixels(depth: np.ndarray, depth_tol: float) -> np.ndarray:
-    """(H, W) bool: valid pixels lying between two surfaces: their depth is more than ``MIXED_RANGE * depth_tol``
-    times itself beyond the nearest *and* short of the farthest valid depth of their 5x5 neighbourhood (a clean
-    occluding edge, each pixel on its own surface, is not flagged; a flying pixel between them is)."""
-    d = np.ascontiguousarray(depth, np.float32)
-    valid = d > 0
-    kernel = np.ones((5, 5), np.uint8)
-    hi = cv2.dilate(d, kernel)
-    lo = cv2.erode(np.where(valid, d, np.float32(np.inf)), kernel)
-    t = np.float32(MIXED_RANGE * depth_tol) * d
-    return valid & (d - lo > t) & (hi - d > t)
-
-
-def fill_depth(depth: np.ndarray) -> np.ndarray:
-    """(H, W) float32 depth with every hole (0) filled by push-pull on inverse depth (a pyramid of normalised
-    averages, holes take the coarsest level that reaches them); valid pixels keep theirs. All zero in, all zero
-    out."""
-    d = np.ascontiguousarray(depth, np.float32)
-    valid = d > 0
-    if valid.all() or not valid.any():
-        return d.copy()
-    num = np.where(valid, np.float32(1.0) / np.where(valid, d, np.float32(1.0)), np.float32(0.0))
-    den = valid.astype(np.float32)
-    pyr = [(num, den)]
-    for _ in range(PUSH_PULL_LEVELS):
-        n, w = pyr[-1]
-        if min(n.shape) < 2:
-            break
-        size = ((n.shape[1] + 1) // 2, (n.shape[0] + 1) // 2)
-        pyr.append((cv2.resize(n, size, interpolation=cv2.INTER_AREA),
-                    cv2.resize(w, size, interpolation=cv2.INTER_AREA)))
-    n, w = pyr[-1]
-    est = np.where(w > 0, n / np.maximum(w, 1e-12), 0.0).astype(np.float32)
-    for n, w in reversed(pyr[1:-1]):
-        up = cv2.resize(est, (n.shape[1], n.shape[0]), interpolation=cv2.INTER_LINEAR)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            own = n / w
-        a = np.clip(w * 4.0, 0.0, 1.0)  # trust the level's own average where it has support
-        est = np.where(w > 0, a * own + (1 - a) * up, up).astype(np.float32)
-    # the finest level: a valid pixel keeps its own depth, a hole (no support of its own) takes the level above
-    up = cv2.resize(est, (d.shape[1], d.shape[0]), interpolation=cv2.INTER_LINEAR)
-    out = d.copy()
-    hole = ~valid & (up > 0)
-    out[hole] = np.float32(1.0) / up[hole]
-    return out
 
 
 def _box_error(target_gray: np.ndarray, sampled: np.ndarray) -> np.ndarray:
@@ -184,16 +128,141 @@ def neighbour_search(target_gray: np.ndarray, key_gray: np.ndarray, x: np.ndarra
     return nx, ny, best
 
 
+POSE_FLOW_SCALE = 2
+"""Finest scale of the flow that :func:`refine_pose` fits the pose to (2 = a quarter of the resolution): the pose
+needs correspondences, not their last pixel."""
+POSE_SAMPLES_ACROSS = 160
+"""Points across the frame's width (a grid) that :func:`refine_pose` fits the pose to."""
+POSE_INLIER_PX = 3.0
+"""A correspondence agrees with a pose where the pose projects the point within this many pixels of it."""
+POSE_MIN_POINTS = 30
+"""Fewer sampled points with depth than this: the pose is kept as it is."""
+POSE_PHOTO_GAIN = 0.9
+"""The corrected pose is kept only where the key image, sampled where it puts the target's points, differs from
+the target by less than this share of the given pose's difference (mean absolute grey level, both slightly
+blurred)."""
+POSE_FIT_BELOW = 0.6
+"""A pose is fitted only where fewer than this share of the points agree with it (:func:`pose_agreement`, on the
+residual alignment's own flow: a check that costs nothing). The share on the realistic yard (480x270) 0.99 / 0.94
+/ 0.85 / 0.74 / 0.63 at 3 / 6 / 10 / 15 / 20 frames (its poses are right within the calibration error; the flow
+errs more with distance), 7-Scenes 0.42 / 0.16 / 0.07 at 5 / 10 / 20, DTTD 0.10 / 0.10 / 0.08."""
+POSE_MIN_GAIN = 0.02
+"""The corrected pose is kept only where the share of the points agreeing with it exceeds the given pose's by
+this much: a pose the images already confirm is not moved by a fit's sub-pixel noise."""
+
+
+def refine_pose(target_gray: np.ndarray, key_gray: np.ndarray, depth: np.ndarray, camera,
+                T_key_target: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """The relative pose corrected by the images: DIS flow from the target to the key initialised with the
+    geometric correspondence of ``T_key_target`` (at ``POSE_FLOW_SCALE``), the target's points with depth on a
+    grid (``POSE_SAMPLES_ACROSS``), their flow positions in the key, a RANSAC PnP from the given pose. The new pose
+    is kept only where more of the correspondences agree with it (``POSE_INLIER_PX``) than with the given one, by
+    ``POSE_MIN_GAIN`` of them, and the key image matches the target better where it puts the points
+    (``POSE_PHOTO_GAIN``); a given pose that ``POSE_FIT_BELOW`` of the points confirm is not fitted. On a
+    well-tracked rig nothing changes; on DTTD (one OptiTrack pose per frame, off by 7-31 px from the images at
+    5-20 frames) it brings the warp within a pixel of the flow at 5 and 10 frames.
+
+    target_gray, key_gray: (H, W) uint8; depth: (H, W) float32 the target's usable depth (0 = none); camera: a
+    :class:`~ctem.geometry.camera.PinholeCamera`. Returns (T_key_target (4, 4), share of the points agreeing
+    with the given pose, share agreeing with the returned one)."""
+
+    H, W = depth.shape
+    step = max(1, int(round(W / POSE_SAMPLES_ACROSS)))
+    grid = np.zeros((H, W), bool)
+    grid[step // 2::step, step // 2::step] = True
+    vv, uu = np.nonzero(grid & (depth > 0))
+    if len(vv) < POSE_MIN_POINTS:
+        return T_key_target, 0.0, 0.0
+    _, gx, gy = key_coordinates(depth, camera, T_key_target)
+    u = np.arange(W, dtype=np.float32)[None, :]
+    v = np.arange(H, dtype=np.float32)[:, None]
+    init = cv2.patchNaNs(np.dstack([gx - u, gy - v]).astype(np.float32), 0.0)
+    # the preset's 16 iterations and stride 4: with DIS_ITERATIONS and DIS_STRIDE (40 % faster) DTTD's agreement
+    # at 10 / 20 frames fell 0.917 / 0.873 -> 0.906 / 0.780
+    dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST)
+    dis.setFinestScale(POSE_FLOW_SCALE)
+    flow = dis.calc(target_gray, key_gray, init)
+    K = camera.K
+    z = depth[vv, uu].astype(np.float64)
+    pts = np.stack([(uu - K[0, 2]) / K[0, 0] * z, (vv - K[1, 2]) / K[1, 1] * z, z], 1)
+    img = np.stack([uu + flow[vv, uu, 0], vv + flow[vv, uu, 1]], 1).astype(np.float64)
+
+    def agreeing(T: np.ndarray) -> int:
+        p = pts @ T[:3, :3].T + T[:3, 3]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            q = p[:, :2] / p[:, 2:3] * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]]
+            return int(np.count_nonzero((p[:, 2] > 0) & (np.hypot(*(q - img).T) < POSE_INLIER_PX)))
+
+    before = agreeing(T_key_target)
+    if before >= POSE_FIT_BELOW * len(pts):  # the images confirm the pose
+        return T_key_target, before / len(pts), before / len(pts)
+    rvec = cv2.Rodrigues(np.ascontiguousarray(T_key_target[:3, :3]))[0]
+    tvec = T_key_target[:3, 3].reshape(3, 1).copy()
+    ok, rvec, tvec, _ = cv2.solvePnPRansac(pts, img, K, None, rvec, tvec, useExtrinsicGuess=True,
+                                           iterationsCount=100, reprojectionError=POSE_INLIER_PX,
+                                           flags=cv2.SOLVEPNP_ITERATIVE)
+    if not ok or not np.all(np.isfinite(rvec)) or not np.all(np.isfinite(tvec)):
+        return T_key_target, before / len(pts), before / len(pts)
+    T = np.eye(4)
+    T[:3, :3] = cv2.Rodrigues(rvec)[0]
+    T[:3, 3] = tvec.ravel()
+    after = agreeing(T)
+    if after <= before + POSE_MIN_GAIN * len(pts) or not _matches_better(target_gray, key_gray, uu, vv, pts, K, T,
+                                                                          T_key_target):
+        return T_key_target, before / len(pts), before / len(pts)
+    return T, before / len(pts), after / len(pts)
+
+
+def _matches_better(target_gray: np.ndarray, key_gray: np.ndarray, uu: np.ndarray, vv: np.ndarray, pts: np.ndarray,
+                    K: np.ndarray, T_new: np.ndarray, T_old: np.ndarray) -> bool:
+    """Whether the key image, sampled where ``T_new`` projects the target's points ``pts`` (seen at pixels uu, vv),
+    matches the target's grey levels better than where ``T_old`` does, by ``POSE_PHOTO_GAIN``: a flow misled by a
+    repetitive texture (stripes alias at a quarter of the resolution) can make a wrong pose agree with more of its
+    correspondences, never with the images themselves."""
+    t = cv2.GaussianBlur(target_gray, (0, 0), 1.0).astype(np.float32)
+    k = cv2.GaussianBlur(key_gray, (0, 0), 1.0)
+    H, W = key_gray.shape
+    err, inside = [], []
+    for T in (T_new, T_old):
+        p = pts @ T[:3, :3].T + T[:3, 3]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x = (p[:, 0] / p[:, 2] * K[0, 0] + K[0, 2]).astype(np.float32)
+            y = (p[:, 1] / p[:, 2] * K[1, 1] + K[1, 2]).astype(np.float32)
+            inside.append((p[:, 2] > 0) & (x >= 0) & (x <= W - 1) & (y >= 0) & (y <= H - 1))
+        sampled = cv2.remap(k, cv2.patchNaNs(x[None, :], FAR), cv2.patchNaNs(y[None, :], FAR), cv2.INTER_LINEAR,
+                            borderMode=cv2.BORDER_REPLICATE)[0].astype(np.float32)
+        err.append(np.abs(sampled - t[vv, uu]))
+    both = inside[0] & inside[1]
+    if np.count_nonzero(both) < POSE_MIN_POINTS:
+        return False
+    return float(err[0][both].mean()) < POSE_PHOTO_GAIN * float(err[1][both].mean())
+
+
+def pose_agreement(depth: np.ndarray, gx: np.ndarray, gy: np.ndarray, rx: np.ndarray, ry: np.ndarray) -> float:
+    """Share of the target's points with depth (on :func:`refine_pose`'s grid) whose flow position (rx, ry) in the
+    key lies within ``POSE_INLIER_PX`` of the geometric one (gx, gy): how far the images confirm the pose (1.0
+    where there are too few points to tell)."""
+    H, W = depth.shape
+    step = max(1, int(round(W / POSE_SAMPLES_ACROSS)))
+    sl = (slice(step // 2, None, step), slice(step // 2, None, step))
+    ok = depth[sl] > 0
+    if np.count_nonzero(ok) < POSE_MIN_POINTS:
+        return 1.0
+    with np.errstate(invalid="ignore"):
+        near = np.hypot(rx[sl] - gx[sl], ry[sl] - gy[sl]) < POSE_INLIER_PX
+    return float(np.count_nonzero(near & ok)) / float(np.count_nonzero(ok))
+
+
 def refine_correspondence(target_color: np.ndarray, key_color: np.ndarray, gx: np.ndarray, gy: np.ndarray,
-                          key_depth: np.ndarray, depth_tol: float, resolution: str = "half",
-                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                          key_depth: np.ndarray, depth_tol: float, resolution: str = "half", raw: bool = False,
+                          ) -> tuple[np.ndarray, ...]:
     """Correct the geometric correspondence of every target pixel by the images (see the module's doc).
 
     target_color, key_color: (H, W, 3) uint8 RGB or (H, W) uint8 grey (:func:`to_gray`, e.g. a key's, made
     once); gx, gy: (H, W) float32 key pixel coordinates of each target pixel from the geometry (NaN: none);
     key_depth: (H*W,) float32 the key's depth (0 = none); resolution: of the flow, "half" or "full". Returns
     (x, y, moved): the corrected coordinates (the geometric ones where not moved; NaN where none) and (H, W)
-    bool where corrected.
+    bool where corrected; with ``raw``, also the flow's own positions (rx, ry) before the checks.
     """
     H, W = gx.shape
     u = np.arange(W, dtype=np.float32)[None, :]
@@ -218,9 +287,12 @@ def refine_correspondence(target_color: np.ndarray, key_color: np.ndarray, gx: n
     moved &= at_g > 0
     # the same surface (at_r > 0 follows: the tolerance is below 1)
     moved &= np.abs(at_r - at_g) <= np.float32(depth_tol) * at_g
+    if raw:
+        return np.where(moved, rx, gx), np.where(moved, ry, gy), moved, rx, ry
     return np.where(moved, rx, gx), np.where(moved, ry, gy), moved
 
 
 __all__ = ["CONFIRMED_TOL_FACTOR", "DIS_ITERATIONS", "DIS_STRIDE", "HOLE_TOL_FACTOR", "HOLE_VOTE_FACTOR",
-           "MAX_RESIDUAL", "MIXED_RANGE", "SEARCH_RADIUS", "SEARCH_WINDOW", "fill_depth", "mixed_pixels",
-           "neighbour_search", "refine_correspondence", "to_gray"]
+           "MAX_RESIDUAL", "MIXED_RANGE", "POSE_FIT_BELOW", "POSE_FLOW_SCALE", "POSE_INLIER_PX", "POSE_MIN_GAIN",
+           "POSE_MIN_POINTS", "POSE_PHOTO_GAIN", "POSE_SAMPLES_ACROSS", "SEARCH_RADIUS", "SEARCH_WINDOW", "fill_depth",
+           "mixed_pixels", "neighbour_search", "pose_agreement", "refine_correspondence", "refine_pose", "to_gray"]

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import logging
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -15,7 +16,6 @@ from typing import Any
 import numpy as np
 
 from ctem import __version__
-from ctem.console import warn
 from ctem.errors import CtemError
 from ctem.io.atomic import check_overwrite, swap_entries
 from ctem.io.classes import ClassMap
@@ -23,12 +23,15 @@ from ctem.io.labels import read_label, write_confidence, write_label
 from ctem.io.layout import Collection, Trial, frame_name
 from ctem.io.recording import Recording
 from ctem.io.schema import read_json, write_json
+from ctem.io.trial_lock import reading_trials
 from ctem.labels.poses import choose_half_window, smoothed_camera_poses
 from ctem.labels.propagation.frame import propagate_frame
 from ctem.labels.propagation.keys import KeyFrame, select_keys
 from ctem.labels.propagation.params import AUTO, PropagationParams, time_offset_value
 from ctem.parallel import Task, resolve_cluster, run_tasks
 from ctem.stage import Report, not_in_json
+
+log = logging.getLogger(__name__)
 
 SCHEMA = "propagation"
 REPORT_NAME = "propagation.json"
@@ -187,6 +190,7 @@ def summarise(frames: list[dict[str, Any]], keys: list[int]) -> dict[str, Any]:
     """The ``summary`` of a trial's report from its frames' entries (means over the targets)."""
     targets = [f for f in frames if not f["is_key"]]
     cov = [f["coverage"] for f in targets]
+    cov_valid = [f["coverage_valid_depth"] for f in targets]
     return {
         "frames": len(frames),
         "key_frames": len(keys),
@@ -194,6 +198,9 @@ def summarise(frames: list[dict[str, Any]], keys: list[int]) -> dict[str, Any]:
         "targets_without_keys": sum(1 for f in targets if not f["keys"]),
         "mean_coverage": round(float(np.mean(cov)), 6) if cov else 0.0,
         "min_coverage": round(float(np.min(cov)), 6) if cov else 0.0,
+        "mean_coverage_valid_depth": round(float(np.mean(cov_valid)), 6) if cov_valid else 0.0,
+        "min_coverage_valid_depth": round(float(np.min(cov_valid)), 6) if cov_valid else 0.0,
+        "mean_filled": round(float(np.mean([f["filled"] for f in targets])), 6) if targets else 0.0,
         "mean_contested": round(float(np.mean([f["contested"] for f in targets])), 6) if targets else 0.0,
         "mean_confidence": round(float(np.mean([f["mean_confidence"] for f in targets])), 6) if targets else 0.0,
     }
@@ -255,6 +262,7 @@ def _prepare(trial: Trial, params: PropagationParams, classes: ClassMap,
                   "fill": params.fill, "time_offset": offset, "time_offset_source": source,
                   "pose_smoothing": smoothing, "pose_smoothing_source": smoothing_source,
                   "residual_align": params.residual_align, "residual_resolution": params.residual_resolution,
+                  "pose_refine": params.pose_refine,
                   "reject_mixed": params.reject_mixed}
     report = TrialPropagationReport(1, trial.id, __version__, parameters, keys, n)
     plan = TrialPlan(trial.id, str(trial.dir), str(trial.recording_path), "", tuple(keys), poses, params, classes_path)
@@ -279,53 +287,55 @@ def propagate_collection(
     workers = params.workers
     coll = Collection.open(root)
     classes = coll.classes
-    prepared: list[tuple[Trial, TrialPlan, TrialPropagationReport]] = []
-    for trial in coll.recorded_trials(list(trials) if trials else None, stage="propagate-labels"):
-        for name in OUTPUTS:
-            check_overwrite(trial.dir / name, overwrite)
-        prepared.append((trial, *_prepare(trial, params, classes, str(coll.classes_path))))
-    t_all = time.perf_counter()
-    with contextlib.ExitStack() as stack:
-        builds = []
-        for trial, plan, _report in prepared:
-            build = stack.enter_context(swap_entries(trial.dir, OUTPUTS, overwrite, BUILD_TAG))
-            (build / "labels").mkdir()
-            (build / "confidence").mkdir()
-            builds.append(dataclasses.replace(plan, build_dir=str(build)))
-        cluster = resolve_cluster(params.cluster)
-        jobs = [(b, ch) for b, (_, _, r) in zip(builds, prepared, strict=True)
-                for ch in _chunks(r.num_frames, _chunk_count(r.num_frames, workers, cluster))]
-        stats: dict[str, list[dict[str, Any]]] = {b.trial_id: [] for b in builds}
-        seconds: dict[str, float] = {b.trial_id: 0.0 for b in builds}
-        # spawned local processes or Dask workers (never forked: see ctem.parallel); recordings are opened
-        # inside the tasks, never inherited; the tasks write into the build folders, renamed at the end
-        tasks = [Task(f"trial {b.trial_id}, frames {ch.start}-{ch.stop - 1}", (b, list(ch)), weight=len(ch))
-                 for b, ch in jobs]
-        t0 = time.perf_counter()
-        for (b, _ch), result in zip(jobs, run_tasks(propagate_frames, tasks, workers=workers, cluster=cluster,
-                                                    description="propagate labels",
-                                                    shared=[b.build_dir for b in builds]), strict=True):
-            stats[b.trial_id] += result
-            t1 = time.perf_counter()
-            seconds[b.trial_id] += t1 - t0
-            t0 = t1
-        for b in builds:  # temporaries of attempts that died (a worker killed; Dask ran the chunk again)
-            for folder in ("labels", "confidence"):
-                for stale in Path(b.build_dir, folder).glob(".*"):
-                    stale.unlink(missing_ok=True)
-        reports = []
-        for b, (trial, _, report) in zip(builds, prepared, strict=True):
-            report.frames = sorted(stats[b.trial_id], key=lambda f: f["frame"])
-            report.summary = summarise(report.frames, report.key_frames)
-            write_json(Path(b.build_dir) / REPORT_NAME, report.to_json(), SCHEMA)
-            reports.append(report)
-            if report.summary["targets_without_keys"]:
-                warn(f"trial {trial.id}: {report.summary['targets_without_keys']} frame(s) have no key frame "
-                     f"within {params.window} frames and stay unlabelled (255)")
-    elapsed = time.perf_counter() - t_all
-    for r in reports:
-        r.seconds = seconds[r.trial]
-    return PropagationReport(reports, elapsed)
+    selected = coll.recorded_trials(list(trials) if trials else None, stage="propagate-labels")
+    with reading_trials((t.dir for t in selected), "propagate-labels"):
+        prepared: list[tuple[Trial, TrialPlan, TrialPropagationReport]] = []
+        for trial in selected:
+            for name in OUTPUTS:
+                check_overwrite(trial.dir / name, overwrite)
+            prepared.append((trial, *_prepare(trial, params, classes, str(coll.classes_path))))
+        t_all = time.perf_counter()
+        with contextlib.ExitStack() as stack:
+            builds = []
+            for trial, plan, _report in prepared:
+                build = stack.enter_context(swap_entries(trial.dir, OUTPUTS, overwrite, BUILD_TAG))
+                (build / "labels").mkdir()
+                (build / "confidence").mkdir()
+                builds.append(dataclasses.replace(plan, build_dir=str(build)))
+            cluster = resolve_cluster(params.cluster)
+            jobs = [(b, ch) for b, (_, _, r) in zip(builds, prepared, strict=True)
+                    for ch in _chunks(r.num_frames, _chunk_count(r.num_frames, workers, cluster))]
+            stats: dict[str, list[dict[str, Any]]] = {b.trial_id: [] for b in builds}
+            seconds: dict[str, float] = {b.trial_id: 0.0 for b in builds}
+            # spawned local processes or Dask workers (never forked: see ctem.parallel); recordings are opened
+            # inside the tasks, never inherited; the tasks write into the build folders, renamed at the end
+            tasks = [Task(f"trial {b.trial_id}, frames {ch.start}-{ch.stop - 1}", (b, list(ch)), weight=len(ch))
+                     for b, ch in jobs]
+            t0 = time.perf_counter()
+            for (b, _ch), result in zip(jobs, run_tasks(propagate_frames, tasks, workers=workers, cluster=cluster,
+                                                        description="propagate labels",
+                                                        shared=[b.build_dir for b in builds]), strict=True):
+                stats[b.trial_id] += result
+                t1 = time.perf_counter()
+                seconds[b.trial_id] += t1 - t0
+                t0 = t1
+            for b in builds:  # temporaries of attempts that died (a worker killed; Dask ran the chunk again)
+                for folder in ("labels", "confidence"):
+                    for stale in Path(b.build_dir, folder).glob(".*"):
+                        stale.unlink(missing_ok=True)
+            reports = []
+            for b, (trial, _, report) in zip(builds, prepared, strict=True):
+                report.frames = sorted(stats[b.trial_id], key=lambda f: f["frame"])
+                report.summary = summarise(report.frames, report.key_frames)
+                write_json(Path(b.build_dir) / REPORT_NAME, report.to_json(), SCHEMA)
+                reports.append(report)
+                if report.summary["targets_without_keys"]:
+                    log.warning(f"trial {trial.id}: {report.summary['targets_without_keys']} frame(s) have no key "
+                                f"frame within {params.window} frames and stay unlabelled (255)")
+        elapsed = time.perf_counter() - t_all
+        for r in reports:
+            r.seconds = seconds[r.trial]
+        return PropagationReport(reports, elapsed)
 
 
 __all__ = ["CONFIDENCE_PNG_LEVEL", "OUTPUTS", "REPORT_NAME", "SCHEMA", "PropagationReport", "TrialPlan",

@@ -139,10 +139,11 @@ def key_coordinates(z: np.ndarray, camera: PinholeCamera, T_key_target: np.ndarr
 
 
 def votes_at(z_key: np.ndarray, x: np.ndarray, y: np.ndarray, key: KeyFrame, distance: int,
-             depth_tol: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+             depth_tol: float | np.ndarray, untested: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """One key's votes for points at key pixel coordinates (x, y) (float32, any shape S, NaN = none) with
     predicted key depth ``z_key``: the nearest key pixel's label and the weight of its depth test, as
-    :func:`warp_votes` (``depth_tol`` a number or one per point).
+    :func:`warp_votes` (``depth_tol`` a number or one per point). ``untested`` (bool, shape S): points that pass
+    the depth test where the key pixel's depth is itself filled (``FLAG_FILLED``: no measurement to test against).
 
     The key's label, depth and flags are looked up by one nearest-neighbour ``cv2.remap`` each (pixel centres at
     integers: the nearest pixel is the rounded position, a tie at exactly half a pixel going to the even one); a
@@ -157,7 +158,10 @@ def votes_at(z_key: np.ndarray, x: np.ndarray, y: np.ndarray, key: KeyFrame, dis
         return cv2.remap(img, x2, y2, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0).reshape(shape)
 
     step = residual_step(z_key, at(key.depth.reshape(H, W)), depth_tol)  # depth 0 (none, outside): hidden
-    step += at(key.flags.reshape(H, W))
+    flags = at(key.flags.reshape(H, W))
+    if untested is not None:
+        step[untested & ((flags & FLAG_FILLED) > 0)] = 0
+    step += flags
     return at(key.label_flat.reshape(H, W)), cv2.LUT(step, vote_table(distance))
 
 
