@@ -43,7 +43,7 @@ class DemoParams(Params):
 class DemoStage:
     """One finished stage of the demo."""
 
-    key: str  #: which stage: synth, propagate, review, partial, splits, benchmark, properties, report, picture
+    key: str  #: which stage: synth, propagate, review, partial, splits, benchmark, properties, map, report, picture
     name: str  #: what it did, in words
     seconds: float
     where: Path  #: its output (in the final demo folder)
@@ -196,11 +196,19 @@ def run_demo(out: Path | str = "ctem-demo", *, params: DemoParams | None = None,
                lambda: demo_properties(col, tmp / "benchmark" / "runs" / "dabnet-lite" / "checkpoint.pt",
                                        tmp / "properties"), "properties")
 
+        def terrain_map():
+            from ctem.mapping import MapParams, run_map
+
+            return run_map(col, tmp / "maps", trials=["trial_000"],
+                           params=MapParams(properties=tmp / "properties" / "fit" / "properties.json"))
+
+        _stage("terrain map of trial_000 from the propagated labels, with N and phi", "maps", terrain_map, "map")
+
         def html_report():
             from ctem.report import ReportParams, run_report
 
-            return run_report([col, tmp / "dataset", tmp / "benchmark", tmp / "properties"], tmp / "report",
-                              params=ReportParams())
+            inputs = [col, tmp / "dataset", tmp / "benchmark", tmp / "properties", tmp / "maps"]
+            return run_report(inputs, tmp / "report", params=ReportParams())
 
         _stage("report: one offline HTML page of all of it", "report/index.html", html_report, "report")
     return report

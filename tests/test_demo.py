@@ -83,7 +83,7 @@ def test_demo_runs_every_stage(tmp_path, capsys, options, epochs):
     for colour in ((214, 39, 40), (31, 119, 180)):  # matplotlib's tab:red (loss) and tab:blue (validation mIoU)
         assert (np.abs(band - colour).sum(axis=2) < 60).any(axis=0).mean() > 0.9, colour  # a line across the band
     # and the command (and time) that reach the figures of docs/results.md
-    assert "figures of docs/results.md" in err and "python tools/run_studies.py DATASET" in err
+    assert "figures of docs/results.md" in err and "ctem studies DATASET" in err
     # the HTML report, its path printed last
     assert (out / "report" / "index.html").is_file()
     assert captured.out.strip().splitlines()[-1] == str(out / "report" / "index.html")

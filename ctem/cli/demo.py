@@ -36,6 +36,10 @@ def show_stage(stage) -> None:
     elif stage.key == "properties":
         show_properties(r["properties"])
         show_routes(r["routes"])
+    elif stage.key == "map":
+        from ctem.cli.mapping import show_map
+
+        show_map(r)
 
 
 def show_summary(report) -> None:

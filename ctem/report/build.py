@@ -30,14 +30,16 @@ from ctem.report.common import Section
 from ctem.report.dataset import build_dataset
 from ctem.report.discover import Source, discover
 from ctem.report.html import ASSETS, esc, page, table
+from ctem.report.maps import build_maps
 from ctem.report.properties import build_properties
 from ctem.report.safe import href
 from ctem.stage import Params, Report, not_in_json, param
 
 ASSET_DIR = Path(__file__).parent / "assets"
-TITLES = {"collection": "Collection", "dataset": "Dataset", "benchmark": "Benchmark", "properties": "Properties"}
+TITLES = {"collection": "Collection", "dataset": "Dataset", "benchmark": "Benchmark", "properties": "Properties",
+          "maps": "Terrain maps"}
 BUILDERS: dict[str, Callable[..., None]] = {
-    "dataset": build_dataset, "benchmark": build_benchmark, "properties": build_properties}
+    "dataset": build_dataset, "benchmark": build_benchmark, "properties": build_properties, "maps": build_maps}
 """The page builder of each kind of input but a collection (which also advances the progress bar): one module
 per section, ``build_x(section, out, params, nav)`` writing ``out/<section.slug>/`` and filling ``section``. A
 new section is a new module, a kind in :mod:`ctem.report.discover` and a line here."""
