@@ -32,11 +32,13 @@ from typing import Any
 import numpy as np
 
 from ctem import __version__
+from ctem.compute import available_cpus
 from ctem.errors import CtemError
 from ctem.io.atomic import check_overwrite
 from ctem.io.layout import Collection, Trial
 from ctem.io.schema import read_json, write_json
 from ctem.io.trial_lock import reading_trials
+from ctem.labels.propagation import PropagationParams, propagate_collection
 from ctem.stage import Params, Report, param
 
 SCHEMA = "review"
@@ -185,18 +187,12 @@ def run_review(
 # --- one round of the loop, with ground truth as the annotator (ctem demo, tools/bench_review.py) ------------
 def repropagate(collection: Path | str, trials: Sequence[str]) -> None:
     """Propagate ``trials`` again (replacing their outputs) with the parameters their propagation.json records."""
-    from ctem.compute import available_cpus
-
-    try:
-        from ctem.labels import propagation as prop
-    except ImportError:  # the module of the time before ctem.labels.propagation
-        from ctem.labels import propagate as prop  # type: ignore[no-redef]
     coll = Collection.open(collection)
     for t in trials:
         recorded = read_json(coll.trial(t).dir / "propagation.json", "propagation")["parameters"]
         # the record holds more than the parameters (where the time offset and smoothing came from)
-        params = prop.PropagationParams.from_json(recorded, unknown="ignore", workers=min(2, available_cpus()))
-        prop.propagate_collection(collection, params=params, trials=[t], overwrite=True)
+        params = PropagationParams.from_json(recorded, unknown="ignore", workers=min(2, available_cpus()))
+        propagate_collection(collection, params=params, trials=[t], overwrite=True)
 
 
 def correct_from_ground_truth(collection: Path | str, trial: str, frames: Sequence[int], work: Path) -> list[int]:

@@ -316,9 +316,8 @@ class _Run:
             if out_of_time:
                 stopped_by = "time"
                 if setup.main:
-                    log.info(f"stopping after epoch {epoch}: another epoch, at the mean pace so far, would end "
-                             f"past the time limit ({history_seconds(self.history):.0f} s of {config.time_limit_s:g} s "
-                             "trained)")
+                    log.info(f"stopping after epoch {epoch}: one more, at the mean pace so far, would end past the "
+                             f"limit ({history_seconds(self.history):.0f} s of {config.time_limit_s:g} s trained)")
                 break
             record = self._epoch(net, loader, sampler, epoch)
             if setup.main and val_set is not None:
@@ -329,11 +328,9 @@ class _Run:
             self.history.append(record)
             if setup.main:
                 val = f", val mIoU {100 * record['val_miou']:.1f} %" if record["val_miou"] is not None else ""
-                log.info(
-                    f"epoch {epoch + 1}/{config.epochs}: loss {record['loss']:.4f}, lr {record['lr']:.3g}, "
-                    f"{record['images_per_second']:.1f} img/s (loader wait {100 * record['loader_share']:.0f} %)"
-                    f"{val}"
-                )
+                log.info(f"epoch {epoch + 1}/{config.epochs}: loss {record['loss']:.4f}, lr {record['lr']:.3g}, "
+                         f"{record['images_per_second']:.1f} img/s (loader wait {100 * record['loader_share']:.0f} %)"
+                         f"{val}")
                 self._save(epoch + 1)
             if setup.world > 1:
                 dist.barrier()
