@@ -125,3 +125,17 @@ def test_reader_beside_propagate_labels_overwrite_sees_one_generation(tmp_path, 
     assert seen == old, "the reader saw labels of two propagations"
     assert not [p for p in trial.iterdir() if ".tmp-" in p.name]
     assert os.listdir(trial / "labels")
+
+
+def test_a_dead_runs_temporary_report_is_removed(tmp_path, small_yard):
+    """A killed review-queue's ``.review.tmp-PID-*.json`` (any single-file output's) goes with the next run."""
+    from ctem.cli import main
+
+    coll = tmp_path / "coll"
+    shutil.copytree(small_yard, coll)
+    assert main(["-q", "propagate-labels", str(coll), "--trial", "trial_000"]) == 0
+    trial = coll / "trials" / "trial_000"
+    dead = trial / ".review.tmp-999999-abcdef12.json"  # pid 999999: not alive
+    dead.write_text("{")
+    assert main(["-q", "review-queue", str(coll), "--trial", "trial_000"]) == 0
+    assert not dead.exists() and (trial / "review.json").is_file()

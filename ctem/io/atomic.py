@@ -181,11 +181,13 @@ def prepare_parent(final: Path) -> None:
 
 
 @contextlib.contextmanager
-def atomic_dir(final: Path | str, overwrite: bool = False) -> Iterator[Path]:
+def atomic_dir(final: Path | str, overwrite: bool = False, lock: Path | None = None) -> Iterator[Path]:
     """Yield a fresh temporary directory; on success it becomes ``final`` in one rename.
 
     On error the temporary directory is removed and ``final`` (if it existed) is left as it was. Without
-    ``overwrite`` an existing ``final`` is refused, at the start and at the rename.
+    ``overwrite`` an existing ``final`` is refused, at the start and at the rename. ``lock``: a trial folder
+    whose exclusive lock the rename is made under (:func:`ctem.io.trial_lock.writing`: the trial's readers see
+    all old or all new).
     """
     final = Path(final)
     check_overwrite(final, overwrite)
@@ -197,7 +199,8 @@ def atomic_dir(final: Path | str, overwrite: bool = False) -> Iterator[Path]:
     try:
         with _os_errors(final):
             yield tmp
-            _commit(tmp, final, overwrite)
+            with writing(lock) if lock is not None else contextlib.nullcontext():
+                _commit(tmp, final, overwrite)
     except BaseException:
         _remove(tmp)
         raise

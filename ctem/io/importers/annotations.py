@@ -290,7 +290,7 @@ def _import_plain(src: Path, root: Path, coll: Collection, trial: str, fmt: str,
 
     items = list(decode_source(folder, fmt, classes, mapping, where, root))
     seen: dict[int, Path] = {}
-    with atomic_dir(t.folder("annotations"), overwrite) as out:
+    with atomic_dir(t.folder("annotations"), overwrite, lock=t.dir) as out:
         for path, stem, decode in track(items, f"annotations {trial}"):
             k = frames.match(stem, match, max_dt, stamp_unit, where(path))
             if k in seen:

@@ -177,7 +177,7 @@ def import_task(root: Path, coll: Collection, task: Task, overwrite: bool, where
         entries[k] = {"frame": k, "tool": task.format, "task_id": task.task_id,
                       "file": path.relative_to(root).as_posix(), "imported": stamp, "changed": changed}
     folder = t.folder("annotations")
-    with atomic_dir(folder, overwrite=True) as out:
+    with atomic_dir(folder, overwrite=True, lock=t.dir) as out:
         for k in existing:
             if k not in labels:
                 (out / f"{frame_name(k)}.png").write_bytes(t.frame_path("annotations", k).read_bytes())
