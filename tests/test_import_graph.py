@@ -155,3 +155,11 @@ def test_library_reports_through_logging():
                 if taken:
                     offenders.append(f"{module}: {', '.join(sorted(taken))}")
     assert not offenders, "library modules that print instead of logging: " + "; ".join(offenders)
+
+
+MAX_MODULE_LINES = 500
+
+
+def test_no_module_over_500_lines():
+    long = {m: n for m, p in MODULES.items() if (n := len(p.read_text().splitlines())) > MAX_MODULE_LINES}
+    assert not long, f"modules over {MAX_MODULE_LINES} lines (split them by job): {long}"
