@@ -17,7 +17,7 @@ from ctem.io.hdf5 import abandoned_files
 from ctem.stage import ParamError
 
 # command modules register themselves on import, one per stage, in the pipeline's order (as --help lists them)
-STAGES = ("synth", "imports", "labels_propagate", "labels_partial", "annotation", "splits", "seg",
+STAGES = ("synth", "imports", "labels_propagate", "calibrate", "labels_partial", "annotation", "splits", "seg",
           "studies", "properties", "mapping", "report", "demo")
 for _stage in STAGES:
     importlib.import_module(f"ctem.cli.{_stage}")

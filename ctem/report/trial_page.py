@@ -11,6 +11,7 @@ import numpy as np
 
 from ctem.io.classes import ClassMap
 from ctem.io.layout import frame_name
+from ctem.report.calibration import calibration_section
 from ctem.report.common import Section
 from ctem.report.html import cell, esc, fmt, page, raw, swatch, table
 from ctem.report.safe import href
@@ -143,6 +144,7 @@ def trial_page(info: TrialInfo, pictures: dict[int, dict[str, Any]], classes: Cl
         "frames shown; click the timeline or a thumbnail to open a frame.</p>")
     parts = []
     problems = missing_lines(info) + info.problems
+    calibration = calibration_section(info.trial.dir, problems)  # ctem calibrate's report, if any
     if problems:
         parts.append('<section id="missing"><h2>Missing</h2><ul class="problems">'
                      + "".join(f"<li>{esc(p)}</li>" for p in problems) + "</ul></section>")
@@ -156,6 +158,8 @@ def trial_page(info: TrialInfo, pictures: dict[int, dict[str, Any]], classes: Cl
     ]
     if info.propagation is not None:
         parts.append(f'<section id="propagation"><h2>Label propagation</h2>{_prop_tables(info.propagation)}</section>')
+    if calibration:
+        parts.append(calibration)
     if info.partial is not None:
         gallery = _partial_gallery(info, pictures)
         parts.append(f'<section id="partial"><h2>Partial labels</h2>{_partial_tables(info.partial, classes)}'

@@ -1,0 +1,202 @@
+"""``ctem calibrate`` against the truth: synthetic yards (``--sensor realistic``: its planted calibration bias, then an
+extra planted 30 mm / 3 degree error), a steady-arc trial (what it leaves unobservable) and the 7-Scenes excerpt
+(a planted 20 mm / 2 degree error).
+
+Per trial: the error of the estimate in the observable directions (largest rotation error about a body axis,
+largest translation error along one, the clock-offset error), which directions were unobservable, seconds; as the
+baseline measured in the same run, the prior's error (no calibration) and ``estimate-clock-offset``'s offset error;
+then the ratio. Goals (issue 29): 1 mm, 0.05 degree, 2 ms on the yard; 3 mm, 0.3 degree on real data; 60 s for a
+100-frame 960x540 trial. The machine is shared: seconds are noisy.
+
+    python tools/bench_calibrate.py [--quick] [--trials 8] [--frames 100] [--size 540x960] [--points 2000]
+
+``--quick``: 2 trials of 40 frames at 135x240 with 600 points a frame (a few minutes on a shared 2-core machine).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+from rich.console import Console
+from rich.table import Table
+from scipy.spatial.transform import Rotation
+
+from ctem.console import set_quiet
+from ctem.io.classes import default_ctem
+from ctem.io.recording import Recording
+from ctem.labels.calibrate import CalibrateParams, correction, run_calibrate
+from ctem.labels.clock import ClockOffsetParams, estimate_clock_offset
+from ctem.synth.generate import SynthParams, make_trial, synth_collection, write_trial
+
+ROOT = Path(__file__).resolve().parents[1]
+OFFSET = 0.03
+
+
+def plant(path: Path, mm: float, deg: float, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    d = rng.normal(size=3)
+    d *= mm / 1000.0 / np.linalg.norm(d)
+    a = rng.normal(size=3)
+    a *= np.radians(deg) / np.linalg.norm(a)
+    E = np.eye(4)
+    E[:3, :3] = Rotation.from_rotvec(a).as_matrix()
+    E[:3, 3] = d
+    with h5py.File(path, "r+") as f:
+        T = np.array(f["camera"].attrs["T_body_camera"])
+        f["camera"].attrs["T_body_camera"] = T @ E
+
+
+def errors(cal, T_true: np.ndarray, offset: float | None) -> tuple[float, float, float, float, float]:
+    """(rotation error deg, translation error mm, offset error ms; prior's rotation deg, translation mm) with
+    the errors taken over the observable parameters only (nan when none)."""
+    e = correction(T_true, cal.T_body_camera)
+    e0 = correction(T_true, cal.T_body_camera_prior)
+    obs = np.array([p["observable"] for p in cal.parameters[:6]])
+    rot = float(np.max(np.abs(e[:3][obs[:3]]))) if obs[:3].any() else float("nan")
+    trans = float(np.max(np.abs(e[3:][obs[3:]]))) if obs[3:].any() else float("nan")
+    off = (cal.clock_offset - offset) * 1e3 if offset is not None else float("nan")
+    return rot, trans, off, float(np.max(np.abs(e0[:3]))), float(np.max(np.abs(e0[3:])))
+
+
+def true_rig(path: Path) -> np.ndarray:
+    import json
+
+    with Recording(path) as rec:
+        return np.asarray(json.loads(rec.attrs["root"]["source"])["true_T_body_camera"])
+
+
+def arc_collection(root: Path, frames: int, h: int, w: int, seed: int) -> Path:
+    """One trial on a steady arc (constant speed and turn rate) over level poses: the realistic sensor."""
+    synth_collection(root, params=SynthParams(1, 2, h, w, seed=seed, key_every=1000, clock_offset=OFFSET))
+    trial = make_trial(seed, 0, frames, h, w, default_ctem(), OFFSET, "realistic")
+    trial.path.height_at = None
+    yaw = 0.12 * trial.path.times
+    trial.path.yaw = yaw
+    trial.path.xy = np.stack([4.0 + 1.6 * np.sin(yaw), 3.0 - 1.6 * np.cos(yaw)], -1)
+    tmp = root / "build"
+    write_trial(trial, tmp, seed, 0, 1000)
+    os.replace(tmp / "recording.h5", root / "trials" / "trial_000" / "recording.h5")
+    shutil.rmtree(tmp)
+    return root
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--trials", type=int, default=8)
+    ap.add_argument("--frames", type=int, default=100)
+    ap.add_argument("--size", default="540x960")
+    ap.add_argument("--points", type=int, default=CalibrateParams.default("points"))
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--real", type=Path, default=ROOT.parent / "shared" / "data" / "7scenes-redkitchen")
+    args = ap.parse_args(argv)
+    if args.quick:
+        args.trials, args.frames, args.size, args.points = 2, 40, "135x240", 600
+    h, w = (int(v) for v in args.size.split("x"))
+    params = CalibrateParams(points=args.points)
+    set_quiet(True)
+    console = Console(width=160)
+    work = Path(tempfile.mkdtemp(prefix="bench_calibrate_"))
+    try:
+        yard = work / "yard"
+        t0 = time.perf_counter()
+        synth_collection(yard, params=SynthParams(args.trials, args.frames, h, w, seed=args.seed,
+                                                  key_every=args.frames, clock_offset=OFFSET))
+        console.print(f"synth: {args.trials} trials x {args.frames} frames at {w}x{h} in "
+                      f"{time.perf_counter() - t0:.0f} s")
+        table = Table(title=f"yard, realistic sensor ({w}x{h}, {args.frames} frames, {args.points} points a frame): "
+                            "errors in the observable directions")
+        for col in ("trial", "planted", "prior deg", "prior mm", "rot err deg", "trans err mm", "offset err ms",
+                    "clock-offset err ms", "unobservable", "s"):
+            table.add_column(col, justify="right")
+        rows: dict[str, list[tuple[float, float, float]]] = {}
+        base: list[float] = []
+        for k in range(args.trials):
+            tid = f"trial_{k:03d}"
+            src = yard / "trials" / tid / "recording.h5"
+            T_true = true_rig(src)
+            with Recording(src) as rec:
+                clk = estimate_clock_offset(rec, params=ClockOffsetParams(points=args.points))
+            base.append((clk.offset - OFFSET) * 1e3)
+            for label, extra in (("sensor bias", None), ("+30 mm / 3 deg", (30.0, 3.0))):
+                coll = work / f"c{k}_{label[:3]}"
+                shutil.copytree(yard, coll, ignore=shutil.ignore_patterns("ground_truth", "annotations"))
+                if extra:
+                    plant(coll / "trials" / tid / "recording.h5", *extra, seed=100 + k)
+                t1 = time.perf_counter()
+                cal = run_calibrate(coll, params=params, trials=[tid]).trials[0]
+                sec = time.perf_counter() - t1
+                rot, trans, off, r0, m0 = errors(cal, T_true, OFFSET)
+                rows.setdefault(label, []).append((rot, trans, off))
+                unobs = sum(not p["observable"] for p in cal.parameters)
+                table.add_row(tid, label, f"{r0:.3f}", f"{m0:.1f}", f"{rot:.3f}", f"{trans:.2f}", f"{off:+.2f}",
+                              f"{base[-1]:+.2f}", str(unobs), f"{sec:.0f}")
+                shutil.rmtree(coll)
+        console.print(table)
+        summary = Table(title="summary over trials (goal: 0.05 deg, 1 mm, 2 ms)")
+        for col in ("planted", "trials", "max rot err deg", "max trans err mm", "max |offset err| ms",
+                    "estimate-clock-offset max |err| ms", "offset ratio (baseline / ours)", "trials within goal"):
+            summary.add_column(col, justify="right")
+        bmax = float(np.max(np.abs(base)))
+        for label, vals in rows.items():
+            a = np.array(vals)
+            ok = sum(bool(np.nan_to_num(r, nan=0) <= 0.05 and np.nan_to_num(t, nan=0) <= 1.0 and abs(o) <= 2.0)
+                     for r, t, o in vals)
+            omax = float(np.max(np.abs(a[:, 2])))
+            summary.add_row(label, str(len(a)), f"{np.nanmax(a[:, 0]):.3f}", f"{np.nanmax(a[:, 1]):.2f}",
+                            f"{omax:.2f}", f"{bmax:.2f}", f"{bmax / max(omax, 1e-9):.1f}x", f"{ok}/{len(a)}")
+        console.print(summary)
+
+        arc = arc_collection(work / "arc", args.frames, h, w, args.seed)
+        t1 = time.perf_counter()
+        cal = run_calibrate(arc, params=params).trials[0]
+        console.print(f"steady arc ({time.perf_counter() - t1:.0f} s): observable: "
+                      + ", ".join(f"{p['name']}: {'yes' if p['observable'] else 'no'}" for p in cal.parameters))
+        for d in cal.unobservable:
+            console.print(f"  unobservable: {d}")
+
+        if args.real.is_dir():
+            from ctem.io.importers import import_rgbd
+            from ctem.io.importers.params import ImportRgbdParams
+
+            real = Table(title=f"real data {args.real.name}: planted 20 mm / 2 deg, extrinsic only, depth only")
+            for col in ("against", "rot err deg", "trans err mm", "unobservable", "s"):
+                real.add_column(col, justify="right")
+            rp = CalibrateParams(clock=False, photometric=0.0, points=args.points)
+            cals = {}
+            for name, planted in (("given", False), ("planted", True)):
+                root = work / f"real_{name}"
+                import_rgbd(args.real, root, "real", params=ImportRgbdParams(format="7scenes"))
+                path = root / "trials" / "real" / "recording.h5"
+                T_given = Recording(path).info.T_body_camera.copy()
+                if planted:
+                    plant(path, 20.0, 2.0, seed=7)
+                t1 = time.perf_counter()
+                cals[name] = (run_calibrate(root, params=rp).trials[0], time.perf_counter() - t1)
+            cal, sec = cals["planted"]
+            for against, T in (("the given extrinsic", T_given), ("the estimate without a planted error",
+                                                                   cals["given"][0].T_body_camera)):
+                rot, trans, _, _, _ = errors(cal, T, None)
+                real.add_row(against, f"{rot:.3f}", f"{trans:.2f}",
+                             str(sum(not p["observable"] for p in cal.parameters[:6])), f"{sec:.0f}")
+            rot, trans, _, _, _ = errors(cals["given"][0], T_given, None)
+            real.add_row("no planted error, against the given", f"{rot:.3f}", f"{trans:.2f}",
+                         str(sum(not p["observable"] for p in cals["given"][0].parameters[:6])),
+                         f"{cals['given'][1]:.0f}")
+            console.print(real)
+        else:
+            console.print(f"real data not available: {args.real} is absent")
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
