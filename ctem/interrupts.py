@@ -94,11 +94,29 @@ def handled() -> Iterator[None]:
         restore(previous)
 
 
+@contextlib.contextmanager
+def deferred() -> Iterator[None]:
+    """SIGINT and SIGTERM held back for the ``with`` block and delivered after it: around starting worker
+    processes, so that the handler never runs while a worker is half started (not yet among the children it
+    stops: such a worker would outlive the command and print a traceback when its parent's pipe closes)."""
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
 def ignore_in_worker() -> None:
     """A worker process's initializer: SIGINT ignored (the main process handles Ctrl-C and stops its workers);
-    SIGTERM left at its default, so that terminating a worker ends it."""
+    SIGTERM at its default, so that terminating a worker ends it; both no longer held back (a worker started
+    within :func:`deferred` inherits the parent's mask)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, SIGNALS)
 
 
-__all__ = ["Interrupted", "handled", "ignore_in_worker", "install", "restore"]
+__all__ = ["Interrupted", "deferred", "handled", "ignore_in_worker", "install", "restore"]

@@ -46,7 +46,7 @@ from pathlib import Path
 from typing import Any
 
 from ctem.errors import CtemError, os_error_message
-from ctem.interrupts import ignore_in_worker
+from ctem.interrupts import deferred, ignore_in_worker
 
 log = logging.getLogger(__name__)
 
@@ -211,7 +211,7 @@ def _run_pool(fn, tasks: list[Task], workers: int, description: str) -> Iterator
     from ctem.console import make_progress
 
     ctx = multiprocessing.get_context("spawn")
-    with single_openmp_thread():
+    with single_openmp_thread(), deferred():  # a Ctrl-C while the workers start waits until they are known
         pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=ignore_in_worker)
         try:
             futures = [pool.submit(_call, fn, t.args, dict(t.kwargs)) for t in tasks]

@@ -114,7 +114,7 @@ def run_one(runner: Runner, plan: RunPlan, epochs: int, items: list[tuple[Path, 
     s = runner.settings
     name, model, options = plan.name, plan.model, plan.options_dict
     log.info(f"run {name}: {model} {options or ''} batch {plan.batch_size}, {epochs} epoch(s) at "
-             f"{runner.size[0]}x{runner.size[1]} on {s.device}", style="bold")
+             f"{runner.size[0]}x{runner.size[1]} on {s.device}")
     result = runner.train(plan, runner.out / "runs" / name, epochs=epochs, items=items)
     cm, sc, kept = runner.evaluate(result.model, pictures)
     row: dict[str, Any] = {

@@ -44,9 +44,11 @@ def _load_all() -> None:
 
 
 def names() -> list[str]:
-    """Registered model names, in registration order."""
+    """Registered model names in the order of ``_MODULES`` (then of their module), whichever module was imported
+    first: the listing does not depend on import order."""
     _load_all()
-    return list(_REGISTRY)
+    rank = {f"{__name__}.{m}": i for i, m in enumerate(_MODULES)}
+    return sorted(_REGISTRY, key=lambda n: rank.get(_REGISTRY[n].__module__, len(rank)))
 
 
 def check_names(models: tuple[str, ...] | list[str]) -> None:
@@ -63,7 +65,7 @@ def build(name: str, num_classes: int, **options) -> nn.Module:
     try:
         builder = _REGISTRY[name]
     except KeyError:
-        raise CtemError(f"unknown model {name!r}; known models: {', '.join(_REGISTRY)}") from None
+        raise CtemError(f"unknown model {name!r}; known models: {', '.join(names())}") from None
     if num_classes < 1:
         raise CtemError(f"num_classes must be positive, got {num_classes}")
     return builder(num_classes, **options)

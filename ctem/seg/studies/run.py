@@ -204,7 +204,7 @@ def _run_one(ctx: _Context, runner: Any, plan: RunPlan, spec: dict[str, Any], it
     p, ds = ctx.params, ctx.ds
     limit = f"up to {plan.time_limit_s / 60:.1f} min" if plan.time_limit_s is not None else "no time limit"
     log.info(f"run {plan.name}: {plan.model} {plan.options_dict or ''} batch {plan.batch_size} at "
-             f"{ctx.size[0]}x{ctx.size[1]} on {p.device}, {limit}, at most {p.max_epochs} epoch(s)", style="bold")
+             f"{ctx.size[0]}x{ctx.size[1]} on {p.device}, {limit}, at most {p.max_epochs} epoch(s)")
     trained = runner.train(plan, ctx.work / plan.name, epochs=p.max_epochs, items=items,
                            time_limit_s=plan.time_limit_s, resume_key=normalise(_train_key(spec)))
 
