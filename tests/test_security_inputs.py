@@ -379,3 +379,16 @@ def test_a_hostile_checkpoint_is_one_line_naming_the_file(capsys, tmp_path, smal
     assert len(line) < 450  # a few keys named, the rest counted
     assert not (tmp_path / "maps").exists()
     assert not (tmp_path / "ran-code").exists()
+
+
+def test_a_checkpoint_without_its_optimiser_state_cannot_be_resumed_and_says_why(tmp_path):
+    """Resuming (``ctem train --resume``) from a checkpoint of weights alone: one line naming the file and what
+    is missing, not a KeyError."""
+    from ctem.errors import CtemError
+    from ctem.seg.checkpoint import check_resumable
+
+    path = tmp_path / "checkpoint.pt"
+    with pytest.raises(CtemError, match=r"checkpoint.pt: cannot resume: missing field\(s\) optimizer_state, "
+                                        r"scheduler_state"):
+        check_resumable({"model_state": {}, "history": [], "epoch": 3}, path)
+    check_resumable({"optimizer_state": {}, "scheduler_state": {}, "history": [], "epoch": 3}, path)

@@ -89,5 +89,16 @@ def load_state(model: Any, state: dict[str, Any], path: Path | str, model_name: 
     except (RuntimeError, ValueError, TypeError) as e:
         raise CtemError(f"{path}: field model_state cannot be loaded ({' '.join(str(e).split())[:160]})") from None
 
+RESUME = ("optimizer_state", "scheduler_state", "history", "epoch")
+"""What a checkpoint needs besides the weights for a run to resume from it."""
 
-__all__ = ["REQUIRED", "load_state", "read_checkpoint"]
+
+def check_resumable(ckpt: dict[str, Any], path: Path | str) -> None:
+    """A CtemError naming ``path`` and the fields missing for a resume (a checkpoint of ctem train has them)."""
+    lacking = [k for k in RESUME if k not in ckpt]
+    if lacking:
+        raise CtemError(f"{path}: cannot resume: missing field(s) {', '.join(lacking)} (a checkpoint saved by ctem "
+                        "train has them; train afresh with --overwrite)")
+
+
+__all__ = ["RESUME", "check_resumable", "REQUIRED", "load_state", "read_checkpoint"]

@@ -49,6 +49,7 @@ from ctem.errors import CtemError
 from ctem.io.atomic import atomic_file, check_overwrite, prepare_parent
 from ctem.io.schema import write_json
 from ctem.seg.augment import AugmentConfig
+from ctem.seg.checkpoint import check_resumable, load_state, read_checkpoint
 from ctem.seg.config import EPOCH_SEED_STRIDE, TrainConfig
 from ctem.seg.data import (
     EpochSampler,
@@ -110,8 +111,6 @@ def _build_model(config: TrainConfig, num_classes: int) -> nn.Module:
 
 def load_checkpoint(path: Path | str, device: str = "cpu") -> tuple[nn.Module, dict[str, Any]]:
     """Rebuild the network of a ``checkpoint.pt``; returns (model in eval mode on ``device``, checkpoint dict)."""
-    from ctem.seg.checkpoint import load_state, read_checkpoint
-
     ckpt = read_checkpoint(path, CHECKPOINT_FORMAT)  # weights_only; fields checked; one line naming the file
     try:
         config = TrainConfig.from_json(ckpt["config"])
@@ -275,6 +274,7 @@ class _Run:
         scaler = grad_scaler() if config.amp == "fp16" else None
         run = cls(setup, model, criterion, optimizer, scheduler, weights, scaler)
         if ckpt is not None:
+            check_resumable(ckpt, setup.out_dir / CHECKPOINT)
             model.load_state_dict(ckpt["model_state"])
             optimizer.load_state_dict(ckpt["optimizer_state"])
             scheduler.load_state_dict(ckpt["scheduler_state"])
