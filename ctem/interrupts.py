@@ -2,8 +2,9 @@
 
 On SIGINT (Ctrl-C) or SIGTERM the handler
 
-1. stops this process's worker processes (local pools, torch's data loaders: every live ``multiprocessing``
-   child), so that none goes on writing into a temporary output after the command has given up;
+1. kills this process's worker processes (local pools, torch's data loaders: every live ``multiprocessing``
+   child), so that none goes on writing into a temporary output after the command has given up (their outputs
+   are temporaries that the command removes; a kill needs no cooperation from a worker that is still starting);
 2. ignores further SIGINT and SIGTERM while the command cleans up (a second Ctrl-C does not cut the removal of
    the temporary outputs short; ``kill -9`` still ends the process at once, leaving temporaries that the next run
    removes, see :mod:`ctem.io.atomic`);
@@ -47,21 +48,31 @@ def _stop_children() -> None:
     multiprocessing = sys.modules.get("multiprocessing")  # not imported here: start-up stays short before install()
     if multiprocessing is None:
         return  # no worker was ever started
-    for child in multiprocessing.active_children():
+    for child in multiprocessing.active_children():  # SIGKILL: a worker still starting has the signals held back
         with contextlib.suppress(Exception):
-            child.terminate()
+            child.kill()
     for child in multiprocessing.active_children():
         with contextlib.suppress(Exception):
             child.join(timeout=5)
-            if child.is_alive():
-                child.kill()
 
 
-def _handler(signum, frame) -> None:
+_deferring = 0  # depth of deferred() blocks
+_pending: int | None = None  # a signal that arrived during one
+
+
+def _interrupt(signum: int) -> None:
     for s in SIGNALS:
         signal.signal(s, signal.SIG_IGN)
     _stop_children()
     raise Interrupted(signum)
+
+
+def _handler(signum, frame) -> None:
+    global _pending
+    if _deferring:
+        _pending = _pending or signum
+        return
+    _interrupt(signum)
 
 
 def install() -> dict[int, object] | None:
@@ -96,17 +107,28 @@ def handled() -> Iterator[None]:
 
 @contextlib.contextmanager
 def deferred() -> Iterator[None]:
-    """SIGINT and SIGTERM held back for the ``with`` block and delivered after it: around starting worker
+    """SIGINT and SIGTERM held back for the ``with`` block and acted on after it: around starting worker
     processes, so that the handler never runs while a worker is half started (not yet among the children it
-    stops: such a worker would outlive the command and print a traceback when its parent's pipe closes)."""
-    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
-        yield
-        return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, SIGNALS)
+    stops: such a worker would outlive the command and print a traceback when its parent's pipe closes).
+
+    Held back twice: the handler only notes a signal while a block is open (another thread of the process may
+    take the signal from the system: a thread's mask alone cannot hold it back), and the signals are blocked in
+    this thread while workers start, so that the workers start with them blocked and a Ctrl-C meant for the
+    whole process group reaches no worker half started (:func:`ignore_in_worker` then ignores SIGINT and
+    unblocks)."""
+    global _deferring, _pending
+    main = threading.current_thread() is threading.main_thread()
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, SIGNALS) if main and hasattr(signal, "pthread_sigmask") else None
+    _deferring += 1
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        _deferring -= 1
+        if old is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        if not _deferring and _pending is not None:
+            signum, _pending = _pending, None
+            _interrupt(signum)
 
 
 def ignore_in_worker() -> None:
