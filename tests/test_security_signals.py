@@ -69,9 +69,30 @@ CASES = {
 }
 
 
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory, yard):
+    """name -> (collection, output) digests after the case's command ran uninterrupted: what a signal that comes
+    after the last rename (too late to stop anything) leaves."""
+    cache: dict[str, tuple[dict, dict | None]] = {}
+
+    def get(name: str):
+        if name not in cache:
+            base = tmp_path_factory.mktemp(f"finished-{name}")
+            coll, out = base / "coll", base / "out" / "result"
+            shutil.copytree(yard, coll)
+            out.parent.mkdir()
+            r = subprocess.run([sys.executable, "-m", "ctem", "-q", *[a.format(coll=coll, out=out)
+                                                                      for a in CASES[name][0]]],
+                               env=ENV, capture_output=True, text=True, timeout=300)
+            assert r.returncode == 0, r.stderr
+            cache[name] = (digest(coll), digest(out) if out.exists() else None)
+        return cache[name]
+    return get
+
+
 @pytest.mark.parametrize(("name", "sig"), [(name, signal.SIGINT) for name in CASES] +
                          [(name, signal.SIGTERM) for name in ("synth", "propagate-labels")])
-def test_signal_mid_work_cleans_up(tmp_path, yard, name, sig):
+def test_signal_mid_work_cleans_up(tmp_path, yard, finished, name, sig):
     coll = tmp_path / "coll"
     shutil.copytree(yard, coll)
     out = tmp_path / "out" / "result"
@@ -85,8 +106,10 @@ def test_signal_mid_work_cleans_up(tmp_path, yard, name, sig):
     p.send_signal(sig)
     assert_interrupted(p, sig)
     assert leftovers(coll) == [] and leftovers(out.parent) == []
-    assert digest(coll) == before, "an interrupted command changed its collection"
-    assert not out.exists()
+    after_coll, after_out = finished(name)
+    got = (digest(coll), digest(out) if out.exists() else None)
+    # all old (interrupted in time) or all new (the signal came after the last rename): never a mix
+    assert got in ((before, None), (after_coll, after_out)), "an interrupted command left a mix of old and new"
 
 
 def handlers_installed(pid: int) -> bool:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib
 import os
+import signal
 import sys
 
 from ctem import interrupts
@@ -68,7 +69,13 @@ def main(argv: list[str] | None = None) -> int:
 def run() -> None:
     """The ``ctem`` command: :func:`main`, then the exit. Where an HDF5 file was abandoned after its disk failed
     (:mod:`ctem.io.hdf5`), the process ends without the library's shutdown, which would crash on it."""
-    code = main()
+    try:
+        code = main()
+        for s in (signal.SIGINT, signal.SIGTERM):  # the outcome is decided and said: a late signal changes nothing
+            signal.signal(s, signal.SIG_IGN)
+    except interrupts.Interrupted as e:  # a signal in the instant between main's end and the line above
+        error("interrupted")
+        code = e.code
     if abandoned_files():
         sys.stdout.flush()
         sys.stderr.flush()
