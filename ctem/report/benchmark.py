@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from ctem.report.common import Section, try_read_json
-from ctem.report.html import cell, details, esc, fmt, page, raw, table
+from ctem.report.html import cell, details, esc, fmt, page, problems_section, raw, table
 from ctem.report.safe import MAX_TEXT_BYTES, PICTURE_SUFFIXES, Namer, copy_input, href, read_input
 
 TITLES = {"none": "Comparison of segmentation models (cf. Table V)",
@@ -161,8 +161,7 @@ def build_benchmark(section: Section, out: Path, params: Any, nav: list[tuple[st
                 f"{b['files']['table']} (as ctem benchmark-models wrote it)", f"<pre>{esc(table_text)}</pre>")
                 + "</section>")
         if section.problems:
-            body.append('<section id="missing"><h2>Problems</h2><ul class="problems">'
-                        + "".join(f"<li>{esc(p)}</li>" for p in section.problems) + "</ul></section>")
+            body.append(problems_section(section.problems))
         best = max(b["runs"], key=lambda r: -1 if r["miou"] is None else r["miou"])
         section.summary = [("study", esc(b["study"])), ("runs", esc(len(b["runs"]))),
                            ("best mIoU", raw(f"{esc(best['name'])} {(best['miou'] or 0) * 100:.2f} %"))]

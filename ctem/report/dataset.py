@@ -16,7 +16,7 @@ from ctem.io.classes import ClassMap
 from ctem.io.labels import read_label, read_rgb
 from ctem.report import images
 from ctem.report.common import Section, try_read_json
-from ctem.report.html import bars_svg, cell, details, esc, page, pre_json, raw, swatch, table
+from ctem.report.html import bars_svg, cell, details, esc, page, pre_json, problems_section, raw, swatch, table
 from ctem.report.safe import Namer, copy_input, href, input_file, inside
 
 SPLITS = ("train", "val", "test")
@@ -148,8 +148,7 @@ def build_dataset(section: Section, out: Path, params: Any, nav: list[tuple[str,
         body.append("<section><h2>Build parameters</h2>"
                     + details("splits.json parameters", pre_json(splits["parameters"])) + "</section>")
     if problems:
-        body.append('<section id="missing"><h2>Problems</h2><ul class="problems">'
-                    + "".join(f"<li>{esc(p)}</li>" for p in problems) + "</ul></section>")
+        body.append(problems_section(problems))
     sub = f"{esc(section.shown)} · {len(samples)} samples"
     (sdir / "index.html").write_text(page(section.title, "\n".join(body), root="../", nav=nav,
                                           current=f"{section.slug}/index.html", subtitle=sub), encoding="utf-8")

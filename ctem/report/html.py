@@ -153,6 +153,14 @@ def bars_svg(names: Sequence[str], groups: dict[str, Sequence[float]], colors: S
     return "".join(parts) + f'<div class="legend">{legend}</div>'
 
 
+def problems_section(problems: Sequence[str]) -> str:
+    """The page's "Problems" section listing ``problems`` (escaped), or '' when there are none."""
+    if not problems:
+        return ""
+    return ('<section id="missing"><h2>Problems</h2><ul class="problems">'
+            + "".join(f"<li>{esc(p)}</li>" for p in problems) + "</ul></section>")
+
+
 def page(title: str, body: str, *, root: str, nav: Sequence[tuple[str, str]], current: str | None = None,
          data: Any = None, subtitle: str = "") -> str:
     """A whole page. ``root`` is the relative path from the page to OUT (``""`` or ``"../"``); ``nav`` lists
@@ -206,5 +214,5 @@ def frame_ranges(frames: Sequence[int], limit: int = 40) -> str:
     return ", ".join(text)
 
 
-__all__ = ["ASSETS", "CSP", "bars_svg", "cell", "details", "esc", "fmt", "frame_ranges", "json_for_script", "page",
-           "pre_json", "raw", "swatch", "table"]
+__all__ = ["ASSETS", "bars_svg", "cell", "CSP", "details", "esc", "fmt", "frame_ranges", "json_for_script", "page",
+           "pre_json", "problems_section", "raw", "swatch", "table"]

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from ctem.report.common import Section
-from ctem.report.html import esc, page
+from ctem.report.html import esc, page, problems_section
 from ctem.report.safe import Namer, href, inside
 from ctem.report.terrain_map import find_maps, terrain_map_section
 
@@ -27,8 +27,7 @@ def build_maps(section: Section, out: Path, params: Any, nav: list[tuple[str, st
         body.append(terrain_map_section(folder, sdir / name, href(name)))
         trials.append(trial)
     if section.problems:
-        body.append('<section id="missing"><h2>Problems</h2><ul class="problems">'
-                    + "".join(f"<li>{esc(p)}</li>" for p in section.problems) + "</ul></section>")
+        body.append(problems_section(section.problems))
     (sdir / "index.html").write_text(page(section.title, "\n".join(body), root="../", nav=nav,
                                           current=f"{section.slug}/index.html", subtitle=esc(section.shown)),
                                      encoding="utf-8")

@@ -11,7 +11,7 @@ from typing import Any
 from ctem.io.classes import default_ctem
 from ctem.report.common import Section, try_read_json
 from ctem.report.discover import PROPERTY_FILES
-from ctem.report.html import cell, details, esc, page, pre_json, table
+from ctem.report.html import cell, details, esc, page, pre_json, problems_section, table
 from ctem.report.safe import Namer, copy_input, href, inside
 
 
@@ -138,8 +138,7 @@ def build_properties(section: Section, out: Path, params: Any, nav: list[tuple[s
         body.append("<section><h2>Estimator</h2>" + details("properties.json estimator", pre_json(props["estimator"]))
                     + "</section>")
     if section.problems:
-        body.append('<section id="missing"><h2>Problems</h2><ul class="problems">'
-                    + "".join(f"<li>{esc(p)}</li>" for p in section.problems) + "</ul></section>")
+        body.append(problems_section(section.problems))
     (sdir / "index.html").write_text(page(section.title, "\n".join(body), root="../", nav=nav,
                                           current=f"{section.slug}/index.html", subtitle=esc(section.shown)),
                                      encoding="utf-8")
