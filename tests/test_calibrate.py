@@ -200,10 +200,12 @@ def test_store_writes_atomically_and_is_refused_on_a_changed_recording(yard, tmp
             raise CtemError(f"{p}: simulated failure")
         return real(p)
 
-    monkeypatch.setattr(cal_run, "Recording", broken)
+    import ctem.io.recording as recording_module  # the copy is checked where recordings are rewritten
+
+    monkeypatch.setattr(recording_module, "Recording", broken)
     with pytest.raises(CtemError, match="simulated"):
         store_calibration(cal)
-    monkeypatch.setattr(cal_run, "Recording", real)
+    monkeypatch.setattr(recording_module, "Recording", real)
     assert path.read_bytes() == before
     assert sorted(p.name for p in path.parent.iterdir() if p.name.startswith(".")) == []
     # --store: the estimate goes into the recording, the report says so

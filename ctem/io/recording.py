@@ -25,6 +25,7 @@ The writer writes to a temporary file and renames it into place when closed with
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -36,7 +37,7 @@ from ctem import __version__
 from ctem.errors import CtemError
 from ctem.geometry.camera import PinholeCamera
 from ctem.geometry.trajectory import PoseTrajectory, camera_poses
-from ctem.io.atomic import check_overwrite, clean_stale, temp_sibling
+from ctem.io.atomic import atomic_file, check_overwrite, clean_stale, temp_sibling
 from ctem.io.hdf5 import abandon, check_attrs, check_frames, check_local, check_table, flush_then_close
 from ctem.io.inputs import check_frame_count, check_size, regular_file
 from ctem.io.schema import validate
@@ -441,6 +442,22 @@ class Recording:
         from ctem.io.wheels import read_wheels
 
         return read_wheels(self._f)
+
+
+def rewrite_recording(path: Path | str, edit: Callable[[Path], None]) -> None:
+    """Change the recording at ``path`` atomically: it is copied to a temporary sibling, ``edit(copy)`` changes
+    the copy (an HDF5 file opened by ``edit`` itself), the copy is checked by opening it as a recording, and only
+    then renamed onto ``path``: a failure at any point leaves the original untouched."""
+    path = Path(path)
+    Recording(path).close()  # the original must be a valid recording
+    with atomic_file(path, overwrite=True) as tmp:
+        with open(path, "rb") as src, open(tmp, "wb") as dst:
+            while chunk := src.read(1 << 22):
+                dst.write(chunk)
+            dst.flush()
+            os.fsync(dst.fileno())
+        edit(tmp)
+        Recording(tmp).close()
 
 
 def decode_jpeg(buf: np.ndarray, shape: tuple[int, int], where: str) -> np.ndarray:

@@ -7,7 +7,6 @@ from __future__ import annotations
 import hashlib
 import io
 import logging
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -16,9 +15,9 @@ import h5py
 import numpy as np
 
 from ctem.errors import CtemError
-from ctem.io.atomic import atomic_file, check_overwrite, write_bytes
+from ctem.io.atomic import check_overwrite, write_bytes
 from ctem.io.layout import Collection
-from ctem.io.recording import Recording
+from ctem.io.recording import Recording, rewrite_recording
 from ctem.io.schema import write_json
 from ctem.labels.calibrate.observe import Observability, estimate, parameter_names
 from ctem.labels.calibrate.params import CalibrateParams
@@ -212,17 +211,13 @@ def store_calibration(cal: TrialCalibration) -> None:
     if now != cal.recording_fingerprint:
         raise CtemError(f"{path}: the recording changed since the estimate (size, modification time or SHA-256 "
                         "differ); nothing stored: run ctem calibrate again")
-    Recording(path).close()
-    with atomic_file(path, overwrite=True) as tmp:
-        with open(path, "rb") as src, open(tmp, "wb") as dst:
-            while chunk := src.read(1 << 22):
-                dst.write(chunk)
-            dst.flush()
-            os.fsync(dst.fileno())
+
+    def edit(tmp: Path) -> None:
         with h5py.File(tmp, "r+") as f:
             f["camera"].attrs["T_body_camera"] = np.asarray(cal.T_body_camera, np.float64)
             f["camera"].attrs["clock_offset"] = float(cal.clock_offset)
-        Recording(tmp).close()
+
+    rewrite_recording(path, edit)
     cal.stored = True
 
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import io
 import logging
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -14,9 +13,9 @@ import h5py
 import numpy as np
 
 from ctem.errors import CtemError
-from ctem.io.atomic import atomic_file, write_bytes
+from ctem.io.atomic import write_bytes
 from ctem.io.layout import Collection
-from ctem.io.recording import Recording
+from ctem.io.recording import Recording, rewrite_recording
 from ctem.io.schema import write_json
 from ctem.labels.clock.estimate import WEAK, ClockOffsetEstimate, estimate_clock_offset
 from ctem.labels.clock.params import ClockOffsetParams
@@ -38,15 +37,7 @@ def store_clock_offset(path: Path | str, offset: float) -> None:
     path = Path(path)
     if not np.isfinite(offset):
         raise CtemError(f"{path}: refusing to store a non-finite clock offset ({offset})")
-    Recording(path).close()  # the original must be a valid recording
-    with atomic_file(path, overwrite=True) as tmp:
-        with open(path, "rb") as src, open(tmp, "wb") as dst:
-            while chunk := src.read(1 << 22):
-                dst.write(chunk)
-            dst.flush()
-            os.fsync(dst.fileno())
-        set_clock_offset(tmp, offset)
-        Recording(tmp).close()
+    rewrite_recording(path, lambda tmp: set_clock_offset(tmp, offset))
 
 
 def set_clock_offset(path: Path, offset: float) -> None:
