@@ -17,8 +17,11 @@ import numpy as np
 
 from ctem.console import info
 from ctem.io.atomic import atomic_dir
+from ctem.io.labels import read_label
 from ctem.io.layout import Collection, frame_name
 from ctem.io.recording import Recording
+from ctem.io.schema import read_json
+from ctem.seg.plots import plot_learning_curve
 from ctem.stage import Params, param
 
 DEMO_PARTIAL_TRIAL = "trial_003"  #: the partially labelled trial (train only); the others give train, val, test
@@ -73,9 +76,6 @@ LEARNING_CURVE = "learning_curve.png"
 
 def learning_curve_picture(train_json: Path, out_png: Path, title: str) -> Path:
     """The loss and validation mIoU per epoch of a training run (its ``train.json``) as a picture."""
-    from ctem.io.schema import read_json
-    from ctem.seg.plots import plot_learning_curve
-
     plot_learning_curve(read_json(train_json, "train")["history"], out_png, title)
     return out_png
 
@@ -86,8 +86,6 @@ def overview_picture(collection: Path, out_png: Path, frames_per_trial: int = 3,
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from ctem.io.labels import read_label
 
     coll = Collection.open(collection)
     classes = coll.classes
@@ -123,6 +121,7 @@ def run_demo(out: Path | str = "ctem-demo", *, params: DemoParams | None = None,
              on_stage: Callable[[DemoStage], None] | None = None) -> DemoReport:
     """Run every stage on a small synthetic yard (``params``, default :class:`DemoParams`) into ``out``; returns
     where everything went and what each stage reported (``on_stage`` gets each stage as it finishes)."""
+    # the stages import torch and Open3D: imported when the demo runs, not when the command line lists it
     from ctem.labels.partial import (
         PartialParams,
         make_partial_collection,
@@ -163,7 +162,7 @@ def run_demo(out: Path | str = "ctem-demo", *, params: DemoParams | None = None,
                lambda: propagate_collection(col, params=PropagationParams(workers=2)), "propagate")
 
         def review_round_stage():  # the annotation loop, once, with the ground truth as the annotator
-            from ctem.labels.review import review_round
+            from ctem.labels.review import review_round  # as the stages above: when the demo runs
 
             return review_round(col, tmp / "review", top=2)
 
@@ -197,7 +196,7 @@ def run_demo(out: Path | str = "ctem-demo", *, params: DemoParams | None = None,
                                        tmp / "properties"), "properties")
 
         def terrain_map():
-            from ctem.mapping import MapParams, run_map
+            from ctem.mapping import MapParams, run_map  # as the stages above: when the demo runs
 
             return run_map(col, tmp / "maps", trials=["trial_000"],
                            params=MapParams(properties=tmp / "properties" / "fit" / "properties.json"))
@@ -205,7 +204,7 @@ def run_demo(out: Path | str = "ctem-demo", *, params: DemoParams | None = None,
         _stage("terrain map of trial_000 from the propagated labels, with N and phi", "maps", terrain_map, "map")
 
         def html_report():
-            from ctem.report import ReportParams, run_report
+            from ctem.report import ReportParams, run_report  # as the stages above: when the demo runs
 
             inputs = [col, tmp / "dataset", tmp / "benchmark", tmp / "properties", tmp / "maps"]
             return run_report(inputs, tmp / "report", params=ReportParams())

@@ -16,7 +16,7 @@ def run() -> None:
     """The ``ctem`` console script (and ``python -m ctem``)."""
     install()
     try:
-        from ctem.cli import run as run_cli
+        from ctem.cli import run as run_cli  # after install(): a signal during the heavy imports is ours
     except Interrupted as e:
         sys.stderr.write("error: interrupted\n")
         sys.exit(e.code)

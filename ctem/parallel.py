@@ -45,6 +45,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import ctem
+from ctem.console import make_progress
 from ctem.errors import CtemError, os_error_message
 from ctem.interrupts import deferred, ignore_in_worker
 
@@ -172,8 +174,6 @@ def _died(task: Task, detail: str = "") -> TaskError:
 
 # --- in this process ----------------------------------------------------------------------------------------
 def _run_inline(fn, tasks: list[Task], description: str) -> Iterator[Any]:
-    from ctem.console import make_progress
-
     with make_progress() as progress:
         bar = progress.add_task(description, total=sum(t.weight for t in tasks))
         for task in tasks:
@@ -208,8 +208,6 @@ def _call(fn, args, kwargs):
 
 
 def _run_pool(fn, tasks: list[Task], workers: int, description: str) -> Iterator[Any]:
-    from ctem.console import make_progress
-
     ctx = multiprocessing.get_context("spawn")
     with single_openmp_thread(), deferred():  # a Ctrl-C while the workers start waits until they are known
         pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=ignore_in_worker)
@@ -276,14 +274,10 @@ def dask_client(cluster: Any):
 
 def _worker_check(paths: list[str]) -> tuple[str, list[str]]:
     """On a worker: its ctem version and which of ``paths`` it cannot see."""
-    import ctem
-
     return ctem.__version__, [p for p in paths if not os.path.isdir(p)]
 
 
 def _check_workers(client, shared: Sequence[Path | str], cluster: Any) -> None:
-    import ctem
-
     paths = [str(Path(p).resolve()) for p in shared]
     try:
         answers = client.run(_worker_check, paths)
@@ -304,8 +298,6 @@ def _check_workers(client, shared: Sequence[Path | str], cluster: Any) -> None:
 
 def _run_dask(fn, tasks: list[Task], cluster: Any, description: str, resources, retries: int,
               shared: Sequence[Path | str]) -> Iterator[Any]:
-    from ctem.console import make_progress
-
     distributed = import_distributed()
     with dask_client(cluster) as client:
         _check_workers(client, shared, cluster)

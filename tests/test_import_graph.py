@@ -163,3 +163,40 @@ MAX_MODULE_LINES = 500
 def test_no_module_over_500_lines():
     long = {m: n for m, p in MODULES.items() if (n := len(p.read_text().splitlines())) > MAX_MODULE_LINES}
     assert not long, f"modules over {MAX_MODULE_LINES} lines (split them by job): {long}"
+
+
+def local_imports_without_reason(module: str, source: str) -> list[str]:
+    """Function-local imports of ctem modules whose block (consecutive import lines) carries no comment on its
+    first line or the line above: a local import says why it is not at the top (torch or Open3D kept off the
+    command line's path, a package that imports the module)."""
+    lines = source.splitlines()
+    out = []
+    for fn in ast.walk(ast.parse(source)):
+        if not isinstance(fn, ast.FunctionDef | ast.AsyncFunctionDef):
+            continue
+        previous_end = -2
+        for node in ast.walk(fn):
+            if not isinstance(node, ast.Import | ast.ImportFrom) or not targets(module, node):
+                continue
+            if node.lineno == previous_end + 1:  # the same block as the import above
+                previous_end = node.end_lineno
+                continue
+            previous_end = node.end_lineno
+            said = "#" in lines[node.lineno - 1] or lines[node.lineno - 2].strip().startswith("#")
+            if not said:
+                out.append(f"{module}:{node.lineno}")
+    return out
+
+
+def test_function_local_imports_say_why():
+    silent = [site for module, path in MODULES.items() if not module.startswith("ctem.cli")
+              for site in local_imports_without_reason(module, path.read_text())]
+    assert not silent, "function-local imports without a comment saying why (move them to the top): " + \
+        ", ".join(silent)
+
+
+def test_a_silent_local_import_is_found():
+    source = "def f():\n    from ctem.io.layout import Collection\n    return Collection\n"
+    said = "def f():\n    # torch-heavy\n    from ctem.io.layout import Collection\n    return Collection\n"
+    assert local_imports_without_reason("ctem.demo", source) == ["ctem.demo:2"]
+    assert local_imports_without_reason("ctem.demo", said) == []

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from ctem.errors import CtemError
+from ctem.io.inputs import MAX_ARRAY_BYTES
 
 _ABANDONED: list[Any] = []
 
@@ -100,8 +101,6 @@ def check_table(ds: Any, where: str, ndim: int | tuple[int, ...] = 1, columns: i
     """Before a dataset is read whole: a numeric (or boolean) array of ``ndim`` dimensions (``columns`` wide when
     given) of at most :data:`ctem.io.inputs.MAX_ARRAY_BYTES`; else a CtemError naming ``where`` (file and
     dataset) and the declared shape."""
-    from ctem.io.inputs import MAX_ARRAY_BYTES
-
     dims = (ndim,) if isinstance(ndim, int) else ndim
     if ds.dtype.kind not in "fiub" or ds.ndim not in dims or (columns is not None and ds.shape[-1] != columns):
         want = f"{dims[0]}-dimensional" if len(dims) == 1 else f"{' or '.join(map(str, dims))}-dimensional"

@@ -23,6 +23,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from ctem.errors import CtemError
+from ctem.io.inputs import regular_file
 
 _CONTROL = re.compile(r"[\x00-\x1f\x7f]")
 _DRIVE = re.compile(r"^[A-Za-z]:")
@@ -100,8 +101,6 @@ def regular_input(path: Path, root: Path | None, shown: str) -> Path:
     """``path`` if it is (or links, inside ``root``, to) a regular file; a FIFO, device, socket or folder is refused
     without being opened (:func:`ctem.io.inputs.regular_file`). ``root`` None: a file the user named, whose links
     are followed wherever they lead."""
-    from ctem.io.inputs import regular_file
-
     if root is not None:
         inside(path, root, shown)
     try:

@@ -41,6 +41,7 @@ from ctem.io.atomic import atomic_file, check_overwrite, clean_stale, temp_sibli
 from ctem.io.hdf5 import abandon, check_attrs, check_frames, check_local, check_table, flush_then_close
 from ctem.io.inputs import check_frame_count, check_size, regular_file
 from ctem.io.schema import validate
+from ctem.io.wheels import read_wheels, write_wheels
 
 SCHEMA = "recording"
 FORMAT = "ctem-recording"
@@ -227,8 +228,6 @@ class RecordingWriter:
             if self._max_gap is not None:
                 m.attrs["max_gap"] = float(self._max_gap)
             if self._wheels is not None:
-                from ctem.io.wheels import write_wheels
-
                 write_wheels(self._f, self._wheels)
             flush_then_close(self._f, self._tmp)
             os.replace(self._tmp, self.path)
@@ -439,8 +438,6 @@ class Recording:
 
     def wheels(self):
         """The wheel logs (:class:`ctem.io.wheels.WheelLog`), or None if the recording has none."""
-        from ctem.io.wheels import read_wheels
-
         return read_wheels(self._f)
 
 

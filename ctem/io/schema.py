@@ -16,6 +16,7 @@ import jsonschema
 
 from ctem.errors import CtemError
 from ctem.io.atomic import write_bytes
+from ctem.io.inputs import read_bytes
 
 
 def schema_names() -> list[str]:
@@ -90,8 +91,6 @@ def _non_finite(obj: Any, at: tuple[str, ...] = ()) -> tuple[tuple[str, ...], fl
 def read_json(path: Path | str, name: str) -> Any:
     """Read ``path`` (a regular file: :func:`ctem.io.inputs.regular_file`) and validate it against schema ``name``;
     a number that is not finite (``NaN``, ``Infinity``, ``1e400``) is an error naming its field."""
-    from ctem.io.inputs import read_bytes
-
     path = Path(path)
     data = read_bytes(path, "JSON file")
     try:

@@ -38,6 +38,7 @@ import h5py
 import numpy as np
 
 from ctem.errors import CtemError
+from ctem.io.atomic import write_bytes
 from ctem.io.hdf5 import check_local, check_table
 from ctem.io.inputs import regular_file
 from ctem.io.schema import validate
@@ -354,8 +355,6 @@ def read_wheels_csv(
 
 def write_wheels_csv(path: Path | str, log: WheelLog) -> None:
     """Write ``log`` as a CSV that :func:`read_wheels_csv` reads back (geometry is not stored in CSV)."""
-    from ctem.io.atomic import write_bytes
-
     validate_log(log, str(path))
     cols = ["stamp"]
     arrays = [np.asarray(log.stamp, np.float64)]

@@ -35,7 +35,11 @@ from ctem import __version__
 from ctem.compute import available_cpus
 from ctem.errors import CtemError
 from ctem.io.atomic import check_overwrite
+from ctem.io.exporters import ExportParams, export_annotation
+from ctem.io.importers.annotations import import_annotations
+from ctem.io.labels import read_label, write_label
 from ctem.io.layout import Collection, Trial
+from ctem.io.recording import Recording
 from ctem.io.schema import read_json, write_json
 from ctem.io.trial_lock import reading_trials
 from ctem.labels.propagation import PropagationParams, propagate_collection
@@ -199,10 +203,6 @@ def correct_from_ground_truth(collection: Path | str, trial: str, frames: Sequen
     """What an annotator does, with the ground truth as the person: export ``frames`` of ``trial`` as a folder
     task with pre-labels into ``work`` (a folder that must not exist), replace every pre-label by the frame's
     ``ground_truth/`` labels, import the task. Returns the frames that became key frames."""
-    from ctem.io.exporters import ExportParams, export_annotation
-    from ctem.io.importers.annotations import import_annotations
-    from ctem.io.labels import read_label, write_label
-
     coll = Collection.open(collection)
     t = coll.trial(trial)
     listed = ",".join(str(int(k)) for k in frames)
@@ -217,9 +217,6 @@ def correct_from_ground_truth(collection: Path | str, trial: str, frames: Sequen
 def frame_scores(collection: Path | str, trial: str) -> dict[int, dict[str, Any]]:
     """Per frame of a synthetic trial: ``deficit`` (share of its in-view (valid-depth) pixels whose label is
     wrong or missing, against ``ground_truth/``) and ``is_key``. Accuracy x coverage of a frame is 1 - deficit."""
-    from ctem.io.labels import read_label
-    from ctem.io.recording import Recording
-
     t = Collection.open(collection).trial(trial)
     keys = set(t.frames_in("annotations"))
     out = {}

@@ -13,10 +13,12 @@ import numpy as np
 
 from ctem.errors import CtemError
 from ctem.geometry.se3 import invert
+from ctem.geometry.trajectory import camera_poses
 from ctem.io.classes import ClassMap
 from ctem.io.labels import read_label
 from ctem.io.layout import LABEL_SOURCES, Trial
 from ctem.io.recording import Recording
+from ctem.properties.insitu import pose_coverage
 from ctem.properties.params import AUTO
 
 
@@ -44,9 +46,6 @@ def frame_mocap_times(rec: Recording) -> np.ndarray:
 def frame_poses(rec: Recording, frames, max_gap: float = 0.1, trajectory=None) -> tuple[np.ndarray, np.ndarray]:
     """Camera-to-world poses of ``frames`` (n,): (have (n,) bool, T_world_camera (n, 4, 4), identity where
     the frame's stamp has no mocap pose). One trajectory for all frames (building it is the costly part)."""
-    from ctem.geometry.trajectory import camera_poses
-    from ctem.properties.insitu import pose_coverage
-
     frames = np.asarray(frames, int)
     traj = trajectory if trajectory is not None else rec.trajectory(max_gap)
     t = rec.stamps[frames] + rec.info.clock_offset

@@ -41,6 +41,7 @@ from ctem.properties.insitu import InSituConfig, WheelSamples
 from ctem.properties.mixture import mixture, mixture_coverage
 from ctem.properties.network import class_probabilities, load_network
 from ctem.properties.params import AUTO, RouteParams
+from ctem.properties.plots import plot_route
 from ctem.properties.routes import (
     DEFINITIONS,
     FULL_SCALE,
@@ -399,8 +400,6 @@ def _truth_error(in_situ: np.ndarray, truth: np.ndarray, prop: str) -> dict:
 def _write_outputs(out: Path, report: RouteReport, pairs: _Pairs, where: dict[str, np.ndarray],
                    values: dict[str, np.ndarray], plots: dict, overwrite: bool) -> None:
     """routes.json, a Fig. 14 per trial and route_samples.csv, into ``out`` as one folder."""
-    from ctem.properties.plots import plot_route
-
     with atomic_dir(out, overwrite) as tmp:
         write_json(tmp / ROUTES_FILE, report.to_json(), "routes")
         for tid, (img, uv, series) in plots.items():

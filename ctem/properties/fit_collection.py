@@ -32,6 +32,7 @@ from ctem.properties.insitu import (
     estimate_in_situ,
 )
 from ctem.properties.params import AUTO, FitParams
+from ctem.properties.plots import plot_histograms
 from ctem.properties.table import ClassProperties, PropertyTable, class_map_prior, save_properties
 from ctem.stage import Report, not_in_json
 from ctem.terramech.wheel import SoilParams
@@ -150,8 +151,6 @@ def fit_properties(
     overwrite: bool = False,
 ) -> FitReport:
     """Fit per-class N and phi distributions from a collection's wheel logs; write ``OUT`` (see module doc)."""
-    from ctem.properties.plots import plot_histograms
-
     p = params if params is not None else FitParams()
     coll = Collection.open(collection)
     classes = coll.classes

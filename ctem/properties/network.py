@@ -22,7 +22,7 @@ def load_network(checkpoint: Path | str, classes: ClassMap, device: str = "cpu",
     """
     import torch
 
-    from ctem.seg.train import load_checkpoint
+    from ctem.seg.train import load_checkpoint  # torch: only a prediction from a network needs it
 
     wanted = int(threads if threads is not None else torch.get_num_threads())
     torch.set_num_threads(max(1, min(wanted, available_cpus())))
@@ -46,7 +46,7 @@ def class_probabilities(model, image: np.ndarray, size: tuple[int, int] | None =
     import torch
     import torch.nn.functional as F
 
-    from ctem.seg.augment import normalize, resize_image
+    from ctem.seg.augment import normalize, resize_image  # torch, as above
 
     H, W = image.shape[:2]
     h, w = (H, W) if size is None else (int(size[0]), int(size[1]))

@@ -37,6 +37,7 @@ from ctem.parallel import Task, resolve_cluster, run_tasks
 from ctem.properties.mixture import mixture
 from ctem.properties.network import class_probabilities, load_network
 from ctem.properties.params import PredictParams
+from ctem.properties.plots import plot_property_maps
 from ctem.properties.routes import PROPERTIES
 from ctem.properties.table import PropertyTable, load_properties
 from ctem.stage import Report
@@ -177,8 +178,6 @@ def predict_properties(
 
 
 def _picture(folder: Path, name: str, image: np.ndarray, maps: dict[str, np.ndarray]) -> None:
-    from ctem.properties.plots import plot_property_maps
-
     plot_property_maps(image, maps, folder / PICTURES / f"{name.replace('/', '_')}.png",
                        title=f"{name}: terrain properties predicted from sight (Fig. 13)")
 

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ctem import __version__
+from ctem.compute import available_cpus
 from ctem.console import make_progress
 from ctem.errors import CtemError
 from ctem.io.atomic import atomic_dir
@@ -155,8 +156,6 @@ def run_report(paths: list[Path | str], out: Path | str, *, params: ReportParams
     sources = [discover(p) for p in paths]
     _check_out(out, sources)
     if params.workers is None:
-        from ctem.compute import available_cpus
-
         params = dataclasses.replace(params, workers=available_cpus())
     used: set[str] = set()
     sections = []

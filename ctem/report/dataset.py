@@ -18,14 +18,13 @@ from ctem.report import images
 from ctem.report.common import Section, try_read_json
 from ctem.report.html import bars_svg, cell, details, esc, page, pre_json, problems_section, raw, swatch, table
 from ctem.report.safe import Namer, copy_input, href, input_file, inside
+from ctem.splits import validate_dataset
 
 SPLITS = ("train", "val", "test")
 
 
 def _verdict(path: Path) -> tuple[bool | None, list[str]]:
     try:
-        from ctem.splits import validate_dataset
-
         problems = validate_dataset(path)
     except CtemError as e:
         return False, [str(e)]

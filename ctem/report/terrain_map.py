@@ -16,6 +16,7 @@ from typing import Any
 from urllib.parse import quote
 
 from ctem.errors import CtemError
+from ctem.mapping.write import read_map_attrs
 from ctem.report.common import try_read_json
 from ctem.report.safe import copy_input
 
@@ -50,8 +51,6 @@ def find_maps(root: Path | str) -> dict[str, Path]:
 
 
 def _legend(map_dir: Path) -> tuple[str, list[str]]:
-    from ctem.mapping.write import read_map_attrs
-
     try:
         attrs = read_map_attrs(map_dir / MAP_FILE)
     except CtemError as e:

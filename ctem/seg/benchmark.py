@@ -58,6 +58,8 @@ from ctem.seg.benchmark_table import fmt, markdown_table
 from ctem.seg.config import BLOCKS_GRID, PROFILE_SIZE, RATIOS, STUDIES, BenchmarkConfig, RunSettings
 from ctem.seg.data import native_size, open_dataset
 from ctem.seg.metrics import jsonable
+from ctem.seg.models import check_names, names
+from ctem.seg.plots import plot_ratio_curve
 from ctem.seg.profile import resolve_device
 from ctem.stage import ParamError, Report, not_in_json
 
@@ -82,8 +84,6 @@ class BenchmarkReport(Report):
 def default_models(study: str) -> tuple[str, ...]:
     """The models a study runs when none are given: all registered (Table V), DABNet (blocks), DABNet-Lite
     (partial-ratio)."""
-    from ctem.seg.models import names
-
     if study == "none":
         return tuple(names())
     if study == "blocks":
@@ -93,8 +93,6 @@ def default_models(study: str) -> tuple[str, ...]:
 
 def check_models(models: tuple[str, ...]) -> None:
     """Unknown model names are a CtemError listing the known ones; at least one is needed."""
-    from ctem.seg.models import check_names
-
     check_names(models)
     if not models:
         raise ParamError("models", "must name at least one model")
@@ -268,7 +266,6 @@ def _ratio_rows(runner: Runner, config: BenchmarkConfig, models: tuple[str, ...]
         if row["miou"] is not None:
             curves[p.model][0].append(float(p.ratio))
             curves[p.model][1].append(100.0 * row["miou"])
-    from ctem.seg.plots import plot_ratio_curve
 
     n = len(next(iter(selections.values())))
     plot_ratio_curve(curves, runner.out / "partial_ratio.png",

@@ -23,6 +23,7 @@ from ctem.seg.benchmark_plan import RunPlan, jsonable_options
 from ctem.seg.config import RunSettings, TrainConfig
 from ctem.seg.data import EvalSet, Sample, SegDataset, collate_eval, loader_options
 from ctem.seg.metrics import evaluate, scores
+from ctem.seg.plots import plot_confusion, plot_predictions
 from ctem.seg.profile import profile_in_fresh_process, profile_model, resolve_device
 from ctem.seg.train import CHECKPOINT, history_seconds, load_checkpoint, train
 from ctem.stage import check_value
@@ -189,8 +190,6 @@ class Runner:
              kept: list[dict[str, Any]] | None = None) -> dict[str, str]:
         """``confusion_<name>.png`` (Fig. 8; when ``cm`` is given) and ``predictions_<name>.png`` (Fig. 9, the
         overlay samples' predictions; when ``kept`` is given) in ``out``; returns the files by kind."""
-        from ctem.seg.plots import plot_confusion, plot_predictions
-
         files: dict[str, str] = {}
         if cm is not None:
             files["confusion"] = f"confusion_{name}.png"

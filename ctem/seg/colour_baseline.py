@@ -20,6 +20,8 @@ import numpy as np
 
 from ctem.io.classes import ClassMap
 from ctem.io.labels import read_label, read_rgb
+from ctem.seg.augment import resize_image, resize_label
+from ctem.seg.data import native_size
 from ctem.seg.metrics import confusion_matrix, jsonable, scores
 
 #: red levels per slab of the colour cube when the look-up table is built (16 x 256 x 256 colours)
@@ -129,8 +131,6 @@ def colour_baseline(
     Returns JSON data: ``miou``, ``pixel_accuracy``, ``mean_accuracy`` (None when undefined), per-class ``iou``
     and ``recall`` (None where undefined), ``confusion`` and ``train_images``.
     """
-    from ctem.seg.augment import resize_image, resize_label
-
     k, ignore = classes.num_classes, classes.ignore_index
     h, w = size
     pairs = []
@@ -140,8 +140,6 @@ def colour_baseline(
         pairs.append((resize_image(img, h, w), resize_label(lab, h, w)))
     clf = GaussianColourClassifier(k, seed=seed).fit(pairs, ignore)
     if test_items:
-        from ctem.seg.data import native_size
-
         th, tw = native_size(test_items[0][0])
         if len(test_items) * th * tw > (1 << 22):  # the table costs about as much as scoring 4 M pixels
             clf.lut()

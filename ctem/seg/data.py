@@ -30,7 +30,9 @@ from torch.utils.data import Dataset, Sampler, default_collate, get_worker_info
 
 from ctem.errors import CtemError
 from ctem.io.classes import ClassMap
+from ctem.io.inputs import image_size
 from ctem.io.labels import read_label, read_rgb
+from ctem.io.schema import read_json, schema_names
 from ctem.seg.augment import (
     MEAN_RGB,
     AugmentConfig,
@@ -75,8 +77,6 @@ class SegDataset:
 
 def _read_meta(path: Path, schema: str) -> Any:
     """Read a dataset JSON, validated against its schema when ctem ships that schema."""
-    from ctem.io.schema import read_json, schema_names
-
     if schema in schema_names():
         return read_json(path, schema)
     try:
@@ -142,8 +142,6 @@ def open_dataset(root: Path | str, validate: bool = True) -> SegDataset:
 
 def native_size(image: Path) -> tuple[int, int]:
     """(H, W) of an image file, from its header (a regular file, at most :data:`ctem.io.inputs.MAX_PIXELS`)."""
-    from ctem.io.inputs import image_size
-
     return image_size(image, "image")
 
 

@@ -30,6 +30,7 @@ from ctem.console import track
 from ctem.io.classes import ClassMap
 from ctem.io.labels import read_label, read_rgb
 from ctem.seg.augment import resize_image, resize_label
+from ctem.seg.data import native_size
 
 MIB = 1 << 20
 SHM = Path("/dev/shm")
@@ -51,8 +52,6 @@ def _distinct(items: list[tuple[Path, Path]]) -> tuple[list[tuple[Path, Path]], 
 
 def split_bytes(items: list[tuple[Path, Path]], size: tuple[int, int] | None = None) -> int:
     """Bytes of the decoded distinct pairs of ``items``: at their own size, or at ``size`` (H, W) when given."""
-    from ctem.seg.data import native_size
-
     pairs, _ = _distinct(items)
     if size is not None:
         return len(pairs) * int(size[0]) * int(size[1]) * 4

@@ -28,6 +28,7 @@ import torch.nn as nn
 
 from ctem.errors import CtemError
 from ctem.seg.config import PROFILE_SIZE
+from ctem.seg.models import build, names
 from ctem.stage import ParamError
 
 
@@ -160,8 +161,6 @@ def profile_model(
     Returns ``{"name", "options", "size": [H, W], "params", "gmac", "torch_gflops", "threads",
     "latency": {device: measure_latency(...)}}``. The counts are taken on CPU.
     """
-    from ctem.seg.models import build
-
     old_threads = torch.get_num_threads()
     if threads:
         torch.set_num_threads(threads)
@@ -257,8 +256,6 @@ def _child_main(spec_json: str) -> int:
 def model_summaries(height: int = PROFILE_SIZE[0], width: int = PROFILE_SIZE[1],
                     num_classes: int = 6) -> list[dict[str, Any]]:
     """``[{"name", "params", "gmac", "torch_gflops"}]`` for every registered model at 3xHxW (no timing)."""
-    from ctem.seg.models import build, names
-
     if height < 1 or width < 1:
         raise ParamError("size", f"must be positive, got {height}x{width}")
     rows = []

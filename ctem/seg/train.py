@@ -67,6 +67,7 @@ from ctem.seg.data import (
 from ctem.seg.losses import WeightedCrossEntropy, class_weights
 from ctem.seg.memory_split import MIB, MemoryPlan, MemorySplit, plan_memory
 from ctem.seg.metrics import evaluate, scores
+from ctem.seg.models import build, check_names
 from ctem.seg.precision import autocast_context, grad_scaler, optimizer_step
 from ctem.seg.profile import resolve_device
 from ctem.stage import ParamError
@@ -103,8 +104,6 @@ def _dist_context() -> tuple[int, int, int]:
 
 
 def _build_model(config: TrainConfig, num_classes: int) -> nn.Module:
-    from ctem.seg.models import build
-
     opts = {k: (tuple(v) if isinstance(v, list) else v) for k, v in config.options.items()}
     return build(config.model, num_classes, **opts)
 
@@ -140,8 +139,6 @@ def train(
     ``config.time_limit_s``: stop earlier, before an epoch that would end past it (see the module docstring;
     ``TrainResult.stopped_by`` says which).
     """
-    from ctem.seg.models import check_names
-
     check_names([config.model])  # before anything is written
     ds = dataset if isinstance(dataset, SegDataset) else open_dataset(dataset)
     out_dir = Path(out_dir)

@@ -27,10 +27,12 @@ import numpy as np
 
 from ctem.errors import CtemError
 from ctem.io.classes import ClassMap
+from ctem.io.inputs import decode_image
 from ctem.io.labels import read_label, read_rgb
 from ctem.io.schema import read_json
 from ctem.splits.assign import SPLITS
 from ctem.splits.candidates import DiskRows, near_duplicate_pairs, scratch_rows
+from ctem.splits.pack import PackedSplit
 from ctem.splits.similarity import thumbnail
 
 DEFAULT_MAX_SIMILARITY = 0.95
@@ -52,8 +54,6 @@ class _Problems(list):
 
 
 def _read_image(path: Path) -> np.ndarray:
-    from ctem.io.inputs import decode_image  # a regular file; its declared size checked before decoding
-
     try:
         return decode_image(path, "image", modes=("RGB",))
     except CtemError as e:
@@ -233,8 +233,6 @@ def _check_duplicates(root: Path, splits: dict[str, Any], thumbs: dict[str, list
 
 
 def _check_packs(root: Path, samples: list[dict[str, Any]], classes: ClassMap | None, problems: _Problems) -> None:
-    from ctem.splits.pack import PackedSplit
-
     folder = root / "pack"
     if not folder.is_dir():
         return

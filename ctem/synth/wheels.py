@@ -39,6 +39,7 @@ from scipy.ndimage import gaussian_filter1d
 from ctem.errors import CtemError
 from ctem.io.classes import ClassMap
 from ctem.io.wheels import WheelChannels, WheelLog, default_contact_points
+from ctem.synth.path import TRACK
 from ctem.terramech.model import forward, solve_sinkage
 from ctem.terramech.wheel import SoilParams, WheelParams
 
@@ -161,8 +162,6 @@ def simulate_wheels(
     dyn = rover or RoverDynamics()
     nz = noise or WheelNoise()
     if track is None:
-        from ctem.synth.path import TRACK
-
         track = TRACK
     t0 = float(path.t_start) if t0 is None else float(t0)
     t1 = float(path.t_end) if t1 is None else float(t1)

@@ -34,7 +34,7 @@ from ctem.io.layout import Collection
 from ctem.io.recording import Recording
 from ctem.io.schema import read_json
 from ctem.io.trial_lock import reading
-from ctem.stage import Params, Report, not_in_json, param
+from ctem.stage import ParamError, Params, Report, not_in_json, param
 
 EXPORT_FORMATS = ("cvat", "labelme", "folder")
 PRELABELS = ("none", "labels")
@@ -79,8 +79,6 @@ def parse_frame_list(text: str, count: int | None, name: str = "frames") -> list
 def frame_spans(text: str, count: int | None, name: str = "frames") -> list[tuple[int, int]]:
     """``"3,17,40-60"`` -> [(3, 3), (17, 17), (40, 60)], each within ``0..count-1`` when ``count`` is given, checked
     before anything is expanded (``0-3000000000`` would take minutes and gigabytes)."""
-    from ctem.stage import ParamError
-
     spans: list[tuple[int, int]] = []
     for part in text.split(","):
         part = part.strip()

@@ -31,6 +31,7 @@ import numpy as np
 
 from ctem.errors import CtemError
 from ctem.io.classes import ClassMap
+from ctem.io.names import plain_name, regular_input, relative_name
 from ctem.io.schema import dumps, validate
 
 SCHEMA = "task"
@@ -61,8 +62,6 @@ def load_json(path: Path, where: str, max_bytes: int = MAX_JSON_BYTES, constants
     """The JSON value of the file ``path`` from elsewhere (``where`` names it): a regular file of at most
     ``max_bytes``, UTF-8, JSON (with NaN and Infinity only where ``constants``: Python's json writes them, and the
     caller then refuses them by field), not nested absurdly deep; else one CtemError line."""
-    from ctem.io.names import regular_input
-
     path = Path(path)
     regular_input(path, None, where)
     try:
@@ -155,8 +154,6 @@ def check_files(obj: dict[str, Any], where: str) -> None:
     """Refuse a task (schema-valid ``obj``, read from ``where``) whose trial is not a plain name, or whose files
     are not where the export layout of their frames puts them (so none lies outside the task folder), or name a
     frame twice or outside the recording."""
-    from ctem.io.names import plain_name, relative_name
-
     trial = plain_name(obj["trial"], "field trial", where)
     image_at, annotation_at = LAYOUTS[obj["format"]]
     n = obj["recording"]["frames"]

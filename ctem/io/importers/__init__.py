@@ -29,7 +29,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ctem.errors import CtemError
+from ctem.io.importers.destination import check_trial_id
 from ctem.io.importers.params import ImportReport, ImportRgbdParams
+from ctem.io.importers.rgbd import write_rgbd_trial
 
 if TYPE_CHECKING:
     from ctem.io.importers.rgbd import RgbdSource
@@ -94,9 +96,6 @@ def import_rgbd(
 ) -> ImportReport:
     """Import the RGB-D recording ``src`` (format and reader options in ``params``) as trial ``trial`` of
     ``collection`` (created with ``classes`` or the default class map if absent)."""
-    from ctem.io.importers.destination import check_trial_id
-    from ctem.io.importers.rgbd import write_rgbd_trial
-
     check_trial_id(trial)
     return write_rgbd_trial(read_rgbd_source(src, params), collection, trial, classes, overwrite, params=params)
 

@@ -79,7 +79,9 @@ from ctem.io.inputs import image_size
 from ctem.io.labels import write_label
 from ctem.io.layout import Collection, Trial, frame_index, frame_name
 from ctem.io.names import input_files, regular_input
+from ctem.io.recording import Recording
 from ctem.io.schema import write_json
+from ctem.stage import ParamError
 
 FORMATS = ("png", "cvat", "labelme", "folder")
 MATCH = ("name", "stamp")
@@ -115,8 +117,6 @@ class TrialFrames:
                 if c > 1:
                     keys[key] = -1  # ambiguous (e.g. tiles of one image)
         if trial.recording_path.is_file():
-            from ctem.io.recording import Recording
-
             with Recording(trial.recording_path) as rec:
                 return cls(trial, rec.num_frames, rec.stamps.copy(), keys, rec.shape)
         images = trial.dir / "images"
@@ -244,8 +244,6 @@ def import_annotations(
     if fmt is not None and fmt not in FORMATS:
         raise CtemError(f"unknown --format {fmt!r} (one of {', '.join(FORMATS)})")
     if isinstance(max_dt, bool) or not (math.isfinite(max_dt) and max_dt > 0):
-        from ctem.stage import ParamError
-
         raise ParamError("max_dt", f"must be a finite number > 0 (seconds), got {max_dt}")
     src = Path(src)
     coll = Collection.open(collection)

@@ -33,6 +33,7 @@ from ctem.io.importers.annotations_decode import (
 from ctem.io.labels import read_label, read_rgb, write_label
 from ctem.io.layout import Collection, Trial, frame_name
 from ctem.io.names import input_files, regular_input
+from ctem.io.recording import Recording
 from ctem.io.schema import read_json, write_json
 
 PROVENANCE_SCHEMA = "annotations"
@@ -117,8 +118,6 @@ def task_items(root: Path, task: Task, classes: ClassMap, where: Where) -> list[
 
 def import_task(root: Path, coll: Collection, task: Task, overwrite: bool, where: Where) -> list[int]:
     """Add the annotations of ``task`` (unpacked at ``root``) to its trial's key frames; the frames annotated."""
-    from ctem.io.recording import Recording
-
     t = coll.trial(task.trial)
     classes = coll.classes
     if not t.recording_path.is_file():

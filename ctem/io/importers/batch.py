@@ -31,8 +31,12 @@ from typing import Any
 
 from ctem.errors import CtemError
 from ctem.io.atomic import OutputExists, clean_stale, os_error_message, rename_noreplace, temp_sibling
+from ctem.io.importers import import_rgbd
 from ctem.io.importers.destination import check_trial_id, collection_classes, trial_id_from_name
+from ctem.io.importers.images import import_images
 from ctem.io.importers.params import ImportImagesParams, ImportReport, ImportRgbdParams
+from ctem.io.layout import Collection
+from ctem.parallel import Task, run_tasks
 from ctem.stage import ParamError, Report, check_value, field_of, not_in_json
 
 RGBD_COLUMNS = ("trial", "source", "format")
@@ -145,10 +149,7 @@ def _import_task(kind: str, src: str, staging: str, trial: str, params: Any, cla
     """In a worker: import ``src`` as trial ``trial`` of a new collection ``staging`` (its class map:
     ``classes_file``), exactly as a single import does."""
     if kind == "rgbd":
-        from ctem.io.importers import import_rgbd
-
         return import_rgbd(src, staging, trial, params=params, classes=classes_file)
-    from ctem.io.importers.images import import_images
 
     return import_images(src, staging, trial, params=params, class_map=class_map, classes=classes_file)
 
@@ -163,9 +164,6 @@ def _remove(path: Path) -> None:
 def _run_batch(kind: str, manifest: Path, rows: list[ManifestRow], params: list[Any], collection: Path | str, *,
                workers: int, cluster: Any, class_map: Path | str | None, classes: Path | str | None,
                overwrite: bool) -> BatchImportReport:
-    from ctem.io.layout import Collection
-    from ctem.parallel import Task, run_tasks
-
     root = Path(collection)
     cmap = collection_classes(root, classes)
     new = not root.exists()

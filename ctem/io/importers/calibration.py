@@ -28,6 +28,7 @@ import numpy as np
 
 from ctem.errors import CtemError
 from ctem.geometry.camera import PinholeCamera
+from ctem.io.atomic import check_overwrite
 from ctem.io.csvfile import is_number
 from ctem.io.recording import CameraInfo
 from ctem.io.schema import dumps, read_json, validate, write_json
@@ -234,8 +235,6 @@ def calibration_from_text(K: Path | str, depth_scale: float, distortion: Path | 
 def write_calibration_from_text(out: Path | str, *, params, overwrite: bool = False) -> Calibration:
     """Write ``out`` (schema calibration) from the text files that ``params`` (a
     :class:`ctem.io.importers.params.MakeCalibrationParams`) names; refuse to replace ``out`` unless ``overwrite``."""
-    from ctem.io.atomic import check_overwrite
-
     check_overwrite(Path(out), overwrite)
     calib = calibration_from_text(params.K, params.depth_scale, params.distortion, params.T_body_camera,
                                   params.invert_T, params.clock_offset)

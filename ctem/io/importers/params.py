@@ -58,7 +58,7 @@ class ImportRgbdParams(Params):
                                       "$CTEM_CLUSTER, else this machine's processes.", optional=True, record=False)
 
     def cross_check(self) -> None:
-        from ctem.io.importers import reader, rgbd_formats
+        from ctem.io.importers import reader, rgbd_formats  # the package imports this module: a cycle at the top
 
         if self.format not in rgbd_formats():
             raise ParamError("format", f"must be one of {', '.join(rgbd_formats())}, got {self.format!r}")

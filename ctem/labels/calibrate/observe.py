@@ -10,7 +10,7 @@ import numpy as np
 
 from ctem.errors import CtemError
 from ctem.labels.calibrate.problem import TrialProblem
-from ctem.labels.calibrate.solve import GOAL, NAMES, UNITS, Solution
+from ctem.labels.calibrate.solve import GOAL, NAMES, UNITS, Solution, check_motion, solve
 
 STRONG = 1e-3
 """Eigen-directions with at least this share of the largest eigenvalue set the jackknife's scale."""
@@ -162,8 +162,6 @@ def with_solution(obs: Observability, sol: Solution) -> Observability:
 
 def estimate(probs: list[TrialProblem], params) -> tuple[Solution, Observability]:
     """Solve, find what is observable, and where something is not, solve again with it held at the prior."""
-    from ctem.labels.calibrate.solve import check_motion, solve
-
     check_motion(probs)
     sol = solve(probs, params)
     obs = observe(sol, probs, params.weak)

@@ -24,6 +24,7 @@ from ctem.io.layout import Collection, Trial, frame_name
 from ctem.io.recording import Recording
 from ctem.io.schema import read_json, write_json
 from ctem.io.trial_lock import reading_trials
+from ctem.labels.clock import estimate_clock_offset
 from ctem.labels.poses import choose_half_window, smoothed_camera_poses
 from ctem.labels.propagation.frame import propagate_frame
 from ctem.labels.propagation.keys import KeyFrame, select_keys
@@ -53,8 +54,6 @@ def resolve_time_offset(recording: Recording, value: float | str | None) -> tupl
     if value is None:
         return float(recording.info.clock_offset), "recording"
     if value == AUTO:
-        from ctem.labels.clock import estimate_clock_offset
-
         return estimate_clock_offset(recording).offset, "estimated"
     return float(value), "option"
 

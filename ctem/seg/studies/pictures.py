@@ -12,6 +12,7 @@ import numpy as np
 
 from ctem.io.schema import read_json
 from ctem.seg.benchmark_plan import RunPlan
+from ctem.seg.plots import plot_confusion, plot_learning_curve, plot_ratio_curve, plot_val_curves
 from ctem.seg.studies.fit import saturating_fit
 from ctem.seg.studies.goals import GOAL_MIOU
 from ctem.seg.studies.paper import PAPER_FIG11_SKETCH
@@ -40,8 +41,6 @@ def draw_pictures(results: Path | str, loaded: StudiesResults | None = None) -> 
     """Draw the pictures that need no network into ``results`` from the kept JSON alone: the headline run's learning
     curve and confusion, Table V's validation curves, Fig. 11's curve. Returns the files by kind (``learning``,
     ``confusion``, ``table5_curves``, ``ratio``), those that were drawn."""
-    from ctem.seg.plots import plot_confusion, plot_learning_curve, plot_ratio_curve, plot_val_curves
-
     results = Path(results)
     loaded = loaded if loaded is not None else load_results(results)
     meta, plans, records = loaded.meta, loaded.plans, loaded.records

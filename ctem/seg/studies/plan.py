@@ -12,7 +12,7 @@ from ctem.seg.studies.params import HEADLINE, StudiesParams
 def table5_models(params: StudiesParams) -> list[str]:
     """The models of Table V: ``params.models`` or every registered one, DABNet-Lite included, in the paper's
     row order (models the paper lacks last, in registry order)."""
-    from ctem.seg.models import check_names, names
+    from ctem.seg.models import check_names, names  # torch: the command line reads this module for --help
 
     models = list(params.models) if params.models else names()
     check_names(models)

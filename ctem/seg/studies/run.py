@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from ctem.compute import available_cpus
 from ctem.errors import CtemError
 from ctem.io.schema import write_json
 from ctem.seg.benchmark_plan import RunPlan, jsonable_options
@@ -182,8 +183,6 @@ def _dataset_summary(ds: Any, fingerprint: str, native: tuple[int, int], size: t
 def _machine(device: str) -> dict[str, Any]:
     import torch  # heavy: see run_studies
 
-    from ctem.compute import available_cpus
-
     out = {"device": device, "cpus": available_cpus(), "torch": torch.__version__, "platform": platform.machine(),
            "cuda_device": None}
     if device.startswith("cuda") and torch.cuda.is_available():
@@ -197,7 +196,7 @@ def _run_one(ctx: _Context, runner: Any, plan: RunPlan, spec: dict[str, Any], it
     shared :class:`ctem.seg.benchmark_runner.Runner`): its record."""
     import torch  # torch-heavy, as in run_studies
 
-    from ctem.seg.colour_baseline import colour_baseline
+    from ctem.seg.colour_baseline import colour_baseline  # torch-heavy, as in run_studies
     from ctem.seg.data import training_items
     from ctem.seg.metrics import jsonable
 
