@@ -4,6 +4,7 @@ collection as it was."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -17,6 +18,7 @@ from ctem.io.importers import import_rgbd
 from ctem.io.importers.batch import import_images_manifest, import_rgbd_manifest
 from ctem.io.importers.images import import_images
 from ctem.io.importers.params import ImportImagesParams, ImportRgbdParams
+from ctem.io.layout import Collection
 
 pytestmark = pytest.mark.usefixtures("no_cluster_env")
 
@@ -151,3 +153,23 @@ def test_manifest_and_src_are_exclusive(rgbd, tmp_path):
     assert main(["-q", "import-rgbd", str(manifest.parent / "src" / "seq_a"), str(tmp_path / "c"),
                  "--format", "tum"]) == 1  # --trial is needed without a manifest
     assert not (tmp_path / "c").exists()
+
+
+def test_one_folder_makes_several_trials_by_file_name_pattern(tmp_path):
+    """The images_glob column: trials by groups of file names (MarsScapes' SOL_N panoramas by groups of sols);
+    an empty cell takes the option; a pattern that matches nothing names the row's folder and the pattern."""
+    make_set(tmp_path / "set", sizes=(("122_1", 20, 20), ("123_1", 20, 20), ("340_1", 20, 20), ("341_2", 20, 20)))
+    manifest = tmp_path / "groups.csv"
+    manifest.write_text("trial,source,images_glob\nearly,set,12?_*.png\nlate,set,\n")
+    coll = tmp_path / "coll"
+    assert main(["-q", "import-images", "--manifest", str(manifest), str(coll), "--images-glob", "34?_*.png",
+                 "--class-map", str(tmp_path / "map.json")]) == 0
+    c = Collection.open(coll)
+    got = {t: [f["color"] for f in json.loads((coll / "trials" / t / "import.json").read_text())["frames"]]
+           for t in ("early", "late")}
+    assert got == {"early": ["images/122_1.png", "images/123_1.png"], "late": ["images/340_1.png", "images/341_2.png"]}
+    assert c.trial("early").frames_in("annotations") == [0, 1]
+    with pytest.raises(CtemError, match=r"no images named 9\?\?_\*\.png \(images_glob\)"):
+        import_images(tmp_path / "set", tmp_path / "other", params=ImportImagesParams(images_glob="9??_*.png"),
+                      class_map=tmp_path / "map.json")
+    assert not (tmp_path / "other").exists()

@@ -3,7 +3,7 @@ MarsScapes panoramas through import-images with a class map onto the CTEM classe
 
 from __future__ import annotations
 
-import json
+import fnmatch
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +13,7 @@ from PIL import Image
 from ctem.geometry.se3 import invert
 from ctem.io.classes import default_ctem
 from ctem.io.importers import import_rgbd
+from ctem.io.importers.batch import IMAGES_COLUMNS, read_manifest_csv
 from ctem.io.importers.images import import_images
 from ctem.io.importers.params import ImportRgbdParams
 from ctem.io.labels import read_label, read_rgb
@@ -89,21 +90,16 @@ def test_sevenscenes_propagated_pseudo_labels_beat_no_warp(kitchen):
         assert propagated > no_warp + 0.15, (t, propagated, no_warp)
 
 
-MARS_MAP = {
-    "version": 1,
-    "name": "MarsScapes",
-    "source_ids": {"0": "soil", "1": "bedrock", "2": "gravel", "3": "sand", "4": "big rock", "5": "steep slope",
-                   "6": "sky", "7": "unknown"},
-    "map": {"soil": "soil", "sand": "soil", "bedrock": "bedrock", "gravel": "gravel", "big rock": "rock",
-            "sky": "background", "steep slope": None, "unknown": None},
-}
+#: the project's MarsScapes files (the class map, the collection's classes, the trials by groups of sols)
+PROJECT_MARS = Path(__file__).resolve().parents[1] / "data" / "marsscapes"
+#: the class list of ../shared/data/README.md, independently: raw id -> the paper's class (None: ignored)
+README_IDS = {0: "soil", 1: "bedrock", 2: "gravel", 3: "soil", 4: "rock", 5: None, 6: "background", 7: None}
 
 
 def test_marsscapes_panoramas_import_with_the_class_map(tmp_path):
     if not MARS.is_dir():
         pytest.skip(f"real data not available: {MARS} is absent (a clone without ../shared)")
-    cmap = tmp_path / "marsscapes_to_ctem.json"
-    cmap.write_text(json.dumps(MARS_MAP))
+    cmap = PROJECT_MARS / "class_map.json"
     out = import_images(MARS, tmp_path / "coll", "marsscapes", class_map=cmap).path
     trial = Collection.open(tmp_path / "coll").trial("marsscapes")
     assert trial.image_only
@@ -111,8 +107,9 @@ def test_marsscapes_panoramas_import_with_the_class_map(tmp_path):
     assert trial.frames_in("annotations") == list(range(len(names))) and len(names) == 43  # ../shared/data/README.md
     # an independent mapping of the raw ids, by the README's class list
     lut = np.full(256, 255, np.uint8)
-    for raw_id, ctem_name in ((0, "soil"), (3, "soil"), (1, "bedrock"), (2, "gravel"), (4, "rock"), (6, "background")):
-        lut[raw_id] = C.id_of(ctem_name)
+    for raw_id, ctem_name in README_IDS.items():
+        if ctem_name is not None:
+            lut[raw_id] = C.id_of(ctem_name)
     for k, name in enumerate(names):
         raw = np.asarray(Image.open(MARS / "labels" / name))
         got = read_label(trial.frame_path("annotations", k), raw.shape, C)
@@ -120,3 +117,20 @@ def test_marsscapes_panoramas_import_with_the_class_map(tmp_path):
         assert read_rgb(trial.frame_path("images", k)).shape == raw.shape + (3,)
     manifest = read_json(out / "import.json", "import")
     assert [f["color"] for f in manifest["frames"]] == [f"images/{n}" for n in names]
+
+
+def test_marsscapes_trials_are_groups_of_nearby_sols():
+    """data/marsscapes/manifest.csv cuts the 43 panoramas into trials of consecutive sols: every panorama in
+    exactly one trial, and the trials' sol ranges do not overlap (a split by trial never puts neighbours of one
+    stretch of terrain on both sides)."""
+    if not MARS.is_dir():
+        pytest.skip(f"real data not available: {MARS} is absent (a clone without ../shared)")
+    rows = read_manifest_csv(PROJECT_MARS / "manifest.csv", IMAGES_COLUMNS, ("source",))
+    names = sorted(p.name for p in (MARS / "images").iterdir())
+    groups = {r.trial: [n for n in names if fnmatch.fnmatchcase(n, r.images_glob)] for r in rows}
+    assert all(r.source.resolve() == MARS.resolve() for r in rows)
+    assert sorted(n for g in groups.values() for n in g) == names  # each once
+    sols = [[int(n.split("_")[0]) for n in g] for g in groups.values()]
+    spans = sorted((min(s), max(s)) for s in sols)
+    assert all(a[1] < b[0] for a, b in zip(spans, spans[1:], strict=False)), spans
+    assert len(groups) >= 5 and min(len(g) for g in groups.values()) >= 3

@@ -68,7 +68,7 @@ def test_join_links_the_parts_trials(small_yard, tmp_path):
     tool = _tool()
     out = tmp_path / "ctem"
     out.mkdir()
-    tool._join(out, [small_yard])
+    tool.join_parts(out, [small_yard])
     joined = out / "collection"
     assert sorted(p.name for p in (joined / "trials").iterdir()) == ["trial_000", "trial_001", "trial_002"]
     a, b = small_yard / "trials" / "trial_001" / "recording.h5", joined / "trials" / "trial_001" / "recording.h5"
@@ -77,7 +77,7 @@ def test_join_links_the_parts_trials(small_yard, tmp_path):
     classes_json = (joined / "classes.json").stat().st_blocks * 512
     assert tool.disk_bytes(out) == tool.disk_bytes(small_yard / "trials") + classes_json
     with pytest.raises(Exception, match="already exists"):
-        tool._join(out, [small_yard])
+        tool.join_parts(out, [small_yard])
 
 
 def test_tiny_scale_for_real_resumes_and_refuses(tmp_path, capsys):

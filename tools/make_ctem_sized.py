@@ -166,7 +166,7 @@ def start(out: Path, plan: Plan, overwrite: bool) -> None:
         tmp.write_text(plan.text())
 
 
-def _join(out: Path, parts: list[Path]) -> None:
+def join_parts(out: Path, parts: list[Path]) -> None:
     """OUT/collection: the parts' class map and trial folders, hard-linked (the parts stay, no copy)."""
     from ctem.io.atomic import atomic_dir
 
@@ -208,7 +208,7 @@ def make(out: Path, plan: Plan, workers: int, overwrite: bool = False, console: 
         params = SynthParams(trials=trials, frames=frames, height=plan.height, width=plan.width, seed=seed,
                              key_every=plan.key_every, workers=workers, first_trial=first)
         step(f"synth {name}: {trials} trials x {frames} frames", lambda d=d, p=params: synth_collection(d, params=p))
-    step("join the parts into one collection", lambda: _join(out, part_dirs))
+    step("join the parts into one collection", lambda: join_parts(out, part_dirs))
     col = out / "collection"
     trials = Collection.open(col).trial_ids()
     for b in range(0, len(trials), PROPAGATE_BATCH):

@@ -126,13 +126,14 @@ def import_images(
     src: Path = typer.Argument(None, help="Image set folder with images/ and labels/ (none with --manifest)."),
     collection: Path = typer.Argument(None, help="Collection folder (created if absent)."),
     trial: str = typer.Option(None, "--trial", help="Trial id (default: the folder name of SRC)."),
-    manifest: Path = typer.Option(None, "--manifest", help="CSV of image sets, columns trial,source (empty trial: "
+    manifest: Path = typer.Option(None, "--manifest", help="CSV of image sets, columns trial,source[,images_glob] (empty trial: "
                                   "the folder name): import them all (one task each)."),
     images_dir: str = option(ImportImagesParams, "images_dir"),
     masks_dir: str = option(ImportImagesParams, "masks_dir"),
     class_map: Path = typer.Option(None, "--class-map", help="Class-map file: mask values -> collection classes."),
     tile: str = option(ImportImagesParams, "tile"),
     min_labelled: float = option(ImportImagesParams, "min_labelled"),
+    images_glob: str = option(ImportImagesParams, "images_glob"),
     classes: Path = typer.Option(None, "--classes", help="Class map of a new collection (default: CTEM classes)."),
     workers: int = option(ImportImagesParams, "workers"),
     cluster: str | None = option(ImportImagesParams, "cluster"),
@@ -142,7 +143,8 @@ def import_images(
     from ctem.io.importers.images import import_images as run
 
     params = ImportImagesParams(images_dir=images_dir, masks_dir=masks_dir, tile=parse_tile(tile),
-                                min_labelled=min_labelled, workers=workers, cluster=cluster)
+                                min_labelled=min_labelled, images_glob=images_glob, workers=workers,
+                                cluster=cluster)
     if manifest is not None:
         from ctem.io.importers.batch import import_images_manifest
 

@@ -6,8 +6,10 @@ The manifest of sources is a CSV file with a header row; blank rows and rows sta
   the recording (folder or bag) and its format (``tum``, ``7scenes``, ``folder``, ``rosbag``). The format
   column may be left out, or a cell left empty, where a default format is given; the reader options given
   apply to every row (each must be an option of the row's format).
-* labelled image sets (:func:`import_images_manifest`): columns ``trial,source`` - the trial id (empty: the
-  folder name of the source) and the image-set folder.
+* labelled image sets (:func:`import_images_manifest`): columns ``trial,source[,images_glob]`` - the trial id
+  (empty: the folder name of the source), the image-set folder and, optionally, the pattern of the file names
+  that make the trial (several trials from one folder: the panoramas of a group of sols each); an empty cell
+  takes the ``images_glob`` option.
 
 A relative source is taken relative to the manifest's folder (and recorded as that absolute path). Every
 source is one task of :func:`ctem.parallel.run_tasks`: in this process, in a local process pool (``workers``) or
@@ -40,7 +42,7 @@ from ctem.parallel import Task, run_tasks
 from ctem.stage import ParamError, Report, check_value, field_of, not_in_json
 
 RGBD_COLUMNS = ("trial", "source", "format")
-IMAGES_COLUMNS = ("trial", "source")
+IMAGES_COLUMNS = ("trial", "source", "images_glob")
 STAGING_TAG = "import-batch"
 
 
@@ -52,6 +54,7 @@ class ManifestRow:
     trial: str
     source: Path
     format: str | None = None
+    images_glob: str | None = None  #: image sets: the row's file-name pattern (empty cell: the option's)
 
 
 @dataclass
@@ -129,7 +132,7 @@ def read_manifest_csv(path: Path | str, columns: tuple[str, ...], required: tupl
                 fmt = row.get("format", "") or default_format
                 if not fmt:
                     raise CtemError(f"{where}: the format is empty and no default format was given")
-            rows.append(ManifestRow(line, trial, src, fmt))
+            rows.append(ManifestRow(line, trial, src, fmt, row.get("images_glob") or None))
     except csv.Error as e:
         raise CtemError(f"{path}, line {reader.line_num}: not valid CSV ({e})") from None
     if header is None:
@@ -291,7 +294,8 @@ def import_images_manifest(
     manifest = Path(manifest)
     p = params if params is not None else ImportImagesParams()
     rows = read_manifest_csv(manifest, IMAGES_COLUMNS, ("source",))
-    return _run_batch("images", manifest, rows, [p] * len(rows), collection, workers=p.workers, cluster=p.cluster,
+    per_row = [p if row.images_glob is None else dataclasses.replace(p, images_glob=row.images_glob) for row in rows]
+    return _run_batch("images", manifest, rows, per_row, collection, workers=p.workers, cluster=p.cluster,
                       class_map=class_map, classes=classes, overwrite=overwrite)
 
 

@@ -16,6 +16,8 @@ pixel, or a labelled fraction below ``min_labelled``, are left out and listed in
 
 from __future__ import annotations
 
+import fnmatch
+
 import logging
 from pathlib import Path
 
@@ -77,8 +79,10 @@ def import_images(
     if not folder.is_dir():
         raise CtemError(f"{folder}: no such folder (images of the set; images_dir)")
     images = sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and not p.name.startswith("."))
+    if p.images_glob is not None:
+        images = [i for i in images if fnmatch.fnmatchcase(i.name, p.images_glob)]
     if not images:
-        raise CtemError(f"{folder}: no images")
+        raise CtemError(f"{folder}: no images" + (f" named {p.images_glob} (images_glob)" if p.images_glob else ""))
     stems = [p.name[: -len(p.suffix)] for p in images]
     dup = {s for s in stems if stems.count(s) > 1}
     if dup:

@@ -92,6 +92,8 @@ class ImportImagesParams(Params):
 
     images_dir: str = param("images", "Subfolder of the images.")
     masks_dir: str = param("labels", "Subfolder of the index masks.")
+    images_glob: str | None = param(None, "Import only the images whose file name matches this pattern (e.g. "
+                                          "'3[2-4]?_*.png'; default: all).", optional=True)
     tile: tuple[int, int] | None = param(None, "Cut images into HEIGHTxWIDTH crops (e.g. 540x960).", ge=16,
                                          optional=True)
     min_labelled: float = param(0.0, "Leave out crops labelled less than this.", ge=0, lt=1)
