@@ -8,6 +8,7 @@ Table V models and two Fig. 11 shares: seven runs.
 
 from __future__ import annotations
 
+import math
 import shutil
 from pathlib import Path
 
@@ -31,7 +32,8 @@ from ctem.seg.studies import (
 )
 
 ROOT = Path(__file__).resolve().parents[1]
-TINY = dict(budget_minutes=0.001, max_epochs=3, size=(45, 80), models=("dabnet-lite", "contextnet"), ratios=(0, 100),
+TINY = dict(budget_minutes=0.001, headline_share=0.0, seeds=(0,), max_epochs=3, size=(45, 80),
+            models=("dabnet-lite", "contextnet"), ratios=(0, 100),
             workers=0, threads=1, profile_size=(36, 64), profile_threads=1, fps_warmup=0, fps_repeats=1, overlays=2,
             fresh_process=False)
 RUNS = ["dabnet-lite", "dabnet-lite-full0", "dabnet-lite-full100", "contextnet", "dabnet-m3n6-b4", "dabnet-m2n4-b4",
@@ -39,8 +41,9 @@ RUNS = ["dabnet-lite", "dabnet-lite-full0", "dabnet-lite-full100", "contextnet",
 
 
 #: TINY as the command's options (in the command's order, which the recorded command line keeps)
-TINY_ARGS = ["--budget-minutes", "0.001", "--max-epochs", "3", "--size", "45x80", "--models", "dabnet-lite,contextnet",
-             "--ratios", "0,100", "--profile-size", "36x64", "--profile-threads", "1", "--fps-warmup", "0",
+TINY_ARGS = ["--budget-minutes", "0.001", "--headline-share", "0", "--max-epochs", "3", "--size", "45x80",
+             "--models", "dabnet-lite,contextnet", "--ratios", "0,100", "--seeds", "0", "--profile-size", "36x64",
+             "--profile-threads", "1", "--fps-warmup", "0",
              "--fps-repeats", "1", "--overlays", "2", "--workers", "0", "--threads", "1", "--in-process-profile"]
 
 
@@ -61,23 +64,39 @@ def dataset(tmp_path_factory, small_yard) -> Path:
     return base / "ds"
 
 
-def test_plan_shares_the_budget_a_third_to_the_headline_run():
+def test_plan_gives_every_compared_run_the_same_budget():
+    """The default plan on the CPU: one long DABNet-Lite run (the headline, a third of the 180 minutes), then 38 runs
+    at one equal limit: DABNet-Lite, DABNet (the best peer) and every Fig. 11 share at seeds 0, 1 and 2, the other
+    eight peers and Table IV's three other settings once."""
     plans = plan_runs(StudiesParams())
     names = [p.name for p in plans]
-    assert names[0] == HEADLINE and plans[0].headline and plans[0].tables == ("table5", "table4")
-    # Table V: ten models, Table IV: three more (its (2, 2) batch-8 row is the headline run), Fig. 11: seven ratios
-    assert len(plans) == 10 + 3 + 7 and len(set(names)) == len(names)
-    assert sorted(p.model for p in plans if "table5" in p.tables) == sorted(
+    assert len(set(names)) == len(names) == 1 + 3 + 7 * 3 + 3 + 8 + 3
+    long, equal = plans[0], plans[1:]
+    assert (long.name, long.model, long.headline, long.tables) == ("dabnet-lite-long", HEADLINE, True, ("table5",))
+    assert long.time_limit_s == pytest.approx(60 * 60)
+    assert {p.time_limit_s for p in equal} == {math.floor(120 * 60 / 38 * 1000) / 1000}
+    assert 180 * 60 - 0.05 < sum(p.time_limit_s for p in plans) <= 180 * 60
+    assert not any(p.headline for p in equal)
+    # the rows: DABNet-Lite's equal runs (the first also Table IV's (2, 2) batch-8 row), then Fig. 11's by share
+    assert [(p.name, p.seed, p.row, p.tables) for p in plans[1:4]] == [
+        ("dabnet-lite", 0, "dabnet-lite", ("table5", "table4")), ("dabnet-lite-s1", 1, "dabnet-lite", ("table5",)),
+        ("dabnet-lite-s2", 2, "dabnet-lite", ("table5",))]
+    assert [p.name for p in plans[4:7]] == ["dabnet-lite-full0", "dabnet-lite-full0-s1", "dabnet-lite-full0-s2"]
+    rows = {}
+    for p in plans:
+        rows.setdefault(p.row, []).append(p.seed)
+    assert rows["dabnet"] == [0, 1, 2] and rows["enet"] == [0] and rows["dabnet-m3n6-b4"] == [0]
+    assert all(rows[f"dabnet-lite-full{r}"] == [0, 1, 2] for r in (0, 10, 20, 40, 60, 80, 100))
+    assert sorted(p.model for p in plans if "table5" in p.tables and p.seed == 0 and not p.headline) == sorted(
         ["esnet", "espnetv2", "fast-scnn", "lednet", "contextnet", "edanet", "cgnet", "enet", "dabnet", HEADLINE])
     assert [(p.modules, p.batch_size) for p in plans if "table4" in p.tables] == [
         ((2, 2), 8), ((3, 6), 4), ((2, 4), 4), ((2, 2), 4)]
-    assert [p.ratio for p in plans if p.ratio is not None] == [0, 10, 20, 40, 60, 80, 100]
-    assert [p.ratio for p in plans[1:8]] == [0, 10, 20, 40, 60, 80, 100]  # the goals' runs first
-    assert plans[0].time_limit_s == pytest.approx(60 * 60)
-    assert all(p.time_limit_s == pytest.approx(120 * 60 / 19) for p in plans[1:])
-    assert sum(p.time_limit_s for p in plans) == pytest.approx(180 * 60)
-    # on CUDA the paper's budget: epochs, no time limit; an explicit budget still applies
-    assert all(p.time_limit_s is None for p in plan_runs(StudiesParams(device="cuda")))
+    # one seed and no long run: every run the same share; on CUDA the paper's budget: epochs, no time limit
+    one = plan_runs(StudiesParams(seeds=(4,), headline_share=0))
+    assert len(one) == 20 and {p.time_limit_s for p in one} == {180 * 60 / 20}
+    assert one[0].name == HEADLINE and one[0].headline and {p.seed for p in one} == {4}
+    cuda = plan_runs(StudiesParams(device="cuda"))
+    assert all(p.time_limit_s is None for p in cuda) and cuda[0].name == HEADLINE and cuda[0].headline
     assert plan_runs(StudiesParams(device="cuda", budget_minutes=30))[0].time_limit_s == pytest.approx(600)
     assert StudiesParams().training_size((540, 960)) == (135, 240)
     assert StudiesParams(device="cuda").training_size((540, 960)) == (540, 960)
@@ -209,6 +228,39 @@ def test_studies_tables_resume_and_report_only(dataset, tmp_path):
         run_studies(dataset, results, params=StudiesParams(**{**TINY, "max_epochs": 2}), work=work)
 
 
+def test_seeds_make_rows_with_a_mean_and_a_spread(dataset, tmp_path):
+    """Two seeds, a long headline run and ContextNet as the peer: each repeated row is the mean of its seeds with the
+    lowest and highest run, the goals compare the means, and the seeds really differ (their weights do)."""
+    results, work, doc = tmp_path / "results", tmp_path / "work", tmp_path / "results.md"
+    params = StudiesParams(**{**TINY, "headline_share": 0.5, "seeds": (0, 1), "peer": "contextnet",
+                              "studies": ("table5", "fig11")})
+    report = run_studies(dataset, results, params=params, work=work)
+    assert report.ran == ["dabnet-lite-long", "dabnet-lite", "dabnet-lite-s1", "dabnet-lite-full0",
+                          "dabnet-lite-full0-s1", "dabnet-lite-full100", "dabnet-lite-full100-s1", "contextnet",
+                          "contextnet-s1"]
+    recs = {n: read_json(results / "runs" / f"{n}.json", "studies_run") for n in report.ran}
+    assert [recs[n]["seed"] for n in ("dabnet-lite", "dabnet-lite-s1")] == [0, 1]
+    assert recs["dabnet-lite-long"]["headline"] and not recs["dabnet-lite"]["headline"]
+    assert recs["dabnet-lite"]["time_limit_s"] == recs["contextnet-s1"]["time_limit_s"] < \
+        recs["dabnet-lite-long"]["time_limit_s"]
+    assert recs["dabnet-lite"]["history"][0]["loss"] != recs["dabnet-lite-s1"]["history"][0]["loss"]
+    from ctem.cli.studies_page import write_page
+    from ctem.seg.studies import draw_pictures, load_results
+
+    text = write_page(results, doc, load_results(results), draw_pictures(results))
+    m = [100 * recs[n]["miou"] for n in ("dabnet-lite", "dabnet-lite-s1")]
+    row = next(ln for ln in text.splitlines() if ln.startswith("| DABNet-Lite |"))
+    assert row.split(" | ")[1] == f"{sum(m) / 2:.1f} ({min(m):.1f}-{max(m):.1f}, 2 seeds)"
+    assert any(ln.startswith("| DABNet-Lite (long budget: the headline run) |") for ln in text.splitlines())
+    f0 = [100 * recs[n]["miou"] for n in ("dabnet-lite-full0", "dabnet-lite-full0-s1")]
+    row = next(ln for ln in text.splitlines() if ln.startswith("| 0 |"))
+    assert row.split(" | ")[3] == f"{sum(f0) / 2:.1f} ({min(f0):.1f}-{max(f0):.1f}, 2 seeds)"
+    assert "Table V at an equal budget: DABNet-Lite vs contextnet (means)" in text
+    assert "## Headline run: DABNet-Lite at the long budget (dabnet-lite-long" in text
+    for ref in ("results/table5_bars.png", "results/ratio_curve.png", "results/confusion_dabnet-lite-long.png"):
+        assert (tmp_path / ref).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and f"]({ref})" in text
+
+
 def test_a_half_trained_run_resumes_from_its_checkpoint(dataset, tmp_path):
     """A run stored after one epoch, asked for two under --overwrite, trains only the second: its first epoch is the
     checkpoint's. (Only the headline run: Table V of one model, no Table IV or Fig. 11.)"""
@@ -282,5 +334,11 @@ def test_command_rejects_bad_input(dataset, tmp_path, capsys):
     assert "--studies must be one of table5, table4, fig11" in fails(str(dataset), "--results", str(tmp_path / "r"),
                                                                      "--studies", "table6")
     assert "--size must be HxW" in fails(str(dataset), "--results", str(tmp_path / "r"), "--size", "big")
+    assert "--seeds must be comma-separated integers, got '0,x'" in fails(str(dataset), "--results",
+                                                                           str(tmp_path / "r"), "--seeds", "0,x")
+    assert "--seeds must name at least one seed" in fails(str(dataset), "--results", str(tmp_path / "r"),
+                                                          "--seeds", ",")
+    assert "--seeds must differ" in fails(str(dataset), "--results", str(tmp_path / "r"), "--seeds", "1,1")
+    assert "unknown model(s) nonet" in fails(str(dataset), "--results", str(tmp_path / "r"), "--peer", "nonet")
     assert "studies.json: file not found" in fails("--report-only", "--results", str(tmp_path / "none"))
     assert not (tmp_path / "r").exists() and not (tmp_path / "none").exists()

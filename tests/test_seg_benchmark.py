@@ -182,13 +182,16 @@ def test_benchmark_plans_are_the_shared_plan_without_a_budget():
     assert [(p.name, p.ratio) for p in ratio] == [("dabnet-lite-full0", 0.0), ("dabnet-lite-full50", 50.0),
                                                   ("enet-full0", 0.0), ("enet-full50", 50.0)]
     assert all(p.time_limit_s is None and not p.headline for p in none + blocks + ratio)
-    # with a headline run and a budget the same plan is the studies': the headline is Table IV's (2, 2) batch-8 row
+    # with a headline, seeds and a budget the same plan is the studies': a long headline run, then equal runs, the
+    # headline model's first one being Table IV's (2, 2) batch-8 row
     studies = plan_runs(("table5", "table4"), batch_size=8, models=("contextnet", "dabnet-lite"),
-                        headline="dabnet-lite", budget_s=600.0, headline_share=0.5)
-    assert [p.name for p in studies] == ["dabnet-lite", "contextnet", "dabnet-m3n6-b4", "dabnet-m2n4-b4",
-                                         "dabnet-m2n2-b4"]
-    assert studies[0].tables == ("table5", "table4") and studies[0].time_limit_s == 300.0
-    assert [p.time_limit_s for p in studies[1:]] == [75.0] * 4
+                        headline="dabnet-lite", budget_s=600.0, headline_share=0.5, seeds=(0, 1),
+                        repeated=("contextnet",))
+    assert [p.name for p in studies] == ["dabnet-lite-long", "dabnet-lite", "dabnet-lite-s1", "contextnet",
+                                         "contextnet-s1", "dabnet-m3n6-b4", "dabnet-m2n4-b4", "dabnet-m2n2-b4"]
+    assert studies[0].headline and studies[0].time_limit_s == 300.0
+    assert studies[1].tables == ("table5", "table4") and studies[2].tables == ("table5",)
+    assert [p.time_limit_s for p in studies[1:]] == [42.857] * 7
 
 
 def test_run_settings_have_one_default_each():
@@ -201,8 +204,8 @@ def test_run_settings_have_one_default_each():
     from ctem.seg.studies import StudiesParams
 
     for f in ("size", "device", "batch_size", "seed", "workers", "threads", "augment"):
-        assert RunSettings.default(f) == TrainConfig.default(f) == BenchmarkConfig.default(f) \
-            == StudiesParams.default(f), f
+        studies = StudiesParams.default("seeds")[0] if f == "seed" else StudiesParams.default(f)  # the first seed
+        assert RunSettings.default(f) == TrainConfig.default(f) == BenchmarkConfig.default(f) == studies, f
     for f in ("ratio_images", "ratios", "profile_size", "profile_threads", "fps_warmup", "fps_repeats", "overlays",
               "fresh_process"):
         assert RunSettings.default(f) == BenchmarkConfig.default(f) == StudiesParams.default(f), f

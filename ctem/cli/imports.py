@@ -126,8 +126,8 @@ def import_images(
     src: Path = typer.Argument(None, help="Image set folder with images/ and labels/ (none with --manifest)."),
     collection: Path = typer.Argument(None, help="Collection folder (created if absent)."),
     trial: str = typer.Option(None, "--trial", help="Trial id (default: the folder name of SRC)."),
-    manifest: Path = typer.Option(None, "--manifest", help="CSV of image sets, columns trial,source[,images_glob] (empty trial: "
-                                  "the folder name): import them all (one task each)."),
+    manifest: Path = typer.Option(None, "--manifest", help="CSV of image sets, columns trial,source[,images_glob] "
+                                  "(empty trial: the folder name): import them all (one task each)."),
     images_dir: str = option(ImportImagesParams, "images_dir"),
     masks_dir: str = option(ImportImagesParams, "masks_dir"),
     class_map: Path = typer.Option(None, "--class-map", help="Class-map file: mask values -> collection classes."),

@@ -16,7 +16,9 @@ from ctem.cli.seg import hxw, parse_floats, parse_size
 from ctem.cli.studies_page import write_page
 from ctem.console import console, info, is_quiet
 from ctem.errors import CtemError
+from ctem.seg.benchmark_plan import RunPlan
 from ctem.seg.studies import StudiesParams, StudiesReport, draw_pictures, goals, load_results, run_studies
+from ctem.stage import ParamError
 
 P = StudiesParams
 _RATIOS = ",".join(f"{r:g}" for r in P.default("ratios"))
@@ -34,6 +36,14 @@ def _ratios(text: str) -> tuple[float, ...]:
     return () if text.strip().lower() in ("", "none") else parse_floats(text, "ratios")
 
 
+def _seeds(text: str) -> tuple[int, ...]:
+    """``"0,1,2"`` -> (0, 1, 2); anything but integers is the option's error (an empty list is the parameters')."""
+    try:
+        return tuple(int(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise ParamError("seeds", f"must be comma-separated integers, got {text!r}") from None
+
+
 def _command(ctx: typer.Context) -> str:
     """The command line as given (the arguments and the options set on it), recorded in ``studies.json``."""
     words = ["ctem", "studies"]
@@ -47,7 +57,7 @@ def _command(ctx: typer.Context) -> str:
         elif getattr(p, "is_flag", False):
             words.append(p.opts[0] if value else p.secondary_opts[0])
         else:
-            words += [p.opts[0], str(value)]
+            words += [p.opts[0], f"{value:g}" if isinstance(value, float) else str(value)]
     return shlex.join(words)
 
 
@@ -59,7 +69,7 @@ def show_goals(report: StudiesReport) -> None:
     table = Table(title=f"goals ({len(report.ran)} run(s) trained now, {len(report.skipped)} kept from before)")
     for col in ("goal", "target", "measured", "verdict"):
         table.add_column(col)
-    for g in goals(by_name, report.dataset["classes"]):
+    for g in goals([RunPlan.from_json(p) for p in report.plan], by_name, report.dataset["classes"]):
         table.add_row(g["goal"], g["target"], g["measured"], g["verdict"])
     console.print(table)
 
@@ -90,7 +100,9 @@ def studies_cmd(
     ratios: str = option(P, "ratios", default=_RATIOS, help="Comma-separated. " + P.doc("ratios")),
     ratio_images: int = option(P, "ratio_images"),
     batch_size: int = option(P, "batch_size"),
-    seed: int = option(P, "seed"),
+    seeds: str = option(P, "seeds", default=",".join(map(str, P.default("seeds"))),
+                        help="Comma-separated. " + P.doc("seeds")),
+    peer: str | None = option(P, "peer"),
     no_augment: bool = typer.Option(False, "--no-augment", help="Train without augmentation."),
     profile_size: str = option(P, "profile_size", default=hxw(P.default("profile_size"))),
     profile_threads: int = option(P, "profile_threads"),
@@ -115,7 +127,9 @@ def studies_cmd(
     params = StudiesParams(
         budget_minutes=budget_minutes, headline_share=headline_share, max_epochs=max_epochs, size=parse_size(size),
         device=device, models=_names(models) or None, studies=_names(studies), ratios=_ratios(ratios),
-        ratio_images=ratio_images, batch_size=batch_size, seed=seed, augment=not no_augment,
+        ratio_images=ratio_images, batch_size=batch_size, seeds=_seeds(seeds),
+        peer=None if peer is not None and peer.strip().lower() == "none" else (peer or P.default("peer")),
+        augment=not no_augment,
         profile_size=parse_size(profile_size, "profile_size"), profile_threads=profile_threads,
         fps_warmup=fps_warmup, fps_repeats=fps_repeats, overlays=overlays, workers=workers, threads=threads,
         fresh_process=not in_process_profile)

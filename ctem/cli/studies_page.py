@@ -22,10 +22,14 @@ from ctem.seg.studies import (
     PAPER_TABLE_IV,
     PAPER_TABLE_V,
     StudiesResults,
+    compare_text,
     goals,
+    headline_record,
     minutes,
     pct,
+    rows,
     saturating_fit,
+    spread,
 )
 
 
@@ -87,7 +91,7 @@ def results_markdown(meta: dict[str, Any], plans: Sequence[RunPlan], records: di
     add("")
     add("| goal | target | measured | verdict |")
     add("|---|---|---|---|")
-    gl = goals(records, classes)
+    gl = goals(plans, records, classes)
     for g in gl:
         add(f"| {g['goal']} | {g['target']} | {g['measured']} | {g['verdict']} |")
     add("")
@@ -97,8 +101,12 @@ def results_markdown(meta: dict[str, Any], plans: Sequence[RunPlan], records: di
     if any(g["outlook"] for g in gl):
         add("")
 
-    head = records.get(HEADLINE)
-    add("## Headline run: DABNet-Lite (Table V's last row, Table IV's (2, 2) batch-8 row)")
+    head = headline_record(plans, records)
+    head_plan = next((p for p in plans if p.headline), None)
+    if head_plan is not None and head_plan.name != HEADLINE:
+        add(f"## Headline run: DABNet-Lite at the long budget ({head_plan.name}: its own row of Table V)")
+    else:
+        add("## Headline run: DABNet-Lite (Table V's last row, Table IV's (2, 2) batch-8 row)")
     add("")
     if head is None:
         add("Not run yet.")
@@ -126,7 +134,7 @@ def results_markdown(meta: dict[str, Any], plans: Sequence[RunPlan], records: di
         if "confusion" in pictures:
             add(f"![DABNet-Lite confusion matrix]({pictures['confusion']})")
             add("")
-        pred = run_pictures.get(HEADLINE, {}).get("predictions")
+        pred = run_pictures.get(head["name"], {}).get("predictions")
         if pred:
             add(f"![DABNet-Lite test predictions]({pred})")
             add("")
@@ -142,23 +150,38 @@ def results_markdown(meta: dict[str, Any], plans: Sequence[RunPlan], records: di
     add(f"| Method | mIoU (%) | paper mIoU (%) | Params (M) | paper | FLOPs (G) | paper | {fps_cols} | paper FPS "
         "(GTX 1080) | epochs | train (min) |")
     add("|" + "---|" * (10 + len(devices)))
-    for p in plans:
+    by_row = rows(plans, records)
+    for row, ps in by_row.items():
+        p = ps[0]
         if "table5" not in p.tables:
             continue
         paper = PAPER_TABLE_V.get(p.model)
-        name = paper[0] if paper else p.model
+        name = (paper[0] if paper else p.model) + (" (long budget: the headline run)" if row.endswith("-long") else "")
         pm = (f"{paper[1]:.1f}", f"{paper[2]:.2f}", f"{paper[3]:.2f}", f"{paper[4]:.1f}") if paper else ("-",) * 4
-        r = records.get(p.name)
-        if r is None:
+        done_here = [records[q.name] for q in ps if q.name in records]
+        s = spread(ps, records)
+        if not done_here or s is None:
             add(f"| {name} | not run yet | {pm[0]} | - | {pm[1]} | - | {pm[2]} | "
                 + " | ".join("-" for _ in devices) + f" | {pm[3]} | - | - |")
             continue
+        r = done_here[0]
         fps = " | ".join(fmt(r["fps"].get(d)) for d in devices)
-        add(f"| {name} | {pct(r['miou'])} | {pm[0]} | {r['params'] / 1e6:.2f} | {pm[1]} | {r['gmac']:.2f} | {pm[2]} "
-            f"| {fps} | {pm[3]} | {r['epochs']} | {minutes(r['train_seconds'])} |")
+        miou = s.text() + (f", {len(ps) - s.n} not run yet" if s.n < len(ps) else "")
+        add(f"| {name} | {miou} | {pm[0]} | {r['params'] / 1e6:.2f} | {pm[1]} | {r['gmac']:.2f} | {pm[2]} "
+            f"| {fps} | {pm[3]} | {_epochs(done_here)} | {minutes(_mean(r['train_seconds'] for r in done_here))} |")
     add("")
     add(_conventions(meta))
     add("")
+    repeated = [ps for ps in by_row.values() if len(ps) > 1 and "table5" in ps[0].tables]
+    if len(repeated) >= 2 and all(spread(ps, records) for ps in repeated[:2]):
+        a, b = (spread(ps, records) for ps in repeated[:2])
+        add(f"At the equal budget, {repeated[0][0].row} against {repeated[1][0].row}: {compare_text(a, b)}. "
+            "Rows with several seeds give the mean and the lowest and highest run; a row of one run has no spread, "
+            "and a difference to it within the other rows' spread is not a ranking.")
+        add("")
+    if "table5_bars" in pictures:
+        add(f"![Table V at an equal budget]({pictures['table5_bars']})")
+        add("")
     if "table5_curves" in pictures:
         add(f"![Table V validation curves]({pictures['table5_curves']})")
         add("")
@@ -192,14 +215,20 @@ def results_markdown(meta: dict[str, Any], plans: Sequence[RunPlan], records: di
         add("| Full (%) | Full imgs | Partial imgs | mIoU (%) | paper (its text) | colour classifier mIoU (%) | epochs "
             "| train (min) |")
         add("|---|---|---|---|---|---|---|---|")
-        for p in ratio_plans:
-            r = records.get(p.name)
+        for ps in (ps for ps in rows(plans, records).values() if ps[0].ratio is not None):
+            p = ps[0]
+            done_here = [records[q.name] for q in ps if q.name in records]
+            s = spread(ps, records)
             paper = PAPER_FIG11_TEXT.get(p.ratio, "-")
-            if r is None:
+            if not done_here or s is None:
                 add(f"| {p.ratio:g} | - | - | not run yet | {paper} | - | - | - |")
                 continue
-            add(f"| {p.ratio:g} | {r['n_full']} | {r['n_partial']} | {pct(r['miou'])} | {paper} | "
-                f"{pct(r['colour']['miou'])} | {r['epochs']} | {minutes(r['train_seconds'])} |")
+            r = done_here[0]
+            colour = spread(ps, {q: {"miou": v["colour"]["miou"]} for q, v in records.items()})
+            miou = s.text() + (f", {len(ps) - s.n} not run yet" if s.n < len(ps) else "")
+            add(f"| {p.ratio:g} | {r['n_full']} | {r['n_partial']} | {miou} | {paper} | "
+                f"{colour.text() if colour else '-'} | {_epochs(done_here)} | "
+                f"{minutes(_mean(r['train_seconds'] for r in done_here))} |")
         add("")
         add("The paper prints no values for Fig. 11; its text says: above 88 % mIoU with partial labels only, about "
             "+4 points at 10 % full, the rise slowing at 20 % and about +1 point more up to 100 %, on 500 training "
@@ -253,6 +282,17 @@ def results_markdown(meta: dict[str, Any], plans: Sequence[RunPlan], records: di
     return "\n".join(L) + "\n"
 
 
+def _mean(values) -> float:
+    values = list(values)
+    return sum(values) / len(values)
+
+
+def _epochs(recs: Sequence[dict[str, Any]]) -> str:
+    """Epochs of a row's runs: ``3``, or ``2-3`` where its seeds differ."""
+    lo, hi = min(r["epochs"] for r in recs), max(r["epochs"] for r in recs)
+    return f"{lo}" if lo == hi else f"{lo}-{hi}"
+
+
 def _fit_shown(head: dict[str, Any]) -> bool:
     fit = saturating_fit(head["history"])
     return fit is not None and fit.determined
@@ -265,13 +305,13 @@ def _limit(r: dict[str, Any]) -> str:
 def _budget_text(meta: dict[str, Any], plans: Sequence[RunPlan]) -> str:
     prm, ds = meta["params"], meta["dataset"]
     size = f"{ds['training_size'][0]}x{ds['training_size'][1]}"
-    head = plans[0]
+    head = next((p for p in plans if p.headline), plans[0])
     if head.time_limit_s is None:
         budget = (f"Budget: no time limit: every run trains {prm['max_epochs']} epochs (the paper's training budget; "
                   "the paper gives no epoch count, 100 is ours)")
     else:
         total = sum(p.time_limit_s or 0.0 for p in plans) / 60
-        other = [p.time_limit_s for p in plans[1:]]
+        other = [p.time_limit_s for p in plans if p is not head]
         budget = (f"Budget: {total:.4g} min of training wall time for the whole set: the headline run up to "
                   f"{minutes(head.time_limit_s)} min, each of the {len(other)} other runs up to "
                   f"{minutes(other[0])} min" if other else
@@ -280,7 +320,11 @@ def _budget_text(meta: dict[str, Any], plans: Sequence[RunPlan]) -> str:
         budget += (f", at most {prm['max_epochs']} epochs per run. A run stops before an epoch that would end past its "
                    "limit at its mean pace so far (at least one epoch, so a run whose first epoch is longer than its "
                    "limit overshoots it: the runs table shows limit and use)")
-    return (budget + f". Training at {size}, batch {prm['batch_size']} (Table IV: its grid's), seed {prm['seed']}, "
+    seeds = prm.get("seeds") or [prm["seed"]]  # a record made before seeds were planned has one
+    seed_text = (f"seed {seeds[0]}" if len(seeds) == 1 else
+                 f"seeds {', '.join(map(str, seeds))} for DABNet-Lite, {prm.get('peer') or 'no peer'} and every "
+                 f"Fig. 11 share (seed {seeds[0]} for the other runs)")
+    return (budget + f". Training at {size}, batch {prm['batch_size']} (Table IV: its grid's), {seed_text}, "
             f"augmentation {'on' if prm['augment'] else 'off'}, the paper's recipe otherwise (weighted cross-entropy, "
             "Adam lr 1e-3, weight decay 5e-4, lr x0.96 per epoch); validation mIoU after every epoch; test scores in "
             "the mmsegmentation convention at the labels' own resolution. Times on a shared machine are noisy, and a "

@@ -102,15 +102,21 @@ def plot_ratio_curve(
     path: Path | str,
     title: str = "",
     reference: dict[str, tuple[Sequence[float], Sequence[float]]] | None = None,
+    bands: dict[str, tuple[Sequence[float], Sequence[float]]] | None = None,
 ) -> None:
     """``{model: (full-label shares in %, test mIoU in %)}`` -> one line per model; ``reference`` (same form):
-    dashed grey lines without value labels."""
+    dashed grey lines without value labels; ``bands`` (``{model: (lowest, highest mIoU in %)}`` at the model's
+    shares): the spread between seeds, shaded around the model's line."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6.0, 4.0))
     for name, (ratios, mious) in (reference or {}).items():
         ax.plot(ratios, mious, linestyle="--", marker="s", markersize=4, color="0.55", label=name)
     for name, (ratios, mious) in curves.items():
-        ax.plot(ratios, mious, marker="o", label=name)
+        line = ax.plot(ratios, mious, marker="o", label=name)[0]
+        if bands and name in bands:
+            lo, hi = bands[name]
+            ax.fill_between(ratios, lo, hi, color=line.get_color(), alpha=0.2, linewidth=0,
+                            label=f"{name}: min-max over seeds")
         for x, y in zip(ratios, mious, strict=True):
             ax.annotate(f"{y:.1f}", (x, y), textcoords="offset points", xytext=(0, 6), ha="center", fontsize=8)
     ax.set_xlabel("fully labelled training images (%)")
@@ -163,6 +169,25 @@ def plot_learning_curve(
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.legend(handles=handles, labels=[h.get_label() for h in handles], loc="center right", fontsize=8)
     ax.set_title(title or "learning curve")
+    _save(fig, Path(path))
+
+
+def plot_row_bars(rows: Sequence[tuple[str, float, float, float]], path: Path | str, title: str = "") -> None:
+    """``[(row, mean, lowest, highest test mIoU in %)]`` -> one bar per row at its mean, with a min-max whisker
+    where the row has several runs (seeds)."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7.0, 0.45 * len(rows) + 1.2))
+    names = [r[0] for r in rows][::-1]
+    means = np.array([r[1] for r in rows][::-1])
+    lo, hi = np.array([r[2] for r in rows][::-1]), np.array([r[3] for r in rows][::-1])
+    ax.barh(names, means, color="tab:blue", alpha=0.7)
+    ax.errorbar(means, names, xerr=[means - lo, hi - means], fmt="none", ecolor="black", capsize=3)
+    for y, (m, h) in enumerate(zip(means, hi, strict=True)):
+        ax.annotate(f"{m:.1f}", (h, y), textcoords="offset points", xytext=(4, -3), fontsize=8)
+    ax.set_xlabel("test mIoU (%): mean, whisker min-max over seeds")
+    ax.set_xlim(0, 105)
+    ax.grid(alpha=0.3, axis="x")
+    ax.set_title(title)
     _save(fig, Path(path))
 
 

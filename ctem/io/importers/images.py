@@ -17,7 +17,6 @@ pixel, or a labelled fraction below ``min_labelled``, are left out and listed in
 from __future__ import annotations
 
 import fnmatch
-
 import logging
 from pathlib import Path
 

@@ -7,8 +7,10 @@ from typing import Any
 
 import numpy as np
 
+from ctem.seg.benchmark_plan import RunPlan
 from ctem.seg.studies.fit import saturating_fit
 from ctem.seg.studies.params import HEADLINE
+from ctem.seg.studies.spread import compare_text, headline_record, rows, spread
 from ctem.seg.studies.text import pct
 
 GOAL_MIOU = 0.85
@@ -17,12 +19,16 @@ GOAL_COLOUR_MIOU = 0.40
 GOAL_PARTIAL_GAP = 6.0  #: points: partial-only (0 %) within this of 100 % full
 GOAL_FLAT_FRACTION = 0.5  #: flattening: the rise 20 -> 100 % at most this share of the rise 0 -> 20 % ...
 GOAL_FLAT_POINTS = 1.0  #: ... or at most this many points
+MIN_SEEDS = 3  #: the rows a comparison rests on: at least this many seeds
 
 
-def goals(records: dict[str, dict[str, Any]], classes: Sequence[str]) -> list[dict[str, str]]:
-    """The goals of the reproduction, each ``{"goal", "target", "measured", "verdict", "outlook"}`` (text)."""
+def goals(plans: Sequence[RunPlan], records: dict[str, dict[str, Any]],
+          classes: Sequence[str]) -> list[dict[str, str]]:
+    """The goals of the reproduction, each ``{"goal", "target", "measured", "verdict", "outlook"}`` (text). The
+    headline's goals are judged on the headline run; Table V's comparison and Fig. 11's on the means of their
+    rows' seeds, with the spread printed."""
     out: list[dict[str, str]] = []
-    head = records.get(HEADLINE)
+    head = headline_record(plans, records)
     fit = saturating_fit(head["history"]) if head else None
 
     def outlook_for(target: float) -> str:
@@ -80,14 +86,17 @@ def goals(records: dict[str, dict[str, Any]], classes: Sequence[str]) -> list[di
                     "verdict": _verdict(met, (c or 0.0) - GOAL_COLOUR_MIOU),
                     "outlook": "" if met else "The colour classifier has no training budget: above the goal, the "
                                               "classes of this dataset are separable by colour alone to that extent."})
-    ratio = {r["full_ratio"]: r for r in records.values() if r.get("full_ratio") is not None}
-    m = {k: 100 * v["miou"] for k, v in ratio.items() if v["miou"] is not None}
+    out.extend(_table5_goal(plans, records))
+    by_ratio = {ps[0].ratio: ps for ps in rows(plans, records).values() if ps[0].ratio is not None}
+    spreads = {k: s for k, ps in by_ratio.items() if (s := spread(ps, records)) is not None}
+    m = {k: 100 * s.mean for k, s in spreads.items()}
     if 0.0 in m and 100.0 in m:
         gap = m[100.0] - m[0.0]
         met = gap <= GOAL_PARTIAL_GAP
         outlook = ""
         if not met:
-            fits = {k: saturating_fit(ratio[k]["history"]) for k in (0.0, 100.0)}
+            first = {k: next(records[p.name] for p in by_ratio[k] if p.name in records) for k in (0.0, 100.0)}
+            fits = {k: saturating_fit(first[k]["history"]) for k in (0.0, 100.0)}
             if all(f is not None and f.determined for f in fits.values()):
                 outlook = (f"Extrapolation (fits of validation mIoU per epoch, not measurements): asymptotes "
                            f"{100 * fits[0.0].a:.1f} % (0 % full) and {100 * fits[100.0].a:.1f} % (100 % full), "
@@ -96,27 +105,51 @@ def goals(records: dict[str, dict[str, Any]], classes: Sequence[str]) -> list[di
                 outlook = ("No extrapolation: the validation curves of the 0 % and 100 % runs are too short to fit "
                            "(at least 4 epochs, and bending) - more epochs per run are needed first.")
         # the gap to two places: rounded to one, 5.96 would read "+6.0" beside a verdict of "within 6"
-        out.append({"goal": "Fig. 11: partial labels only vs 100 % full", "target": f"within {GOAL_PARTIAL_GAP:g} "
-                    "points", "measured": f"{m[0.0]:.1f} % vs {m[100.0]:.1f} % ({gap:+.2f} points)",
+        measured = f"{spreads[0.0].text()} % vs {spreads[100.0].text()} % ({gap:+.2f} points"
+        measured += (f"; {compare_text(spreads[100.0], spreads[0.0])})" if spreads[0.0].n > 1 or spreads[100.0].n > 1
+                     else ")")
+        out.append({"goal": "Fig. 11: partial labels only vs 100 % full (means)", "target": f"within "
+                    f"{GOAL_PARTIAL_GAP:g} points", "measured": measured,
                     "verdict": _verdict(met, gap - GOAL_PARTIAL_GAP, unit=" points"), "outlook": outlook})
     else:
-        out.append({"goal": "Fig. 11: partial labels only vs 100 % full", "target": f"within {GOAL_PARTIAL_GAP:g} "
-                    "points", "measured": "the 0 % and 100 % runs are needed", "verdict": "not measured",
+        out.append({"goal": "Fig. 11: partial labels only vs 100 % full (means)", "target": f"within "
+                    f"{GOAL_PARTIAL_GAP:g} points", "measured": "the 0 % and 100 % runs are needed",
+                    "verdict": "not measured",
                     "outlook": ""})
     if all(k in m for k in (0.0, 20.0, 100.0)):
         before, after = m[20.0] - m[0.0], m[100.0] - m[20.0]
         allowed = max(GOAL_FLAT_POINTS, GOAL_FLAT_FRACTION * before)
         met = after <= allowed
-        out.append({"goal": "Fig. 11: flattening after 20 %", "target": f"rise 20 -> 100 % <= max({GOAL_FLAT_POINTS:g}"
-                    f" point, {GOAL_FLAT_FRACTION:g} x rise 0 -> 20 %)",
+        out.append({"goal": "Fig. 11: flattening after 20 % (means)",
+                    "target": f"rise 20 -> 100 % <= max({GOAL_FLAT_POINTS:g} point, {GOAL_FLAT_FRACTION:g} x rise "
+                              "0 -> 20 %)",
                     "measured": f"rise 0 -> 20 %: {before:+.1f}, 20 -> 100 %: {after:+.1f} points",
                     "verdict": _verdict(met, after - allowed, unit=" points"),
                     "outlook": "" if met else "Each ratio run had a short budget; their curves differ by noise as "
                                               "much as by labels until each has trained for longer."})
     else:
-        out.append({"goal": "Fig. 11: flattening after 20 %", "target": "rise 20 -> 100 % small",
+        out.append({"goal": "Fig. 11: flattening after 20 % (means)", "target": "rise 20 -> 100 % small",
                     "measured": "the 0, 20 and 100 % runs are needed", "verdict": "not measured", "outlook": ""})
     return out
+
+
+def _table5_goal(plans: Sequence[RunPlan], records: dict[str, dict[str, Any]]) -> list[dict[str, str]]:
+    """Table V at an equal budget: DABNet-Lite's row against the best peer's (the other repeated row), by means."""
+    by_row = {r: ps for r, ps in rows(plans, records).items()
+              if "table5" in ps[0].tables and not ps[0].headline or r == HEADLINE}
+    repeated = [r for r, ps in by_row.items() if len(ps) > 1 and ps[0].model != HEADLINE]
+    if HEADLINE not in by_row or not repeated:
+        return []
+    peer = repeated[0]
+    a, b = spread(by_row[HEADLINE], records), spread(by_row[peer], records)
+    goal = f"Table V at an equal budget: DABNet-Lite vs {peer} (means)"
+    target = f">= {MIN_SEEDS} seeds each"
+    if a is None or b is None:
+        return [{"goal": goal, "target": target, "measured": "not run yet", "verdict": "not measured",
+                 "outlook": ""}]
+    met = a.n >= MIN_SEEDS and b.n >= MIN_SEEDS
+    return [{"goal": goal, "target": target, "measured": f"{a.text()} % vs {b.text()} %: {compare_text(a, b)}",
+             "verdict": "met" if met else f"missed: {min(a.n, b.n)} seed(s)", "outlook": ""}]
 
 
 def _verdict(met: bool, by: float, unit: str | None = None) -> str:

@@ -6,7 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from ctem.seg.config import RunSettings, TrainConfig, check_sizes
-from ctem.stage import Params, param, same_as
+from ctem.stage import ParamError, Params, param, same_as
 
 HEADLINE = "dabnet-lite"
 CPU_SIZE = (135, 240)
@@ -21,8 +21,9 @@ class StudiesParams(Params):
     budget_minutes: float | None = param(None, "Training wall time for the whole set, in minutes; default: 180 on "
                                                "cpu, none on cuda (every run trains max_epochs).", gt=0,
                                          optional=True)
-    headline_share: float = param(1 / 3, "Share of the budget DABNet-Lite's headline run may use (the other runs "
-                                         "share the rest equally).", gt=0, lt=1)
+    headline_share: float = param(1 / 3, "Share of the budget of one long DABNet-Lite run, the headline (its own "
+                                         "row in Table V); every other run gets an equal share of the rest. 0: no "
+                                         "long run.", ge=0, lt=1)
     max_epochs: int = same_as(TrainConfig, "epochs", doc="Most epochs of a run (the paper states none; 100 is ours).")
     size: tuple[int, int] | None = same_as(RunSettings, "size", doc="Training size (H, W); default: 135x240 on cpu, "
                                            "the images' own on cuda.")
@@ -36,7 +37,11 @@ class StudiesParams(Params):
                                         "Fig. 11).")
     ratio_images: int = same_as(RunSettings, "ratio_images", doc="Training images of Fig. 11.")
     batch_size: int = same_as(RunSettings, "batch_size", doc="Batch size (Table IV: the grid's own).")
-    seed: int = same_as(RunSettings, "seed", doc="Seed of the training and of Fig. 11's selection.")
+    seeds: tuple[int, ...] = param((0, 1, 2), "Seeds of the repeated runs: DABNet-Lite's, the best peer's and every "
+                                              "Fig. 11 share's (a seed draws the weights, the shuffling, the "
+                                              "augmentation and Fig. 11's selection); the first seeds the other runs.")
+    peer: str | None = param("dabnet", "The best peer, run with every seed beside DABNet-Lite (DABNet: the "
+                                       "paper's strongest peer in Table V); none: no peer repeated.", optional=True)
     augment: bool = same_as(RunSettings, "augment")
     profile_size: tuple[int, int] = same_as(RunSettings, "profile_size")
     profile_threads: int = same_as(RunSettings, "profile_threads")
@@ -51,6 +56,17 @@ class StudiesParams(Params):
 
     def cross_check(self) -> None:
         check_sizes(self)
+        if not self.seeds:
+            raise ParamError("seeds", "must name at least one seed")
+        if any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in self.seeds):
+            raise ParamError("seeds", f"must be integers >= 0, got {', '.join(map(repr, self.seeds))}")
+        if len(set(self.seeds)) != len(self.seeds):
+            raise ParamError("seeds", f"must differ, got {', '.join(map(str, self.seeds))}")
+
+    @property
+    def seed(self) -> int:
+        """The first seed: that of the runs made once (the run settings' ``seed``)."""
+        return int(self.seeds[0])
 
     @property
     def cuda(self) -> bool:

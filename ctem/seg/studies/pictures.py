@@ -12,11 +12,11 @@ import numpy as np
 
 from ctem.io.schema import read_json
 from ctem.seg.benchmark_plan import RunPlan
-from ctem.seg.plots import plot_confusion, plot_learning_curve, plot_ratio_curve, plot_val_curves
+from ctem.seg.plots import plot_confusion, plot_learning_curve, plot_ratio_curve, plot_row_bars, plot_val_curves
 from ctem.seg.studies.fit import saturating_fit
 from ctem.seg.studies.goals import GOAL_MIOU
-from ctem.seg.studies.paper import PAPER_FIG11_SKETCH
-from ctem.seg.studies.params import HEADLINE
+from ctem.seg.studies.paper import PAPER_FIG11_SKETCH, PAPER_TABLE_V
+from ctem.seg.studies.spread import headline_record, rows, spread
 from ctem.seg.studies.store import read_records
 
 
@@ -40,13 +40,13 @@ def load_results(results: Path | str) -> StudiesResults:
 def draw_pictures(results: Path | str, loaded: StudiesResults | None = None) -> dict[str, str]:
     """Draw the pictures that need no network into ``results`` from the kept JSON alone: the headline run's learning
     curve and confusion, Table V's validation curves, Fig. 11's curve. Returns the files by kind (``learning``,
-    ``confusion``, ``table5_curves``, ``ratio``), those that were drawn."""
+    ``confusion``, ``table5_curves``, ``table5_bars``, ``ratio``), those that were drawn."""
     results = Path(results)
     loaded = loaded if loaded is not None else load_results(results)
     meta, plans, records = loaded.meta, loaded.plans, loaded.records
     classes = meta["dataset"]["classes"]
     pictures: dict[str, str] = {}
-    head = records.get(HEADLINE)
+    head = headline_record(plans, records)
     if head is not None:
         fit = saturating_fit(head["history"])
         extra = None
@@ -61,7 +61,7 @@ def draw_pictures(results: Path | str, loaded: StudiesResults | None = None) -> 
                             f"DABNet-Lite (headline run): {head['epochs']} epoch(s), "
                             f"{head['train_seconds'] / 60:.0f} min", extrapolation=extra,
                             goal=(100 * GOAL_MIOU, f"goal {100 * GOAL_MIOU:.0f} %"))
-        pictures["confusion"] = f"confusion_{HEADLINE}.png"
+        pictures["confusion"] = f"confusion_{head['name']}.png"
         plot_confusion(np.asarray(head["confusion"]), classes, results / pictures["confusion"],
                        "DABNet-Lite: confusion on the test split (% of each true class)")
     t5 = {p.name: records[p.name] for p in plans if "table5" in p.tables and p.name in records}
@@ -70,14 +70,32 @@ def draw_pictures(results: Path | str, loaded: StudiesResults | None = None) -> 
     if any(len(c[0]) for c in curves.values()):
         pictures["table5_curves"] = "table5_val_curves.png"
         plot_val_curves(curves, results / pictures["table5_curves"], "Table V runs: validation mIoU per epoch")
-    ratio = sorted((r for r in records.values() if r.get("full_ratio") is not None), key=lambda r: r["full_ratio"])
-    ratio = [r for r in ratio if r["miou"] is not None]
+    by_row = rows(plans, records)
+    bars = []
+    for ps in by_row.values():
+        s = spread(ps, records)
+        if "table5" in ps[0].tables and s is not None:
+            name = PAPER_TABLE_V[ps[0].model][0] if ps[0].model in PAPER_TABLE_V else ps[0].model
+            bars.append((name + (" (long budget)" if ps[0].name.endswith("-long") else ""),
+                         100 * s.mean, 100 * s.lo, 100 * s.hi))
+    if any(len(ps) > 1 for ps in by_row.values()) and bars:
+        pictures["table5_bars"] = "table5_bars.png"
+        plot_row_bars(bars, results / pictures["table5_bars"], "Table V at an equal budget: test mIoU")
+    ratio = sorted(((ps[0].ratio, s) for ps in by_row.values() if ps[0].ratio is not None
+                    and (s := spread(ps, records)) is not None), key=lambda rs: rs[0])
     if ratio:
         pictures["ratio"] = "ratio_curve.png"
-        n_img = ratio[0]["train_images"]
-        plot_ratio_curve({"DABNet-Lite (ours)": ([r["full_ratio"] for r in ratio], [100 * r["miou"] for r in ratio])},
-                         results / pictures["ratio"], f"test mIoU vs fully labelled share ({n_img} training images)",
-                         reference={"paper (sketch from its text: >88, +4, flat after 20 %)": PAPER_FIG11_SKETCH})
+        first = next(records[p.name] for p in plans if p.ratio is not None and p.name in records)
+        xs = [r for r, _ in ratio]
+        several = any(s.n > 1 for _, s in ratio)
+        plot_ratio_curve({"DABNet-Lite (ours)" + (": mean over seeds" if several else ""):
+                          (xs, [100 * s.mean for _, s in ratio])},
+                         results / pictures["ratio"], f"test mIoU vs fully labelled share ({first['train_images']} "
+                         "training images)",
+                         reference={"paper (sketch from its text: >88, +4, flat after 20 %)": PAPER_FIG11_SKETCH},
+                         bands={"DABNet-Lite (ours): mean over seeds": ([100 * s.lo for _, s in ratio],
+                                                                         [100 * s.hi for _, s in ratio])}
+                         if several else None)
     return pictures
 
 

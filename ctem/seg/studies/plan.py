@@ -15,7 +15,7 @@ def table5_models(params: StudiesParams) -> list[str]:
     from ctem.seg.models import check_names, names  # torch: the command line reads this module for --help
 
     models = list(params.models) if params.models else names()
-    check_names(models)
+    check_names(models + ([params.peer] if params.peer else []))
     if HEADLINE not in models:
         models.append(HEADLINE)
     order = list(PAPER_TABLE_V)
@@ -24,12 +24,14 @@ def table5_models(params: StudiesParams) -> list[str]:
 
 
 def plan_runs(params: StudiesParams) -> list[RunPlan]:
-    """Every run of the set with its time limit: the headline run first, then Fig. 11's ratios, Table V's peers
-    and Table IV's grid. The runs that the goals are judged on come first (an interrupted set has them), and a
-    run's limit does not depend on its place."""
-    return _plan(params.studies, batch_size=params.batch_size, models=table5_models(params),
-                 ratio_models=(HEADLINE,), ratios=params.ratios, headline=HEADLINE, budget_s=params.budget_s(),
-                 headline_share=params.headline_share)
+    """Every run of the set with its time limit and seed (:func:`ctem.seg.benchmark_plan.plan_runs`): the long
+    headline run, DABNet-Lite's runs at every seed, Fig. 11's shares at every seed, the best peer at every seed,
+    the other peers and Table IV's grid, every run but the headline at the same limit."""
+    models = table5_models(params)
+    repeated = (params.peer,) if params.peer in models else ()
+    return _plan(params.studies, batch_size=params.batch_size, models=models, ratio_models=(HEADLINE,),
+                 ratios=params.ratios, headline=HEADLINE, budget_s=params.budget_s(),
+                 headline_share=params.headline_share, seeds=params.seeds, repeated=repeated)
 
 
 __all__ = ["RunPlan", "plan_runs", "table5_models"]

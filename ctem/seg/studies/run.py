@@ -65,10 +65,11 @@ class _Context:
 def _spec(ctx: _Context, plan: RunPlan) -> dict[str, Any]:
     """What a finished run must match to be kept: dataset, network, training set, recipe, budget and profile."""
     p = ctx.params
+    seed = p.seed if plan.seed is None else plan.seed
     train_set: Any = "train" if plan.ratio is None else {"full_ratio": plan.ratio, "ratio_images": p.ratio_images,
-                                                           "selection_seed": p.seed}
+                                                           "selection_seed": seed}
     return {"dataset": ctx.fingerprint, "model": plan.model, "options": jsonable_options(plan.options_dict),
-            "batch_size": plan.batch_size, "size": list(ctx.size), "train_set": train_set, "seed": p.seed,
+            "batch_size": plan.batch_size, "size": list(ctx.size), "train_set": train_set, "seed": seed,
             "augment": p.augment, "device": p.device, "time_limit_s": plan.time_limit_s,
             "max_epochs": p.max_epochs, "validate": True,
             "profile": {"size": list(p.profile_size), "threads": p.profile_threads, "warmup": p.fps_warmup,
@@ -120,10 +121,12 @@ def run_studies(
     size = params.training_size(native)
     ctx = _Context(ds, params, size, results, work, fingerprint, git_commit())
     plans = plan_runs(params)
-    selections = None
+    selections: dict[int, Any] = {}  #: by seed: Fig. 11's training sets
     if any(p.ratio is not None for p in plans):
         try:
-            selections = partial_ratio_selection(ds.samples, params.ratio_images, tuple(params.ratios), params.seed)
+            for seed in sorted({params.seed if p.seed is None else p.seed for p in plans if p.ratio is not None}):
+                selections[seed] = partial_ratio_selection(ds.samples, params.ratio_images, tuple(params.ratios),
+                                                           seed)
         except CtemError as e:
             raise CtemError(f"{e}; build the dataset with partial masks (make-partial) or skip Fig. 11 "
                             "(--ratios none or --studies without fig11)") from None
@@ -159,8 +162,7 @@ def run_studies(
         items = None
         selection = None
         if plan.ratio is not None:
-            assert selections is not None
-            selection = selections[plan.ratio]
+            selection = selections[params.seed if plan.seed is None else plan.seed][plan.ratio]
             items = selection_items(selection)
         rec = _run_one(ctx, runner, plan, specs[plan.name], items, selection, colours)
         write_json(record_path(results, plan.name), rec, "studies_run")
@@ -221,12 +223,12 @@ def _run_one(ctx: _Context, runner: Any, plan: RunPlan, spec: dict[str, Any], it
 
     t0 = time.perf_counter()
     train_items = items if items is not None else training_items(ds.split("train"))
-    colour_key = normalise({"train_set": spec["train_set"], "size": list(ctx.size), "seed": p.seed})
+    colour_key = normalise({"train_set": spec["train_set"], "size": list(ctx.size), "seed": spec["seed"]})
     ckey = json.dumps(colour_key)
     if ckey not in colours:
         log.info(f"run {plan.name}: colour classifier on the same {len(train_items)} training images")
         colours[ckey] = colour_baseline(train_items, [(s.image, s.annotation) for s in ds.split("test")],
-                                        ds.classes, ctx.size, p.seed)
+                                        ds.classes, ctx.size, spec["seed"])
     colour_s = time.perf_counter() - t0
 
     n_full = sum(1 for _, kind in selection if kind == "full") if selection is not None else None
@@ -239,6 +241,8 @@ def _run_one(ctx: _Context, runner: Any, plan: RunPlan, spec: dict[str, Any], it
         "batch_size": plan.batch_size,
         "tables": list(plan.tables),
         "headline": plan.headline,
+        "seed": spec["seed"],
+        "group": plan.group,
         "full_ratio": plan.ratio,
         "n_full": n_full,
         "n_partial": len(selection) - n_full if selection is not None else None,
