@@ -342,3 +342,25 @@ def test_command_rejects_bad_input(dataset, tmp_path, capsys):
     assert "unknown model(s) nonet" in fails(str(dataset), "--results", str(tmp_path / "r"), "--peer", "nonet")
     assert "studies.json: file not found" in fails("--report-only", "--results", str(tmp_path / "none"))
     assert not (tmp_path / "r").exists() and not (tmp_path / "none").exists()
+
+
+def test_real_terrain_goals_judge_the_headline_model_against_the_colour_classifier():
+    from ctem.seg.benchmark_plan import RunPlan
+    from ctem.seg.studies.terrain_goals import marsscapes_goals
+
+    classes = ["soil", "gravel", "bedrock", "rock", "background"]
+    plans = [RunPlan("dabnet-lite", "dabnet-lite", (), 8, ("table5",), headline=True, seed=0),
+             RunPlan("dabnet", "dabnet", (), 8, ("table5",), seed=0)]
+
+    def rec(miou, iou, colour, minutes, epochs=30):
+        return {"miou": miou, "iou": iou, "colour": {"miou": colour}, "train_seconds": 60 * minutes,
+                "epochs": epochs}
+
+    good = marsscapes_goals(plans, {"dabnet-lite": rec(0.70, [0.8, 0.45, 0.6, 0.5, 0.9], 0.2, 25)}, classes)
+    assert [g["verdict"] for g in good] == ["met"] * 4
+    assert good[2]["measured"] == "70.0 % vs 20.0 % (3.50x)"
+    bad = marsscapes_goals(plans, {"dabnet-lite": rec(0.60, [0.8, 0.25, 0.6, None, 0.9], 0.3, 70)}, classes)
+    assert [g["verdict"] for g in bad] == ["missed by 5.0 points", "missed by 15.0 points", "missed: 2.00x",
+                                           "missed by 10.0 min"]
+    assert bad[1]["measured"] == "lowest gravel 25.0 %" and "gravel 25.0 %" in bad[1]["outlook"]
+    assert {g["verdict"] for g in marsscapes_goals(plans, {}, classes)} == {"not measured"}

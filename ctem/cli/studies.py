@@ -89,6 +89,7 @@ def studies_cmd(
                                                                   "again from the kept JSON; run nothing."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Run again the runs recorded under another plan "
                                                               "(budget, size, dataset) and replace their records."),
+    goals_: str = option(P, "goals"),
     budget_minutes: float | None = option(P, "budget_minutes"),
     headline_share: float = option(P, "headline_share", show_default="1/3"),
     max_epochs: int = option(P, "max_epochs"),
@@ -125,7 +126,8 @@ def studies_cmd(
     if dataset is None:
         raise CtemError("DATASET is needed (or --report-only)")
     params = StudiesParams(
-        budget_minutes=budget_minutes, headline_share=headline_share, max_epochs=max_epochs, size=parse_size(size),
+        goals=goals_, budget_minutes=budget_minutes, headline_share=headline_share, max_epochs=max_epochs,
+        size=parse_size(size),
         device=device, models=_names(models) or None, studies=_names(studies), ratios=_ratios(ratios),
         ratio_images=ratio_images, batch_size=batch_size, seeds=_seeds(seeds),
         peer=None if peer is not None and peer.strip().lower() == "none" else (peer or P.default("peer")),

@@ -12,12 +12,16 @@ HEADLINE = "dabnet-lite"
 CPU_SIZE = (135, 240)
 CPU_BUDGET_MINUTES = 180.0
 TABLES = ("table5", "table4", "fig11")
+GOALS = ("yard", "marsscapes")
 
 
 @dataclass(frozen=True)
 class StudiesParams(Params):
     """Parameters of :func:`run_studies` (the run settings ``same_as`` :class:`ctem.seg.config.RunSettings`)."""
 
+    goals: str = param("yard", "The goals the page judges: yard (this reproduction's, on the synthetic yard) or "
+                               "marsscapes (real Mars terrain: DABNet-Lite >= 65 % on sols it did not train on).",
+                       choices=GOALS)
     budget_minutes: float | None = param(None, "Training wall time for the whole set, in minutes; default: 180 on "
                                                "cpu, none on cuda (every run trains max_epochs).", gt=0,
                                          optional=True)
