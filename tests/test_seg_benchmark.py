@@ -209,6 +209,8 @@ def test_run_settings_have_one_default_each():
     for f in ("ratio_images", "ratios", "profile_size", "profile_threads", "fps_warmup", "fps_repeats", "overlays",
               "fresh_process"):
         assert RunSettings.default(f) == BenchmarkConfig.default(f) == StudiesParams.default(f), f
+    assert RunSettings.default("class_weight_c") == TrainConfig.default("class_weight_c") == \
+        StudiesParams.default("class_weight_c") == 1.1  # the paper's c (eq. 3)
     assert BenchmarkConfig.default("profile_size") == PROFILE_SIZE == (540, 960)
     assert TrainConfig().epochs == BenchmarkConfig().epochs == StudiesParams().max_epochs == 100
     commands = typer.main.get_command(app).commands

@@ -141,7 +141,8 @@ class Runner:
         return TrainConfig(model=plan.model, options=plan.options_dict, epochs=epochs, batch_size=plan.batch_size,
                            size=self.size, augment=s.augment,
                            seed=s.seed if plan.seed is None else plan.seed, device=s.device, workers=self.workers,
-                           threads=s.threads, validate=self.validate, time_limit_s=time_limit_s)
+                           threads=s.threads, validate=self.validate, time_limit_s=time_limit_s,
+                           class_weight_c=s.class_weight_c)
 
     def train(self, plan: RunPlan, run_dir: Path, *, epochs: int, items: list[tuple[Path, Path]] | None = None,
               time_limit_s: float | None = None, resume_key: dict[str, Any] | None = None) -> Trained:

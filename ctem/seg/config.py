@@ -94,6 +94,7 @@ class RunSettings(Params):
     threads: int | None = same_as(TrainConfig, "threads", doc="Torch CPU threads for training; default: every core "
                                   "this process may use.")
     augment: bool = same_as(TrainConfig, "augment")
+    class_weight_c: float = same_as(TrainConfig, "class_weight_c")
     ratio_images: int = param(500, "Training images of the partial-ratio study.", ge=1)
     ratios: tuple[float, ...] = param(RATIOS, "Fully labelled shares (%) of the partial-ratio study.", ge=0, le=100)
     profile_size: tuple[int, int] = param(PROFILE_SIZE, "Size (H, W) for FLOPs and FPS.", ge=1)

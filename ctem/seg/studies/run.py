@@ -73,7 +73,10 @@ def _spec(ctx: _Context, plan: RunPlan) -> dict[str, Any]:
             "augment": p.augment, "device": p.device, "time_limit_s": plan.time_limit_s,
             "max_epochs": p.max_epochs, "validate": True,
             "profile": {"size": list(p.profile_size), "threads": p.profile_threads, "warmup": p.fps_warmup,
-                        "repeats": p.fps_repeats}}
+                        "repeats": p.fps_repeats},
+            # the class weights' c only where it is not the paper's: the records made before it was a setting hold
+            **({"class_weight_c": p.class_weight_c}
+               if p.class_weight_c != StudiesParams.default("class_weight_c") else {})}
 
 
 def _train_key(spec: dict[str, Any]) -> dict[str, Any]:
