@@ -18,6 +18,7 @@ from ctem.console import console, info, is_quiet
 from ctem.errors import CtemError
 from ctem.seg.benchmark_plan import RunPlan
 from ctem.seg.studies import StudiesParams, StudiesReport, draw_pictures, goals, load_results, run_studies
+from ctem.seg.studies.terrain_goals import marsscapes_goals
 from ctem.stage import ParamError
 
 P = StudiesParams
@@ -69,7 +70,8 @@ def show_goals(report: StudiesReport) -> None:
     table = Table(title=f"goals ({len(report.ran)} run(s) trained now, {len(report.skipped)} kept from before)")
     for col in ("goal", "target", "measured", "verdict"):
         table.add_column(col)
-    for g in goals([RunPlan.from_json(p) for p in report.plan], by_name, report.dataset["classes"]):
+    judge = marsscapes_goals if report.params.get("goals") == "marsscapes" else goals
+    for g in judge([RunPlan.from_json(p) for p in report.plan], by_name, report.dataset["classes"]):
         table.add_row(g["goal"], g["target"], g["measured"], g["verdict"])
     console.print(table)
 

@@ -62,10 +62,10 @@ def terrain_section(results: Path, doc: Path) -> str:
     classes, prm, ds = meta["dataset"]["classes"], meta["params"], meta["dataset"]
     judge = marsscapes_goals if prm.get("goals") == "marsscapes" else goals
     name = "real Mars terrain (MarsScapes)" if prm.get("goals") == "marsscapes" else Path(ds["path"]).name
-    L = [f"## {name.capitalize() if name[0].islower() else name}: `{results.name}`", ""]
+    L = [f"## {name[0].upper() + name[1:]}: `{results.name}`", ""]
     L.append(f"Command: `{meta['command'] or 'ctem studies'}`; dataset `{ds['path']}` (fingerprint "
              f"`{ds['fingerprint']}`): {ds['images']['train']} train / {ds['images']['val']} val / "
-             f"{ds['images']['test']} test images; classes {', '.join(classes)}. {_budget_text(meta, plans)}.")
+             f"{ds['images']['test']} test images; classes {', '.join(classes)}. {_budget_text(meta, plans)}")
     L.append("")
     page = results.with_suffix(".md")
     if page.is_file():
