@@ -26,6 +26,7 @@ Open3D). A signal during Python's own start-up, before any of ctem runs, still e
 
 from __future__ import annotations
 
+import _thread
 import contextlib
 import signal
 import sys
@@ -75,12 +76,35 @@ def _handler(signum, frame) -> None:
     _interrupt(signum)
 
 
+def _raise_again(signum, frame) -> None:
+    signal.signal(signum, signal.SIG_IGN)
+    raise Interrupted(signum)
+
+
+def _unraisable(args) -> None:
+    """``sys.unraisablehook``: a signal that came while Python ran a weakref callback or a finaliser raised there,
+    where Python only prints the exception and goes on (and the signals are ignored by then): deliver it again to
+    the main thread, at its next instruction, instead of printing a traceback and finishing the command."""
+    if isinstance(args.exc_value, Interrupted):
+        signal.signal(args.exc_value.signum, _raise_again)
+        # from another thread: the main thread takes it at its next instruction, after this hook has returned
+        later = threading.Timer(0.05, _thread.interrupt_main, (args.exc_value.signum,))
+        later.daemon = True
+        later.start()
+        return
+    _previous_unraisable(args)
+
+
+_previous_unraisable = sys.unraisablehook
+
+
 def install() -> dict[int, object] | None:
     """Install the handlers (in the main thread only; elsewhere nothing happens and None is returned). Returns
     the previous handlers, for :func:`restore`."""
     if threading.current_thread() is not threading.main_thread():
         return None
     previous = {s: signal.getsignal(s) for s in SIGNALS}
+    sys.unraisablehook = _unraisable
     for s in SIGNALS:
         if previous[s] is not signal.SIG_IGN:  # an inherited "ignore" (nohup, a script's background job) stays
             signal.signal(s, _handler)

@@ -166,3 +166,30 @@ def test_ignored_sigint_is_kept(tmp_path, yard):
     _, err = p.communicate(timeout=300)
     assert p.returncode == 0, err
     assert (out / "splits.json").is_file()
+
+
+def test_a_signal_inside_a_weakref_callback_still_interrupts(tmp_path):
+    """Python only prints an exception raised in a weakref callback or a finaliser and goes on; a SIGINT that lands
+    there (build-splits hit it once in a suite run) must still end the command, without a traceback."""
+    script = tmp_path / "s.py"
+    script.write_text(
+        "import os, signal, sys, time, weakref\n"
+        "from ctem import interrupts\n"
+        "interrupts.install()\n"
+        "class A: pass\n"
+        "def cb(_):\n"
+        "    os.kill(os.getpid(), signal.SIGINT)\n"
+        "    for _ in range(1000): pass\n"
+        "a = A(); r = weakref.ref(a, cb)\n"
+        "try:\n"
+        "    del a\n"
+        "    t = time.time()\n"
+        "    while time.time() - t < 2: pass\n"
+        "    print('not interrupted')\n"
+        "except interrupts.Interrupted as e:\n"
+        "    print('interrupted', e.code)\n")
+    import subprocess
+    import sys as _sys
+
+    r = subprocess.run([_sys.executable, str(script)], capture_output=True, text=True, timeout=60)
+    assert r.stdout.strip() == "interrupted 130" and "Traceback" not in r.stderr, (r.stdout, r.stderr)
