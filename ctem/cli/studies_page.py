@@ -8,6 +8,7 @@ import json
 import os
 from collections.abc import Sequence
 from pathlib import Path
+from statistics import fmean
 from typing import Any
 
 from ctem.io.atomic import write_bytes
@@ -195,7 +196,7 @@ def results_markdown(meta: dict[str, Any], plans: Sequence[RunPlan], records: di
     add(f"| Method | mIoU (%) | paper mIoU (%) | Params (M) | paper | FLOPs (G) | paper | {fps_cols} | paper FPS "
         "(GTX 1080) | epochs | train (min) |")
     add("|" + "---|" * (10 + len(devices)))
-    by_row = rows(plans, records)
+    by_row = rows(plans)
     for row, ps in by_row.items():
         p = ps[0]
         if "table5" not in p.tables:
@@ -213,7 +214,7 @@ def results_markdown(meta: dict[str, Any], plans: Sequence[RunPlan], records: di
         fps = " | ".join(fmt(r["fps"].get(d)) for d in devices)
         miou = s.text() + (f", {len(ps) - s.n} not run yet" if s.n < len(ps) else "")
         add(f"| {name} | {miou} | {pm[0]} | {r['params'] / 1e6:.2f} | {pm[1]} | {r['gmac']:.2f} | {pm[2]} "
-            f"| {fps} | {pm[3]} | {_epochs(done_here)} | {minutes(_mean(r['train_seconds'] for r in done_here))} |")
+            f"| {fps} | {pm[3]} | {_epochs(done_here)} | {minutes(fmean(r['train_seconds'] for r in done_here))} |")
     add("")
     add(_conventions(meta))
     add("")
@@ -260,7 +261,7 @@ def results_markdown(meta: dict[str, Any], plans: Sequence[RunPlan], records: di
         add("| Full (%) | Full imgs | Partial imgs | mIoU (%) | paper (its text) | colour classifier mIoU (%) | epochs "
             "| train (min) |")
         add("|---|---|---|---|---|---|---|---|")
-        for ps in (ps for ps in rows(plans, records).values() if ps[0].ratio is not None):
+        for ps in (ps for ps in rows(plans).values() if ps[0].ratio is not None):
             p = ps[0]
             done_here = [records[q.name] for q in ps if q.name in records]
             s = spread(ps, records)
@@ -273,7 +274,7 @@ def results_markdown(meta: dict[str, Any], plans: Sequence[RunPlan], records: di
             miou = s.text() + (f", {len(ps) - s.n} not run yet" if s.n < len(ps) else "")
             add(f"| {p.ratio:g} | {r['n_full']} | {r['n_partial']} | {miou} | {paper} | "
                 f"{colour.text() if colour else '-'} | {_epochs(done_here)} | "
-                f"{minutes(_mean(r['train_seconds'] for r in done_here))} |")
+                f"{minutes(fmean(r['train_seconds'] for r in done_here))} |")
         add("")
         add("The paper prints no values for Fig. 11; its text says: above 88 % mIoU with partial labels only, about "
             "+4 points at 10 % full, the rise slowing at 20 % and about +1 point more up to 100 %, on 500 training "
@@ -325,11 +326,6 @@ def results_markdown(meta: dict[str, Any], plans: Sequence[RunPlan], records: di
         f"test split, profiling and the colour classifier took {minutes(extra)} min more. Parameters: "
         + ", ".join(f"{k} {json.dumps(v)}" for k, v in prm.items()) + ".")
     return "\n".join(L) + "\n"
-
-
-def _mean(values) -> float:
-    values = list(values)
-    return sum(values) / len(values)
 
 
 def _epochs(recs: Sequence[dict[str, Any]]) -> str:

@@ -49,6 +49,8 @@ CHUNK = 1 << 20
 """Bytes copied at a time while unpacking."""
 
 _METHODS = {zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED, zipfile.ZIP_BZIP2, zipfile.ZIP_LZMA}
+#: what zipfile and its decompressors raise on a malformed member (NotImplementedError: a compression method
+#: zipfile cannot decode), each turned into one line naming the archive
 _ERRORS = (zipfile.BadZipFile, zipfile.LargeZipFile, zlib.error, EOFError, OSError, ValueError, struct.error,
            NotImplementedError, RuntimeError, KeyError, IndexError, OverflowError, UnicodeError)
 

@@ -87,7 +87,7 @@ def goals(plans: Sequence[RunPlan], records: dict[str, dict[str, Any]],
                     "outlook": "" if met else "The colour classifier has no training budget: above the goal, the "
                                               "classes of this dataset are separable by colour alone to that extent."})
     out.extend(_table5_goal(plans, records))
-    by_ratio = {ps[0].ratio: ps for ps in rows(plans, records).values() if ps[0].ratio is not None}
+    by_ratio = {ps[0].ratio: ps for ps in rows(plans).values() if ps[0].ratio is not None}
     spreads = {k: s for k, ps in by_ratio.items() if (s := spread(ps, records)) is not None}
     m = {k: 100 * s.mean for k, s in spreads.items()}
     if 0.0 in m and 100.0 in m:
@@ -135,7 +135,7 @@ def goals(plans: Sequence[RunPlan], records: dict[str, dict[str, Any]],
 
 def _table5_goal(plans: Sequence[RunPlan], records: dict[str, dict[str, Any]]) -> list[dict[str, str]]:
     """Table V at an equal budget: DABNet-Lite's row against the best peer's (the other repeated row), by means."""
-    by_row = {r: ps for r, ps in rows(plans, records).items()
+    by_row = {r: ps for r, ps in rows(plans).items()
               if "table5" in ps[0].tables and not ps[0].headline or r == HEADLINE}
     repeated = [r for r, ps in by_row.items() if len(ps) > 1 and ps[0].model != HEADLINE]
     if HEADLINE not in by_row or not repeated:

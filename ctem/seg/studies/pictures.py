@@ -70,7 +70,7 @@ def draw_pictures(results: Path | str, loaded: StudiesResults | None = None) -> 
     if any(len(c[0]) for c in curves.values()):
         pictures["table5_curves"] = "table5_val_curves.png"
         plot_val_curves(curves, results / pictures["table5_curves"], "Table V runs: validation mIoU per epoch")
-    by_row = rows(plans, records)
+    by_row = rows(plans)
     bars = []
     for ps in by_row.values():
         s = spread(ps, records)

@@ -53,7 +53,7 @@ class Spread:
         return f"{scale * self.mean:.1f} ({scale * self.lo:.1f}-{scale * self.hi:.1f}, {self.n} seeds)"
 
 
-def rows(plans: Sequence[RunPlan], records: dict[str, dict[str, Any]]) -> dict[str, list[RunPlan]]:
+def rows(plans: Sequence[RunPlan]) -> dict[str, list[RunPlan]]:
     """The plans by table row (:attr:`RunPlan.row`), rows in plan order."""
     out: dict[str, list[RunPlan]] = {}
     for p in plans:
