@@ -3,7 +3,7 @@
 Per frame (vectorised numpy): the pixels with depth in (0, max_range] are back-projected
 (``p_camera = depth * K^-1 (u, v, 1)``, pixel centres at integer coordinates), moved to the map frame
 (``p_map = R_map_world @ T_world_camera @ p_camera``) and binned to cells on flat cell indices
-(``row * columns + column``; ``np.unique`` then ``np.bincount`` per frame). Per cell:
+(``row * columns + column``; counted on the frame's bounding box of cells, then ``np.bincount`` per cell). Per cell:
 
 * ``points``: pixels that fell in it; ``frames``: frames with at least one of them (the *observations*);
 * height: mean and the population standard deviation of map z, merged frame by frame (Chan et al.'s pairwise
@@ -21,6 +21,9 @@ import numpy as np
 
 from ctem.errors import CtemError
 from ctem.geometry.camera import PinholeCamera
+
+BOX_PER_POINT = 8
+"""Cells of a frame's bounding box per mapped point up to which the cells are counted on the box, not sorted."""
 
 
 @dataclass(frozen=True)
@@ -66,6 +69,24 @@ def max_ray_slope(camera: PinholeCamera) -> float:
     return float(math.sqrt(1.0 + np.max(x**2) + np.max(y**2)))
 
 
+def _cells_of(row: np.ndarray, col: np.ndarray, cols: int) -> tuple[np.ndarray, np.ndarray]:
+    """(cells, inv): the sorted flat indices of the cells the points (row, col) fall in and each point's position
+    in them (``np.unique(row * cols + col, return_inverse=True)``). Counted on the points' bounding box of cells
+    (``np.bincount``: linear in points + box) rather than sorted (n log n, the bulk of a 960x540 frame's cost);
+    a box over :data:`BOX_PER_POINT` cells a point (a sparse frame on a fine grid) falls back to the sort."""
+    r0, c0 = int(row.min()), int(col.min())
+    bw = int(col.max()) - c0 + 1
+    box = (int(row.max()) - r0 + 1) * bw
+    if box > BOX_PER_POINT * row.size:
+        cells, inv = np.unique(row * cols + col, return_inverse=True)
+        return cells, inv.ravel()
+    local = (row - r0) * bw + (col - c0)
+    hit = np.flatnonzero(np.bincount(local, minlength=box))
+    compact = np.zeros(box, np.int64)
+    compact[hit] = np.arange(hit.size)
+    return (r0 + hit // bw) * cols + (c0 + hit % bw), compact[local]
+
+
 class Fuser:
     """Per-cell accumulators of one trial's map (see the module); :meth:`add` one frame at a time."""
 
@@ -73,7 +94,7 @@ class Fuser:
         self.grid = grid
         self.k = int(num_classes)
         self.max_range = float(max_range)
-        self.rays = camera.rays().reshape(-1, 3)
+        self.rays = np.ascontiguousarray(camera.rays().reshape(-1, 3).T, np.float64)  # (3, H W): rows gather fast
         n = grid.cells
         self.points = np.zeros(n, np.int64)
         self.frames = np.zeros(n, np.int64)
@@ -91,19 +112,18 @@ class Fuser:
         idx = np.flatnonzero(valid)
         if idx.size == 0:
             return 0
-        pc = self.rays[idx] * d[idx, None]
         T = np.asarray(T_map_camera, np.float64)
-        p = pc @ T[:3, :3].T + T[:3, 3]
+        dv = d[idx]
+        rx, ry, rz = self.rays[0, idx], self.rays[1, idx], self.rays[2, idx]
+        # p_map = R (d ray) + t, one axis at a time on flat arrays ((n, 3) @ (3, 3) is several times slower)
+        x, y, z = ((T[i, 0] * rx + T[i, 1] * ry + T[i, 2] * rz) * dv + T[i, 3] for i in range(3))
         g = self.grid
-        col = np.floor((p[:, 0] - g.x0) / g.cell).astype(np.int64)
-        row = np.floor((p[:, 1] - g.y0) / g.cell).astype(np.int64)
+        col = np.floor((x - g.x0) / g.cell).astype(np.int64)
+        row = np.floor((y - g.y0) / g.cell).astype(np.int64)
         inside = (col >= 0) & (col < g.cols) & (row >= 0) & (row < g.rows)
         if not inside.all():  # only by rounding at the grid's edge: the grid covers max_range around the path
-            idx, p, col, row = idx[inside], p[inside], col[inside], row[inside]
-        flat = row * g.cols + col
-        cells, inv = np.unique(flat, return_inverse=True)
-        inv = inv.ravel()
-        z = p[:, 2]
+            idx, z, col, row = idx[inside], z[inside], col[inside], row[inside]
+        cells, inv = _cells_of(row, col, g.cols)
         nb = np.bincount(inv, minlength=cells.size).astype(np.int64)
         mb = np.bincount(inv, weights=z, minlength=cells.size) / nb
         m2b = np.bincount(inv, weights=(z - mb[inv]) ** 2, minlength=cells.size)
