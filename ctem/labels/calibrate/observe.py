@@ -7,8 +7,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from ctem.errors import CtemError
+from ctem.geometry.se3 import invert
 from ctem.labels.calibrate.problem import TrialProblem
 from ctem.labels.calibrate.solve import GOAL, NAMES, UNITS, Solution, check_motion, solve
 
@@ -41,6 +43,39 @@ def _goal(n_trials: int) -> np.ndarray:
     return np.r_[GOAL[:6], [GOAL[6]] * n_trials]
 
 
+ARC_SPREAD = 0.1
+"""A trial drives a steady arc when its body twist (turn rate and velocity between frames) varies by less than
+this share of its mean: then a clock offset is exactly a turn of the mount (see :func:`arc_direction`)."""
+
+
+def steady_arc(prob: TrialProblem) -> np.ndarray | None:
+    """The mean body twist (rad/s about, m/s along the body axes; (6,)) of a trial that drives a steady arc, else
+    None."""
+    B = prob.traj.interpolate(prob.stamps + prob.offset0)
+    if len(B) < 3:
+        return None
+    rel = invert(B[:-1]) @ B[1:]
+    dt = np.diff(prob.stamps)[:, None]
+    tw = np.concatenate([Rotation.from_matrix(rel[:, :3, :3]).as_rotvec() / dt, rel[:, :3, 3] / dt], 1)
+    mean = tw.mean(0)
+    spread = np.linalg.norm(tw - mean, axis=1).mean() / max(np.linalg.norm(mean), 1e-9)
+    return mean if spread < ARC_SPREAD else None
+
+
+def arc_direction(twist: np.ndarray, T0: np.ndarray, offset_index: int, n: int) -> np.ndarray:
+    """(n,) the parameter change (deg, mm, ms) that a steady arc cannot see: 1 ms more clock offset with the mount
+    turned back by what the body turns and moves in 1 ms. On an arc T_world_body(t + d) = T_world_body(t)
+    exp(d xi), so T_world_body(t + offset + d) exp(-d xi) T_body_camera is the same camera pose: to first order
+    the rotation changes by -d omega and the translation by -d (omega x t0 + v)."""
+    w, v = twist[:3], twist[3:]
+    d = 1e-3  # s: one ms of offset
+    u = np.zeros(n)
+    u[:3] = -np.degrees(w) * d
+    u[3:6] = -(np.cross(w, T0[:3, 3]) + v) * d * 1000.0
+    u[offset_index] = 1.0
+    return u
+
+
 def motion_words(prob: TrialProblem) -> list[str]:
     """Why a trial's motion leaves something unobservable (empty when its motion is rich)."""
     rv = prob.body_rotation_axes()
@@ -53,17 +88,9 @@ def motion_words(prob: TrialProblem) -> list[str]:
             out.append(f"trial {prob.trial} rotates about one axis only ({which}): the camera's position along "
                        "that axis is not observable; rotation about another axis "
                        "(tilting over bumps: roll and pitch) makes it observable")
-    B = prob.traj.interpolate(prob.stamps + prob.offset0)
-    if len(B) >= 3:
-        from scipy.spatial.transform import Rotation
-
-        rel = np.linalg.inv(B[:-1]) @ B[1:]
-        dt = np.diff(prob.stamps)[:, None]
-        tw = np.concatenate([Rotation.from_matrix(rel[:, :3, :3]).as_rotvec() / dt, rel[:, :3, 3] / dt], 1)
-        spread = np.linalg.norm(tw - tw.mean(0), axis=1).mean() / max(np.linalg.norm(tw.mean(0)), 1e-9)
-        if spread < 0.1:
-            out.append(f"trial {prob.trial} drives a steady arc (constant speed and turn rate): a clock offset "
-                       "looks like a turn of the camera mount; changes of speed or turn rate make it observable")
+    if steady_arc(prob) is not None:
+        out.append(f"trial {prob.trial} drives a steady arc (constant speed and turn rate): a clock offset "
+                   "looks like a turn of the camera mount; changes of speed or turn rate make it observable")
     return out
 
 
@@ -106,13 +133,22 @@ def observe(sol: Solution, probs: list[TrialProblem], weak: float) -> Observabil
         rep_o = (reps / S) @ Vo @ Vo.T * S
         return np.sqrt((m - 1) / m * np.sum((rep_o - rep_o.mean(0)) ** 2, 0)) if m > 1 else np.full(len(f), np.nan)
 
-    Vo, Vn = split(V[:, weak_dirs])
+    # a steady arc's offset-and-mount direction is held whatever its noise says (it is exactly degenerate)
+    arcs = []
+    for j, p in enumerate(probs):
+        twist = steady_arc(p)
+        if twist is not None and sol.free[6 + j]:
+            u = arc_direction(twist, p.T0, 6 + j, N)[f] / S
+            arcs.append((p.trial, u / np.linalg.norm(u)))
+    held = np.concatenate([V[:, weak_dirs]] + [u[:, None] for _, u in arcs], 1)
+    Vo, Vn = split(held)
     jk = jackknife(Vo)
     # a parameter whose own standard error exceeds `weak` goals is held at the prior too
     share = np.sum(Vn**2, axis=1)
     loose = [k for k in range(len(f)) if share[k] <= MIXED and jk[k] / S[k] > weak]
     if loose:
-        Vo, Vn = split(np.concatenate([V[:, weak_dirs], np.eye(len(f))[:, loose]], 1))
+        held = np.concatenate([held, np.eye(len(f))[:, loose]], 1)
+        Vo, Vn = split(held)
         if Vo.shape[1] == 0:
             raise CtemError(f"trial(s) {', '.join(trials)}: too little motion for anything to be observable; record "
                             "the rig turning about the vertical, tilting over bumps (roll and pitch) and changing "
@@ -141,6 +177,11 @@ def observe(sol: Solution, probs: list[TrialProblem], weak: float) -> Observabil
         else:
             text = "a combination of " + ", ".join(f"{n} ({c:+.2f})" for _, n, c in parts)
         directions.append(f"{text} (standard error {se[k]:.0f} goals: kept at the prior)")
+    for trial, u in arcs:
+        v = u / np.max(np.abs(u))
+        parts = sorted(((abs(v[j]), names[f[j]], v[j]) for j in range(len(f)) if abs(v[j]) >= 0.2), reverse=True)
+        directions.append("a combination of " + ", ".join(f"{n} ({c:+.2f})" for _, n, c in parts)
+                          + f" (trial {trial}'s steady arc cannot tell them apart: kept at the prior)")
     directions += loose_words
     if directions:
         for p in probs:
@@ -171,5 +212,5 @@ def estimate(probs: list[TrialProblem], params) -> tuple[Solution, Observability
     return sol, obs
 
 
-__all__ = ["MIXED", "STRONG", "Observability", "estimate", "motion_words", "observe", "parameter_names",
-           "with_solution"]
+__all__ = ["ARC_SPREAD", "MIXED", "STRONG", "Observability", "arc_direction", "estimate", "motion_words", "observe",
+           "parameter_names", "steady_arc", "with_solution"]
