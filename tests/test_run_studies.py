@@ -259,6 +259,14 @@ def test_seeds_make_rows_with_a_mean_and_a_spread(dataset, tmp_path):
     assert "## Headline run: DABNet-Lite at the long budget (dabnet-lite-long" in text
     for ref in ("results/table5_bars.png", "results/ratio_curve.png", "results/confusion_dabnet-lite-long.png"):
         assert (tmp_path / ref).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and f"]({ref})" in text
+    # kept inside another results folder, the same study is a section whose rows are the seeds' means too
+    from ctem.cli.studies_page import terrain_section
+
+    section = terrain_section(results, doc).splitlines()
+    assert section[0] == "## The synthetic yard, every run at one budget, 2 seed(s) (ds): `results`"
+    row = next(ln for ln in section if ln.startswith("| DABNet-Lite |"))
+    assert row.split(" | ")[1] == f"{sum(m) / 2:.1f} ({min(m):.1f}-{max(m):.1f}, 2 seeds)"
+    assert sum(ln.startswith("| DABNet-Lite |") for ln in section) == 1
 
 
 def test_a_half_trained_run_resumes_from_its_checkpoint(dataset, tmp_path):

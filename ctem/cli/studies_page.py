@@ -11,6 +11,8 @@ from pathlib import Path
 from statistics import fmean
 from typing import Any
 
+import numpy as np
+
 from ctem.io.atomic import write_bytes
 from ctem.seg.benchmark_plan import RunPlan
 from ctem.seg.benchmark_table import fmt
@@ -62,7 +64,9 @@ def terrain_section(results: Path, doc: Path) -> str:
     meta, plans, records = loaded.meta, loaded.plans, loaded.records
     classes, prm, ds = meta["dataset"]["classes"], meta["params"], meta["dataset"]
     judge = marsscapes_goals if prm.get("goals") == "marsscapes" else goals
-    name = "real Mars terrain (MarsScapes)" if prm.get("goals") == "marsscapes" else Path(ds["path"]).name
+    seeds = prm.get("seeds") or [prm.get("seed")]
+    name = ("real Mars terrain (MarsScapes)" if prm.get("goals") == "marsscapes"
+            else f"the synthetic yard, every run at one budget, {len(seeds)} seed(s) ({Path(ds['path']).name})")
     L = [f"## {name[0].upper() + name[1:]}: `{results.name}`", ""]
     L.append(f"Command: `{meta['command'] or 'ctem studies'}`; dataset `{ds['path']}` (fingerprint "
              f"`{ds['fingerprint']}`): {ds['images']['train']} train / {ds['images']['val']} val / "
@@ -79,15 +83,18 @@ def terrain_section(results: Path, doc: Path) -> str:
     L += ["", "| Method | mIoU (%) | " + " | ".join(f"{c} IoU" for c in classes) + " | epochs | train (min) |",
           "|" + "---|" * (4 + len(classes))]
     colour = None
-    for p in plans:
-        r = records.get(p.name)
-        if r is None:
-            L.append(f"| {p.name} | not run yet |" + " - |" * (len(classes) + 2))
+    for row, group in rows(plans).items():  # the runs of a row differ by seed only: mean (min-max) and mean IoUs
+        done_here = [records[p.name] for p in group if p.name in records]
+        if not done_here:
+            L.append(f"| {row} | not run yet |" + " - |" * (len(classes) + 2))
             continue
-        paper = PAPER_TABLE_V.get(p.model)
-        L.append(f"| {paper[0] if paper else p.model} | {pct(r['miou'])} | "
-                 + " | ".join(pct(v) for v in r["iou"]) + f" | {r['epochs']} | {minutes(r['train_seconds'])} |")
-        colour = colour or r["colour"]
+        paper = PAPER_TABLE_V.get(group[0].model)
+        name = paper[0] if paper and row == group[0].model else row  # the long run, Fig. 11's: their own names
+        per_class = np.mean([[np.nan if v is None else v for v in r["iou"]] for r in done_here], axis=0)
+        L.append(f"| {name} | {spread(group, records).text()} | "
+                 + " | ".join(pct(None if np.isnan(v) else float(v)) for v in per_class)
+                 + f" | {_epochs(done_here)} | {minutes(fmean(r['train_seconds'] for r in done_here))} |")
+        colour = colour or done_here[0]["colour"]
     if colour is not None:
         L.append(f"| colour classifier (same training set) | {pct(colour['miou'])} | "
                  + " | ".join(pct(v) for v in colour["iou"]) + " | - | - |")
