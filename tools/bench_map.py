@@ -3,8 +3,8 @@
 Steps (each resumable in ``--work``): a bench yard (``--trials`` x ``--frames`` at ``--height`` x ``--width``, the
 realistic sensor by default, and the same yard with the ideal sensor), propagate-labels on it (timed: the cost
 baseline), maps from the ground truth and from the propagated labels (timed, pictures off), a training yard of
-3 other trials, build-splits from its ground truth, a short DABNet-Lite training on all its samples (``--epochs``
-at ``--train-size``), fit-properties and predict-properties (every frame) on the bench yard, the map from those
+``--train-trials`` other trials rendered at the network's input size (``--train-size``), build-splits from its
+ground truth, a DABNet-Lite training on all its samples (``--epochs``), fit-properties and predict-properties (every frame) on the bench yard, the map from those
 predictions with the properties, evaluate-routes (per-image route scores) and the same route samples read from the maps.
 
 Tables printed:
@@ -17,8 +17,12 @@ Tables printed:
 * cost: seconds per frame of map (fusion, no pictures) and of propagate-labels in the same run, and the ratio;
 * memory: peak RSS of a map run in a fresh process fusing every 4th frame and every frame of the same trial.
 
-    python tools/bench_map.py [--work /tmp/ctem-bench-map] [--trials 2] [--frames 40] [--height 135]
-        [--width 240] [--epochs 30] [--train-size 68x120]
+    python tools/bench_map.py [--work /tmp/ctem-bench-map] [--trials 2] [--frames 40] [--height 540]
+        [--width 960] [--train-trials 24] [--epochs 20] [--train-size 135x240]
+
+The bench yard is at ``ctem synth``'s own size by default: the realistic sensor's depth-to-colour registration
+error is one pixel at any size, so its error on the ground shrinks as the image grows (at 240x135 a pixel's
+footprint is about a 2 cm cell).
 """
 
 from __future__ import annotations
@@ -153,10 +157,12 @@ def main() -> None:
     ap.add_argument("--work", type=Path, default=Path("/tmp/ctem-bench-map"))
     ap.add_argument("--trials", type=int, default=2)
     ap.add_argument("--frames", type=int, default=40)
-    ap.add_argument("--height", type=int, default=135)
-    ap.add_argument("--width", type=int, default=240)
-    ap.add_argument("--epochs", type=int, default=30)
-    ap.add_argument("--train-size", default="68x120", help="HxW of the toy training (the network's input size)")
+    ap.add_argument("--height", type=int, default=540)
+    ap.add_argument("--width", type=int, default=960)
+    ap.add_argument("--train-trials", type=int, default=24, help="trials of the training yard")
+    ap.add_argument("--epochs", type=int, default=20)
+    ap.add_argument("--train-size", default="135x240", help="HxW of the training yard's images and of the network's "
+                    "input")
     ap.add_argument("--seed", type=int, default=5)
     a = ap.parse_args()
     sys.path.insert(0, str(ROOT))
@@ -207,12 +213,12 @@ def main() -> None:
             results[(coll.name, source)] = score_map(coll, out)
     # a trained network's predictions
     train_yard, ds, run = w / "train_yard", w / "train_dataset", w / f"train_run_{a.epochs}"
-    step("synth training yard", train_yard, lambda: synth_collection(train_yard, params=SynthParams(
-        3, a.frames, a.height, a.width, a.seed + 100, key_every=10)))
-    step("build-splits", ds, lambda: build_splits(train_yard, ds, params=SplitParams(label_source="ground_truth")))
     th, tw = (int(v) for v in a.train_size.split("x"))
+    step("synth training yard", train_yard, lambda: synth_collection(train_yard, params=SynthParams(
+        a.train_trials, a.frames, th, tw, a.seed + 100, key_every=10)))
+    step("build-splits", ds, lambda: build_splits(train_yard, ds, params=SplitParams(label_source="ground_truth")))
 
-    def train_all():  # every sample of the training yard's dataset (a few dozen images after thinning)
+    def train_all():  # every sample of the training yard's dataset (about 17 a trial after thinning)
         s = json.loads((ds / "splits.json").read_text())
         items = [(ds / x["image"], ds / x["annotation"]) for x in s["samples"]]
         train(ds, run, items=items, config=TrainConfig(epochs=a.epochs, size=(th, tw), validate=False, seed=0))
