@@ -123,6 +123,8 @@ class Fuser:
         inside = (col >= 0) & (col < g.cols) & (row >= 0) & (row < g.rows)
         if not inside.all():  # only by rounding at the grid's edge: the grid covers max_range around the path
             idx, z, col, row = idx[inside], z[inside], col[inside], row[inside]
+            if idx.size == 0:
+                return 0
         cells, inv = _cells_of(row, col, g.cols)
         nb = np.bincount(inv, minlength=cells.size).astype(np.int64)
         mb = np.bincount(inv, weights=z, minlength=cells.size) / nb
