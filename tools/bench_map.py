@@ -4,8 +4,9 @@ Steps (each resumable in ``--work``): a bench yard (``--trials`` x ``--frames`` 
 realistic sensor by default, and the same yard with the ideal sensor), propagate-labels on it (timed: the cost
 baseline), maps from the ground truth and from the propagated labels (timed, pictures off), a training yard of
 ``--train-trials`` other trials rendered at the network's input size (``--train-size``), build-splits from its
-ground truth, a DABNet-Lite training on all its samples (``--epochs``), fit-properties and predict-properties (every frame) on the bench yard, the map from those
-predictions with the properties, evaluate-routes (per-image route scores) and the same route samples read from the maps.
+ground truth, a DABNet-Lite training on all its samples (``--epochs``), fit-properties and predict-properties
+(every frame) on the bench yard, the map from those predictions with the properties, evaluate-routes (per-image
+route scores) and the same route samples read from the maps.
 
 Tables printed:
 
