@@ -372,3 +372,32 @@ def test_real_terrain_goals_judge_the_headline_model_against_the_colour_classifi
                                            "missed by 10.0 min"]
     assert bad[1]["measured"] == "lowest gravel 25.0 %" and "gravel 25.0 %" in bad[1]["outlook"]
     assert {g["verdict"] for g in marsscapes_goals(plans, {}, classes)} == {"not measured"}
+
+
+def test_without_a_long_run_the_headline_goals_read_the_mean_of_dabnet_lites_seeds():
+    """No long headline run, two DABNet-Lite seeds: the yard's and the real terrain's headline goals judge the mean
+    of the seeds (with their spread), the per-class goal the mean IoU of each class, not the first seed's run."""
+    from ctem.seg.benchmark_plan import RunPlan
+    from ctem.seg.studies.goals import goals
+    from ctem.seg.studies.terrain_goals import marsscapes_goals
+
+    classes = ["soil", "gravel", "bedrock", "rock", "background"]
+    plans = [RunPlan("dabnet-lite", "dabnet-lite", (), 8, ("table5",), seed=0, group="dabnet-lite"),
+             RunPlan("dabnet-lite-s1", "dabnet-lite", (), 8, ("table5",), seed=1, group="dabnet-lite")]
+
+    def rec(miou, iou, colour, minutes):
+        return {"miou": miou, "iou": iou, "colour": {"miou": colour}, "train_seconds": 60 * minutes, "epochs": 4,
+                "history": []}
+
+    records = {"dabnet-lite": rec(0.84, [0.9, 0.55, 0.8, 0.7, 0.9], 0.3, 20),
+               "dabnet-lite-s1": rec(0.88, [0.9, 0.75, 0.8, None, 0.9], 0.34, 61)}
+    yard = {g["goal"]: g for g in goals(plans, records, classes)}
+    head = yard["DABNet-Lite test mIoU (mean of seeds)"]
+    assert (head["measured"], head["verdict"]) == ("86.0 (84.0-88.0, 2 seeds) %", "met")  # the first seed: 84 %
+    per_class = yard["DABNet-Lite every class IoU (means of seeds)"]
+    assert per_class["measured"] == "lowest gravel 65.0 %" and per_class["verdict"] == "met"  # rock: 70, one seed
+    mars = marsscapes_goals(plans, records, classes)
+    assert mars[0]["measured"] == "86.0 (84.0-88.0, 2 seeds) %" and mars[0]["verdict"] == "met"
+    assert mars[1]["measured"] == "lowest gravel 65.0 %"
+    assert mars[2]["measured"] == "86.0 % vs 32.0 % (2.69x)"
+    assert mars[3]["verdict"] == "missed by 1.0 min"  # the longest seed's training

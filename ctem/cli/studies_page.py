@@ -164,6 +164,11 @@ def results_markdown(meta: dict[str, Any], plans: Sequence[RunPlan], records: di
     if head is None:
         add("Not run yet.")
     else:
+        seeds = rows(plans).get(HEADLINE, [])
+        if (head_plan is None or head_plan.name == HEADLINE) and len(seeds) > 1:
+            add(f"The run of the first seed ({seeds[0].seed}) of the row's {len(seeds)}, with its pictures; the "
+                "goals and the tables read the mean of the seeds.")
+            add("")
         add(f"{head['epochs']} epoch(s) on {head['train_images']} training images in {minutes(head['train_seconds'])} "
             f"min of training ({_limit(head)}; stopped by {head['stopped_by'].replace('_', ' ')}); test mIoU "
             f"**{pct(head['miou'])} %** (paper: {PAPER_FULL_MIOU} %), pixel accuracy {pct(head['pixel_accuracy'])} "

@@ -10,7 +10,7 @@ import numpy as np
 from ctem.seg.benchmark_plan import RunPlan
 from ctem.seg.studies.fit import saturating_fit
 from ctem.seg.studies.params import HEADLINE
-from ctem.seg.studies.spread import compare_text, headline_record, rows, spread
+from ctem.seg.studies.spread import class_means, compare_text, headline_record, headline_row, rows, spread
 from ctem.seg.studies.text import pct
 
 GOAL_MIOU = 0.85
@@ -25,10 +25,13 @@ MIN_SEEDS = 3  #: the rows a comparison rests on: at least this many seeds
 def goals(plans: Sequence[RunPlan], records: dict[str, dict[str, Any]],
           classes: Sequence[str]) -> list[dict[str, str]]:
     """The goals of the reproduction, each ``{"goal", "target", "measured", "verdict", "outlook"}`` (text). The
-    headline's goals are judged on the headline run; Table V's comparison and Fig. 11's on the means of their
-    rows' seeds, with the spread printed."""
+    headline's goals are judged on the long headline run where there is one, else on the mean of DABNet-Lite's
+    seeds (:func:`~ctem.seg.studies.spread.headline_row`); Table V's comparison and Fig. 11's on the means of
+    their rows' seeds; the spread is printed wherever there are several seeds."""
     out: list[dict[str, str]] = []
     head = headline_record(plans, records)
+    judged = headline_row(plans)
+    row = spread(judged, records) if judged else None
     fit = saturating_fit(head["history"]) if head else None
 
     def outlook_for(target: float) -> str:
@@ -57,17 +60,21 @@ def goals(plans: Sequence[RunPlan], records: dict[str, dict[str, Any]],
         out.append({"goal": "DABNet-Lite test mIoU", "target": ">= 85 %", "measured": "not run",
                     "verdict": "not measured", "outlook": ""})
     else:
-        m = head["miou"]
+        m = row.mean if row is not None else head["miou"]
         met = m is not None and m >= GOAL_MIOU
-        out.append({"goal": "DABNet-Lite test mIoU", "target": f">= {100 * GOAL_MIOU:.0f} %",
-                    "measured": f"{pct(m)} %", "verdict": _verdict(met, GOAL_MIOU - (m or 0.0)),
+        seeds = row is not None and row.n > 1
+        out.append({"goal": "DABNet-Lite test mIoU" + (" (mean of seeds)" if seeds else ""),
+                    "target": f">= {100 * GOAL_MIOU:.0f} %",
+                    "measured": f"{row.text() if row is not None else pct(m)} %",
+                    "verdict": _verdict(met, GOAL_MIOU - (m or 0.0)),
                     "outlook": "" if met else outlook_for(GOAL_MIOU)})
-        present = [(c, v) for c, v in zip(classes, head["iou"], strict=False) if v is not None]
+        ious = class_means(judged, records) if seeds else head["iou"]
+        present = [(c, v) for c, v in zip(classes, ious, strict=False) if v is not None]
         worst = min(present, key=lambda cv: cv[1]) if present else None
         below = [f"{c} {pct(v)} %" for c, v in present if v < GOAL_CLASS_IOU]
         met = worst is not None and worst[1] >= GOAL_CLASS_IOU
         measured = f"lowest {worst[0]} {pct(worst[1])} %" if worst else "no class in the test split"
-        absent = [c for c, v in zip(classes, head["iou"], strict=False) if v is None]
+        absent = [c for c, v in zip(classes, ious, strict=False) if v is None]
         if absent:
             measured += f" ({', '.join(absent)}: not in the test split)"
         outlook = ""
@@ -75,7 +82,8 @@ def goals(plans: Sequence[RunPlan], records: dict[str, dict[str, Any]],
             outlook = (f"Below the goal: {', '.join(below)}. Per-class IoU is measured once, on the test split after "
                        "the last epoch; the learning curve (validation mIoU, previous line) is the guide to what more "
                        "epochs would give.")
-        out.append({"goal": "DABNet-Lite every class IoU", "target": f">= {100 * GOAL_CLASS_IOU:.0f} %",
+        out.append({"goal": "DABNet-Lite every class IoU" + (" (means of seeds)" if seeds else ""),
+                    "target": f">= {100 * GOAL_CLASS_IOU:.0f} %",
                     "measured": measured,
                     "verdict": _verdict(met, GOAL_CLASS_IOU - worst[1] if worst else float("nan")),
                     "outlook": outlook})

@@ -74,6 +74,28 @@ def headline_record(plans: Sequence[RunPlan], records: dict[str, dict[str, Any]]
     return records.get(head.name if head is not None else HEADLINE)
 
 
+def headline_row(plans: Sequence[RunPlan]) -> list[RunPlan]:
+    """The runs that the headline's goals are judged on: the long headline run where the plan has one (one seed,
+    its own row), else DABNet-Lite's Table V row, every seed (its goals then read the row's mean)."""
+    long = [p for p in plans if p.headline]
+    if long:
+        return long[:1]
+    return list(rows(plans).get(HEADLINE, []))
+
+
+def class_means(plans: Sequence[RunPlan], records: dict[str, dict[str, Any]]) -> list[float | None]:
+    """Per class, the mean IoU over the finished runs of ``plans`` that have the class in their test split
+    (None where none has)."""
+    done = [records[p.name]["iou"] for p in plans if p.name in records and records[p.name]["miou"] is not None]
+    if not done:
+        return []
+    out: list[float | None] = []
+    for k in range(max(len(iou) for iou in done)):
+        vals = [float(iou[k]) for iou in done if k < len(iou) and iou[k] is not None]
+        out.append(float(np.mean(vals)) if vals else None)
+    return out
+
+
 def compare(a: Spread, b: Spread) -> tuple[float, bool | None]:
     """(mean of ``a`` - mean of ``b`` in points, whether that difference is larger than the spread: the wider of the
     two rows' min-max ranges; None with one run each, where no spread is known)."""
@@ -94,4 +116,4 @@ def compare_text(a: Spread, b: Spread) -> str:
     return f"{diff:+.1f} points, smaller than the spread ({width:.1f} points between seeds): not a difference"
 
 
-__all__ = ["Spread", "compare", "compare_text", "headline_record", "rows", "spread"]
+__all__ = ["Spread", "class_means", "compare", "compare_text", "headline_record", "headline_row", "rows", "spread"]
