@@ -382,7 +382,7 @@ def test_without_a_long_run_the_headline_goals_read_the_mean_of_dabnet_lites_see
     from ctem.seg.studies.terrain_goals import marsscapes_goals
 
     classes = ["soil", "gravel", "bedrock", "rock", "background"]
-    plans = [RunPlan("dabnet-lite", "dabnet-lite", (), 8, ("table5",), seed=0, group="dabnet-lite"),
+    plans = [RunPlan("dabnet-lite", "dabnet-lite", (), 8, ("table5",), headline=True, seed=0, group="dabnet-lite"),
              RunPlan("dabnet-lite-s1", "dabnet-lite", (), 8, ("table5",), seed=1, group="dabnet-lite")]
 
     def rec(miou, iou, colour, minutes):

@@ -41,6 +41,8 @@ def goals(plans: Sequence[RunPlan], records: dict[str, dict[str, Any]],
         last_val = next((h["val_miou"] for h in reversed(head["history"]) if h.get("val_miou") is not None), None)
         gap = (f" The test mIoU is {100 * (head['miou'] - last_val):+.1f} points from the last validation mIoU."
                if last_val is not None and head["miou"] is not None else "")
+        if judged and len(judged) > 1:
+            gap = gap + f" (The curve is the first seed's run, {head['miou'] * 100:.1f} % on the test split.)"
         if fit is None:
             return ("No extrapolation: fewer than 4 validated epochs (or no fit)." + gap).strip()
         if not fit.determined:
@@ -79,9 +81,10 @@ def goals(plans: Sequence[RunPlan], records: dict[str, dict[str, Any]],
             measured += f" ({', '.join(absent)}: not in the test split)"
         outlook = ""
         if not met and worst is not None:
-            outlook = (f"Below the goal: {', '.join(below)}. Per-class IoU is measured once, on the test split after "
-                       "the last epoch; the learning curve (validation mIoU, previous line) is the guide to what more "
-                       "epochs would give.")
+            once = f"once per seed ({row.n} runs, mean shown)" if seeds else "once"
+            outlook = (f"Below the goal: {', '.join(below)}. Per-class IoU is measured {once}, on the test split "
+                       "after the last epoch; the learning curve (validation mIoU, previous line) is the guide to what "
+                       "more epochs would give.")
         out.append({"goal": "DABNet-Lite every class IoU" + (" (means of seeds)" if seeds else ""),
                     "target": f">= {100 * GOAL_CLASS_IOU:.0f} %",
                     "measured": measured,

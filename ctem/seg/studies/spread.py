@@ -77,10 +77,10 @@ def headline_record(plans: Sequence[RunPlan], records: dict[str, dict[str, Any]]
 def headline_row(plans: Sequence[RunPlan]) -> list[RunPlan]:
     """The runs that the headline's goals are judged on: the long headline run where the plan has one (one seed,
     its own row), else DABNet-Lite's Table V row, every seed (its goals then read the row's mean)."""
-    long = [p for p in plans if p.headline]
-    if long:
-        return long[:1]
-    return list(rows(plans).get(HEADLINE, []))
+    head = next((p for p in plans if p.headline), None)
+    if head is not None and head.group is None:  # the long run, or a headline of one seed
+        return [head]
+    return list(rows(plans).get(head.row if head is not None else HEADLINE, []))
 
 
 def class_means(plans: Sequence[RunPlan], records: dict[str, dict[str, Any]]) -> list[float | None]:
