@@ -183,6 +183,8 @@ def _naive_wrong_rate(truth: dict, poses: np.ndarray) -> float:
 
 @pytest.mark.parametrize("axis", [1, 2])
 def test_a_2cm_pose_error_lowers_coverage_rather_than_labelling_wrong(tmp_path, axis):
+    """The key's pose 2 cm off (along y: across the view; along z: mostly a depth offset, which the depth bias
+    correction takes out): few wrong labels, far fewer than a plain warp; across the view, coverage drops."""
     scene = F.rock_field()
     path = F.Path2D((0.0, 0.0, 0.0), (0.3, 0.05, 0.05), 0.2)
     runs = {}
@@ -206,10 +208,14 @@ def test_a_2cm_pose_error_lowers_coverage_rather_than_labelling_wrong(tmp_path, 
             "naive": _naive_wrong_rate(truth, poses),
         }
     ex, er = runs["exact"], runs["error"]
-    assert er["unknown"] > ex["unknown"]  # coverage drops
     assert er["wrong"] / er["labelled"] < 0.005
-    assert er["unknown"] - ex["unknown"] >= 3 * max(1, er["wrong"] - ex["wrong"])
     assert er["wrong"] / er["labelled"] < 0.35 * er["naive"]  # a plain warp with the same poses errs far more
+    if axis == 1:  # across the view: the depth test sees the error, and the pixels it moves become unknown
+        assert er["unknown"] > ex["unknown"]  # coverage drops
+        assert er["unknown"] - ex["unknown"] >= 3 * max(1, er["wrong"] - ex["wrong"])
+    else:  # along z, mostly a depth offset: the smooth depth bias is taken out of the test (bias.py), so the
+        # coverage stays that of the exact poses, and what the offset moves sideways errs at under 0.5 %
+        assert abs(er["labelled"] - ex["labelled"]) < 0.01 * (er["labelled"] + er["unknown"])
 
 
 # --- mocap jitter ------------------------------------------------------------------------------------

@@ -14,6 +14,11 @@ DTTD (an Azure Kinect tracked by OptiTrack, 1280x720, 23-60 % of each frame with
 287 and targets 5, 10 and 20 frames later, ``--window 20 --max-keys 1``; coverage is of the whole frame, with
 the coverage of the valid-depth pixels beside it.
 
+For both, a second table gives the coverage of what the key saw: the labelled share of the target pixels whose
+point (holes filled) projects into the key image, ctem beside flow. Flow labels every pixel whose flow lands in
+the key image, including what lies outside the key's view (at 20 frames 0.13 of the 7-Scenes frame, at an
+agreement of 0.52); ctem leaves those unlabelled.
+
     python tools/bench_propagation_real.py [--data ../shared/data/7scenes-redkitchen]
         [--dttd ../shared/data/dttd-scene002] [--skip-7scenes]
 """
@@ -88,9 +93,11 @@ DTTD_KEY = 287
 DTTD_DISTANCES = (5, 10, 20)
 
 
-def dttd_rows(root: Path) -> tuple[dict[str, dict[int, tuple[float, float, float]]], dict[str, float]]:
-    """{method: {distance: (agreement, coverage of the frame, coverage of valid-depth pixels)}} on DTTD, and the
-    seconds per target frame."""
+def dttd_rows(root: Path) -> tuple[dict[str, dict[int, tuple[float, float, float]]], dict[str, float],
+                                   dict[str, dict[int, float]]]:
+    """{method: {distance: (agreement, coverage of the frame, coverage of valid-depth pixels)}} on DTTD, the
+    seconds per target frame, and {ctem default, flow, "view": {distance: coverage of the key's view}} ("view":
+    the view's share of the frame)."""
     from ctem.geometry.camera import PinholeCamera
     from ctem.labels.colour_clusters import colour_codebook, quantise_colours
     from ctem.labels.propagation import KeyFrame, PropagationParams, propagate_frame
@@ -102,6 +109,9 @@ def dttd_rows(root: Path) -> tuple[dict[str, dict[int, tuple[float, float, float
     centres = colour_codebook(colors[0])
     key_label = quantise_colours(colors[0], centres)
     own = [quantise_colours(c, centres) for c in colors]
+    view = {d: _in_key_view(depths[j], poses[0], poses[j], camera) for j, d in enumerate(DTTD_DISTANCES, 1)}
+    in_view: dict[str, dict[int, float]] = {DEFAULT: {}, FLOW: {},
+                                            "view": {d: float(v.mean()) for d, v in view.items()}}
     runs = {DEFAULT: PropagationParams(window=20, max_keys=1),
             "ctem default, --no-pose-refine": PropagationParams(window=20, max_keys=1, pose_refine=False),
             "ctem, --fill none": PropagationParams(window=20, max_keys=1, fill="none")}
@@ -116,6 +126,8 @@ def dttd_rows(root: Path) -> tuple[dict[str, dict[int, tuple[float, float, float
             res = propagate_frame(depths[j], poses[j], d, [key], camera, params, target_color=colors[j])
             m = res.label != 255
             rows[name][d] = (float(np.mean(res.label[m] == own[j][m])), float(m.mean()), res.coverage_valid_depth)
+            if name == DEFAULT:
+                in_view[DEFAULT][d] = float(m[view[d]].mean())
         secs[name] = (time.perf_counter() - t0) / len(DTTD_DISTANCES)
     rows[FLOW] = {}
     t0 = time.perf_counter()
@@ -124,15 +136,20 @@ def dttd_rows(root: Path) -> tuple[dict[str, dict[int, tuple[float, float, float
         m = lab != 255
         valid = depths[j] > 0
         rows[FLOW][d] = (float(np.mean(lab[m] == own[j][m])), float(m.mean()), float(m[valid].mean()))
+        in_view[FLOW][d] = float(m[view[d]].mean())
+        off = m & ~view[d]
+        in_view.setdefault("flow outside", {})[d] = float(off.mean())
+        in_view.setdefault("flow outside agreement", {})[d] = (float(np.mean(lab[off] == own[j][off])) if off.any()
+                                                               else float("nan"))
     secs[FLOW] = (time.perf_counter() - t0) / len(DTTD_DISTANCES)
     rows["no warp"] = {d: (float(np.mean(key_label == own[j])), 1.0, 1.0) for j, d in enumerate(DTTD_DISTANCES, 1)}
     rows["share of the frame with depth"] = {d: (float("nan"), float(np.mean(depths[j] > 0)), 1.0)
                                              for j, d in enumerate(DTTD_DISTANCES, 1)}
-    return rows, secs
+    return rows, secs, in_view
 
 
 def print_dttd(root: Path) -> None:
-    rows, secs = dttd_rows(root)
+    rows, secs, in_view = dttd_rows(root)
     names = list(rows)
     print(f"\nDTTD v1 scene 002, key frame {DTTD_KEY} (k-means colour clusters), agreement (coverage of the whole "
           f"frame / of valid-depth pixels), 1280x720, --window 20 --max-keys 1")
@@ -143,6 +160,7 @@ def print_dttd(root: Path) -> None:
                                        if n != "share of the frame with depth" else f"{rows[n][d][1]:.2f}"
                                        for n in names) + " |")
     print("| s per frame | " + " | ".join(f"{secs[n]:.3f}" if n in secs else "-" for n in names) + " |")
+    print_in_view("DTTD", in_view["view"], in_view)
     new, flow = rows[DEFAULT], rows[FLOW]
     print("\nDTTD targets (ctem default agreement >= flow's, coverage of the whole frame >= flow's - 0.05):")
     for d in DTTD_DISTANCES:
@@ -151,6 +169,23 @@ def print_dttd(root: Path) -> None:
         print(f"  {d:>2} frames: agreement {new[d][0]:.3f} vs {flow[d][0]:.3f} -> {'met' if a_ok else 'MISSED'}"
               f" ({new[d][0] - flow[d][0]:+.3f}); coverage {new[d][1]:.2f} vs {flow[d][1]:.2f} - 0.05 -> "
               f"{'met' if c_ok else 'MISSED'} ({new[d][1] - flow[d][1] + 0.05:+.3f})")
+
+
+def print_in_view(name: str, share: dict[int, float], in_view: dict[str, dict[int, float]]) -> None:
+    """The coverage of what the key saw: of the target pixels whose point lies in the key's field of view, the
+    labelled share, ctem's default beside DIS flow's, against the coverage target measured there."""
+    print(f"\n{name}: coverage of what the key saw (labelled share of the pixels in the key's view: the target "
+          "pixels whose point, holes filled, projects into the key image)")
+    print("| frames from the key | share of the frame in the key's view | ctem default | DIS flow | "
+          "ctem >= flow - 0.05 |")
+    print("|---|---|---|---|---|")
+    for t, v in share.items():
+        c, f = in_view[DEFAULT][t], in_view[FLOW][t]
+        print(f"| {t} | {v:.2f} | {c:.3f} | {f:.3f} | {'met' if c >= f - 0.05 else 'MISSED'} ({c - f + 0.05:+.3f}) |")
+    if "flow outside" in in_view:
+        print("flow's labels outside the key's view (nothing the key saw; ctem leaves them unlabelled): "
+              + ", ".join(f"{t} frames {in_view['flow outside'][t]:.2f} of the frame at agreement "
+                          f"{in_view['flow outside agreement'][t]:.3f}" for t in share))
 
 
 def _in_key_view(depth: np.ndarray, T_world_key: np.ndarray, T_world_target: np.ndarray, camera) -> np.ndarray:
@@ -224,6 +259,8 @@ def print_7scenes(data: Path) -> None:
             }
             rows: dict[str, dict[int, tuple[float, float]]] = {}
             secs: dict[str, float] = {}
+            view = {t: _in_key_view(depths[t], auto[0], auto[t], rec.camera) for t in DISTANCES}
+            in_view: dict[str, dict[int, float]] = {DEFAULT: {}, FLOW: {}}
             for name, (poses, params, with_color) in runs.items():
                 key = KeyFrame.build(0, key_label, depths[0], poses[0], color=colors[0] if with_color else None,
                                      depth_tol=params.depth_tol if params.reject_mixed else None,
@@ -236,6 +273,8 @@ def print_7scenes(data: Path) -> None:
                     own = quantise_colours(colors[t], centres)
                     m = res.label != 255
                     rows[name][t] = (float(np.mean(res.label[m] == own[m])), float(m.mean()))
+                    if name in in_view:
+                        in_view[name][t] = float(m[view[t]].mean())
                 secs[name] = (time.perf_counter() - t0) / len(DISTANCES)
             rows[FLOW] = {}
             outside: dict[int, tuple[float, float, float]] = {}
@@ -244,9 +283,9 @@ def print_7scenes(data: Path) -> None:
                 lab = flow_label(colors[0], colors[t], key_label)
                 own = quantise_colours(colors[t], centres)
                 m = lab != 255
-                rows[FLOW][t] = (float(np.mean(lab[m] == own[m])),
-                                                                        float(m.mean()))
-                seen = _in_key_view(depths[t], auto[0], auto[t], rec.camera)
+                rows[FLOW][t] = (float(np.mean(lab[m] == own[m])), float(m.mean()))
+                seen = view[t]
+                in_view[FLOW][t] = float(m[seen].mean())
                 off = m & ~seen
                 outside[t] = (float(seen.mean()), float(off.mean()),
                               float(np.mean(lab[off] == own[off])) if off.any() else float("nan"))
@@ -268,6 +307,7 @@ def print_7scenes(data: Path) -> None:
     for t in DISTANCES:
         print(f"| {t} | " + " | ".join(f"{rows[n][t][0]:.3f} ({rows[n][t][1]:.2f})" for n in names) + " |")
     print("| s per frame | " + " | ".join(f"{secs[n]:.3f}" if n in secs else "-" for n in names) + " |")
+    print_in_view("7-Scenes", {t: outside[t][0] for t in (5, 10, 20)}, in_view)
     new, flow = rows[DEFAULT], rows[FLOW]
     print("\ntargets (ctem default agreement >= flow's, coverage >= flow's - 0.05, at 5, 10, 20 frames):")
     for t in (5, 10, 20):

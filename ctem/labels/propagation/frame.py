@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from ctem.geometry.camera import PinholeCamera
+from ctem.labels.propagation.bias import depth_bias
 from ctem.labels.propagation.fuse import confidence_bytes, fuse_votes, key_priority
 from ctem.labels.propagation.keys import KeyFrame
 from ctem.labels.propagation.params import PropagationParams
@@ -39,6 +40,9 @@ FILLED_MIN, FILLED_MAX = 0.05, 0.45
 COMPLETE_FROM_KEY = True
 """``fill="flow"``: a target's holes are completed from the key's measured points (moved into the target, the
 nearest per pixel) before the rest is filled from the surroundings."""
+DEBIAS = True
+"""With residual alignment, the warp's smooth depth bias is estimated and taken out before the depth test
+(:func:`~ctem.labels.propagation.bias.depth_bias`, where the measurements are)."""
 HOLE_TEST = "key-measured"
 """How a pixel without depth is tested: "key-measured" (its completed depth against the key's, ``HOLE_TOL_FACTOR``
 tolerances, where the key measured depth; untested where the key has none either: both depths would be fills) or
@@ -204,6 +208,9 @@ def _aligned_votes(
                     z_key, gx, gy = key_coordinates(warp_depth, camera, T)
                     x, y, moved = refine_correspondence(target_gray, key.gray, gx, gy, key.depth, params.depth_tol,
                                                         params.residual_resolution)
+            if DEBIAS:  # the warp's smooth depth bias out of the test (ctem.labels.propagation.bias)
+                z_key = z_key * (np.float32(1.0) + depth_bias(z_key, x, y, key.depth.reshape(H, W), usable,
+                                                              params.depth_tol))
             tol = np.where(moved, np.float32(CONFIRMED_TOL_FACTOR * params.depth_tol), np.float32(params.depth_tol))
             tol[hole] = np.float32(max(HOLE_TOL_FACTOR, CONFIRMED_TOL_FACTOR) * params.depth_tol)  # a filled depth
             # no measured depth on either side: nothing to test
@@ -225,5 +232,5 @@ def _completed(clean: np.ndarray, usable: np.ndarray, mixed: np.ndarray, key: Ke
     return warp_depth, holes & (warp_depth > 0)
 
 
-__all__ = ["BLOCK_ROWS", "FILLED_MAX", "FILLED_MIN", "HOLE_TEST", "TESTED_MIN", "FrameResult",
+__all__ = ["BLOCK_ROWS", "DEBIAS", "FILLED_MAX", "FILLED_MIN", "HOLE_TEST", "TESTED_MIN", "FrameResult",
            "banded_confidence", "propagate_frame"]
