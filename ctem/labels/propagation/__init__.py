@@ -18,7 +18,9 @@ all votes leaves the pixel unknown (255, confidence 0). Confidence is stored in 
 Real sensors (the defaults since issue 16). Each geometric correspondence is corrected by the images
 (``residual_align``, :mod:`.residual`): DIS optical flow from the target to the key, initialised with the
 geometric correspondence, moves it where the move is small, matches the target better and stays on the key
-surface it started on; the depth test is then made at the corrected key pixel. Mixed ("flying") pixels
+surface it started on; the depth test is then made at the corrected key pixel, after the warp's smooth depth
+bias (a pose or calibration error's, estimated per cell from the frame's own measured residuals and clipped to
+one tolerance: :mod:`.bias`) is taken out of the predicted depths. Mixed ("flying") pixels
 between two surfaces get no label and a key's are not used (``reject_mixed``).
 
 Labels where depth is missing (issue 28, ``docs/propagation.md``). Before anything else each key's relative pose
@@ -38,9 +40,9 @@ the frame stamps plus the clock offset (the recording's, a number, or ``"auto"``
 Where each part lives: :mod:`~ctem.labels.propagation.params` (the parameters), :mod:`.keys` (which keys,
 a key prepared for lookups), :mod:`.warp` (one key's votes: projection, depth test, weights), :mod:`.fuse`
 (several keys' votes combined, confidence), :mod:`.residual` (correspondences corrected by the images, mixed
-pixels, depth holes filled), :mod:`.splat` (filling pixels without depth by splatting), :mod:`.frame` (one
-target frame), :mod:`.run` (a collection: checks, poses, workers, outputs, reports), :mod:`.overlay` (a
-picture of the result).
+pixels, depth holes filled), :mod:`.bias` (the warp's smooth depth bias), :mod:`.splat` (filling pixels without
+depth by splatting), :mod:`.frame` (one target frame), :mod:`.run` (a collection: checks, poses, workers,
+outputs, reports), :mod:`.overlay` (a picture of the result).
 """
 
 from ctem.labels.propagation.frame import FrameResult, propagate_frame
