@@ -35,6 +35,7 @@ from ctem.seg.studies import (
     saturating_fit,
     spread,
 )
+from ctem.seg.studies.spread import headline_row
 from ctem.seg.studies.terrain_goals import marsscapes_goals
 
 
@@ -164,8 +165,8 @@ def results_markdown(meta: dict[str, Any], plans: Sequence[RunPlan], records: di
     if head is None:
         add("Not run yet.")
     else:
-        seeds = rows(plans).get(HEADLINE, [])
-        if (head_plan is None or head_plan.name == HEADLINE) and len(seeds) > 1:
+        seeds = headline_row(plans)
+        if len(seeds) > 1:
             add(f"The run of the first seed ({seeds[0].seed}) of the row's {len(seeds)}, with its pictures; the "
                 "goals and the tables read the mean of the seeds.")
             add("")
