@@ -225,6 +225,25 @@ def test_a_dask_cluster_gives_the_bytes_of_a_local_run(yard, gt_map, client, tmp
     assert tree(out) == tree(gt_map)
 
 
+def test_a_dataset_freed_late_leaves_the_bytes_alone(yard, gt_map, tmp_path, monkeypatch):
+    """Dask's profiler holds a worker's frames for milliseconds, so h5py may close a dataset after the next one is
+    written (this made the test above flaky under load): every dataset kept open until the file closes must give
+    the bytes of the run that closed each at once."""
+    held: list = []
+    create = h5py.Group.create_dataset
+
+    def create_and_hold(self, *args, **kwargs):
+        ds = create(self, *args, **kwargs)
+        held.append(ds)
+        return ds
+
+    monkeypatch.setattr(h5py.Group, "create_dataset", create_and_hold)
+    out = tmp_path / "held"
+    assert main(["-q", "map", str(yard), str(out), "--source", "ground_truth", "--no-pictures"]) == 0
+    assert len(held) >= 20  # ten grids per trial stayed open past the next write
+    assert tree(out) == tree(gt_map)
+
+
 def fake_predictions(coll: Path, path: Path, shape=(64, 96), names=None) -> None:
     """A predict-properties maps.h5 whose arg-max class is the ground truth (optionally of another size)."""
     c = Collection.open(coll)

@@ -75,6 +75,20 @@ def h5_writer(path: Path, **kwargs: Any) -> Iterator[Any]:
     flush_then_close(f, path)  # the writes that can fail happen in the flush: a failed close crashes
 
 
+def write_dataset(group: Any, name: str, data: Any, **kwargs: Any) -> Any:
+    """``group.create_dataset(name, data=data, **kwargs)``, flushed at once, and returned.
+
+    A chunked dataset's compressed chunks wait in its cache and get their place in the file when the dataset is
+    flushed or closed, and h5py closes it when Python frees its last reference. That moment is not the program's
+    to choose: a sampling profiler that holds a frame for a few milliseconds (Dask's workers run one) keeps the
+    dataset open past the next write, its chunks land after the next dataset's, and the same data gives a file
+    of other bytes. Flushing here ties the layout to the order of the writes, so the same input gives the same
+    bytes wherever it runs."""
+    ds = group.create_dataset(name, data=data, **kwargs)
+    ds.flush()
+    return ds
+
+
 def as_os_error(e: Exception, path: Path | None = None) -> OSError:
     """An HDF5 failure (h5py raises ``OSError`` or ``RuntimeError``) as an ``OSError`` with the system's errno
     where HDF5's text gives one (``errno = 28``: no space left on device), else EIO."""

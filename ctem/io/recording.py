@@ -38,7 +38,7 @@ from ctem.errors import CtemError
 from ctem.geometry.camera import PinholeCamera
 from ctem.geometry.trajectory import PoseTrajectory, camera_poses
 from ctem.io.atomic import atomic_file, check_overwrite, clean_stale, temp_sibling
-from ctem.io.hdf5 import abandon, check_attrs, check_frames, check_local, check_table, flush_then_close
+from ctem.io.hdf5 import abandon, check_attrs, check_frames, check_local, check_table, flush_then_close, write_dataset
 from ctem.io.inputs import check_frame_count, check_size, regular_file
 from ctem.io.schema import validate
 from ctem.io.wheels import read_wheels, write_wheels
@@ -221,10 +221,10 @@ class RecordingWriter:
                 raise CtemError(f"{self.path}: a recording needs at least one frame")
             if self._mocap is None:
                 raise CtemError(f"{self.path}: a recording needs mocap poses (/mocap)")
-            self._f["camera"].create_dataset("stamp", data=np.asarray(self._stamps, np.float64))
+            write_dataset(self._f["camera"], "stamp", np.asarray(self._stamps, np.float64))
             m = self._f.create_group("mocap")
-            m.create_dataset("stamp", data=self._mocap[0])
-            m.create_dataset("pose", data=self._mocap[1])
+            write_dataset(m, "stamp", self._mocap[0])
+            write_dataset(m, "pose", self._mocap[1])
             if self._max_gap is not None:
                 m.attrs["max_gap"] = float(self._max_gap)
             if self._wheels is not None:

@@ -39,7 +39,7 @@ import numpy as np
 
 from ctem.errors import CtemError
 from ctem.io.atomic import write_bytes
-from ctem.io.hdf5 import check_local, check_table
+from ctem.io.hdf5 import check_local, check_table, write_dataset
 from ctem.io.inputs import regular_file
 from ctem.io.schema import validate
 from ctem.terramech.wheel import WheelParams
@@ -178,16 +178,16 @@ def write_wheels(h5file: h5py.File | h5py.Group, log: WheelLog) -> None:
     g = h5file.create_group("wheels", track_order=True)
     for k, v in log.attrs().items():
         g.attrs[k] = v
-    ds = g.create_dataset("stamp", data=np.asarray(log.stamp, np.float64))
+    ds = write_dataset(g, "stamp", np.asarray(log.stamp, np.float64))
     ds.attrs["units"] = UNITS["stamp"]
     for name, ch in log.wheels.items():
         w = g.create_group(name, track_order=True)
         for c in CHANNELS:
-            d = w.create_dataset(c, data=np.asarray(getattr(ch, c), np.float64))
+            d = write_dataset(w, c, np.asarray(getattr(ch, c), np.float64))
             d.attrs["units"] = UNITS[c]
         for k, v in ch.truth.items():
             dtype = np.uint8 if k == "truth_class" else np.float64
-            d = w.create_dataset(k, data=np.asarray(v).astype(dtype))
+            d = write_dataset(w, k, np.asarray(v).astype(dtype))
             d.attrs["units"] = UNITS[k]
 
 

@@ -10,7 +10,7 @@ import h5py
 import numpy as np
 
 from ctem.errors import CtemError
-from ctem.io.hdf5 import h5_writer
+from ctem.io.hdf5 import h5_writer, write_dataset
 from ctem.io.schema import validate
 
 SCHEMA = "map"
@@ -48,7 +48,7 @@ def write_map(path: Path, attrs: dict[str, Any], grids: dict[str, np.ndarray]) -
         for name, arr in grids.items():
             dtype = _DTYPES.get(name, np.float32)
             data = np.ascontiguousarray(np.asarray(arr).astype(dtype))
-            f.create_dataset(name, data=data, compression="gzip", compression_opts=1, shuffle=True)
+            write_dataset(f, name, data, compression="gzip", compression_opts=1, shuffle=True)
 
 
 def read_map_attrs(path: Path | str) -> dict[str, Any]:

@@ -29,7 +29,7 @@ from ctem.console import track
 from ctem.errors import CtemError
 from ctem.io.atomic import atomic_dir
 from ctem.io.classes import ClassMap
-from ctem.io.hdf5 import h5_writer
+from ctem.io.hdf5 import h5_writer, write_dataset
 from ctem.io.labels import read_rgb
 from ctem.io.layout import Collection, frame_name
 from ctem.io.recording import Recording
@@ -227,7 +227,7 @@ def _predict_on_cluster(f: h5py.File, tmp: Path, cluster, checkpoint: str, class
             for name, image_sums, image_pixels in done:
                 src, dst = c[name], f.create_group(name)
                 for key in (*MAP_NAMES, "class"):
-                    dst.create_dataset(key, data=src[key][()], compression="gzip", compression_opts=1)
+                    write_dataset(dst, key, src[key][()], compression="gzip", compression_opts=1)
                 for k, v in image_sums.items():
                     sums[k] += v
                 pixels += image_pixels
@@ -241,9 +241,9 @@ def _write_maps(g: h5py.Group, name: str, prob: np.ndarray, maps: dict[str, np.n
     for k, v in maps.items():
         if not np.isfinite(v).all():
             raise CtemError(f"{name}: non-finite {k} in the property map")
-        g.create_dataset(k, data=v.astype(np.float32), compression="gzip", compression_opts=1)
+        write_dataset(g, k, v.astype(np.float32), compression="gzip", compression_opts=1)
         sums[k] += float(v.sum())
-    g.create_dataset("class", data=prob.argmax(-1).astype(np.uint8), compression="gzip", compression_opts=1)
+    write_dataset(g, "class", prob.argmax(-1).astype(np.uint8), compression="gzip", compression_opts=1)
 
 
 __all__ = ["CLUSTER_CHUNK_IMAGES", "MAPS_FILE", "MAP_NAMES", "PICTURES", "ImageSource", "PredictReport",

@@ -24,7 +24,7 @@ import numpy as np
 
 from ctem.errors import CtemError
 from ctem.io.atomic import atomic_file
-from ctem.io.hdf5 import h5_writer
+from ctem.io.hdf5 import h5_writer, write_dataset
 from ctem.io.schema import dumps, validate
 
 SCHEMA = "pack"
@@ -66,7 +66,7 @@ def write_pack(
             da[i] = an
         if i + 1 != len(stems):
             raise CtemError(f"{path}: {i + 1} samples for {len(stems)} stems")
-        f.create_dataset("stem", data=np.array([s.encode() for s in stems], dtype=h5py.string_dtype()))
+        write_dataset(f, "stem", np.array([s.encode() for s in stems], dtype=h5py.string_dtype()))
 
 
 class PackedSplit:
