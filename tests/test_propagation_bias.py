@@ -53,3 +53,21 @@ def test_a_cell_needs_a_tenth_of_its_pixels_as_evidence(share):
     measured.ravel()[: int(share * measured.size)] = True
     b = depth_bias(z_key, x, y, z_key * np.float32(1.02), measured, 0.03)
     assert np.allclose(b, 0.02 if share >= 0.1 else 0.0, atol=1e-6)
+
+
+def test_each_cell_is_the_median_of_its_evidence():
+    """Noisy residuals and holes, odd and even counts: at each cell centre the bias is np.nanmedian of the cell's
+    residuals within BIAS_LOOSE, computed here cell by cell."""
+    rng = np.random.default_rng(4)
+    H, W = 3 * BIAS_CELL, 4 * BIAS_CELL
+    x, y, z_key = _frame(H, W)
+    key = z_key * (np.float32(1) + rng.normal(0, 0.01, (H, W)).astype(np.float32))
+    key[rng.random((H, W)) < 0.01] = 9.0  # outliers beyond BIAS_LOOSE: no evidence
+    measured = rng.random((H, W)) < rng.uniform(0.2, 0.9, (H, W))
+    b = depth_bias(z_key, x, y, key, measured, 1.0)  # a wide tolerance: nothing clipped
+    r = np.where(measured & (np.abs(key / z_key - 1) < 0.15), key / z_key - 1, np.nan)
+    c = BIAS_CELL
+    for i in range(H // c):
+        for j in range(W // c):
+            want = np.nanmedian(r[i * c:(i + 1) * c, j * c:(j + 1) * c])
+            assert b[i * c + c // 2, j * c + c // 2] == pytest.approx(want, abs=2e-4), (i, j)

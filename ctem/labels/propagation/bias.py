@@ -68,7 +68,11 @@ def depth_bias(z_key: np.ndarray, x: np.ndarray, y: np.ndarray, key_depth: np.nd
     enough = n >= BIAS_MIN_SHARE * c * c
     if not enough.any():
         return np.zeros((H, W), np.float32)
-    med[enough] = np.nanmedian(cells[enough], axis=1)
+    # the median of each cell's evidence: NaN sorts last, so the middle of its first n values (np.nanmedian's
+    # value, 9x faster than its per-row loop at 960x540)
+    sort, k = np.sort(cells[enough], axis=1), n[enough]
+    rows = np.arange(len(k))
+    med[enough] = (sort[rows, (k - 1) // 2] + sort[rows, k // 2]) / np.float32(2)
     # bilinear between cell centres (cv2.resize aligns centres), then cut to the frame
     full = cv2.resize(med, (nx * c, ny * c), interpolation=cv2.INTER_LINEAR)[:H, :W]
     lim = np.float32(BIAS_MAX * depth_tol)
