@@ -231,6 +231,11 @@ def results_markdown(meta: dict[str, Any], plans: Sequence[RunPlan], records: di
     add("")
     add(_conventions(meta))
     add("")
+    unequal = _unequal_budgets([p for p in plans if "table5" in p.tables and not p.row.endswith("-long")], records)
+    if unequal:
+        add(f"**Not a comparison of networks: the rows had unequal budgets** ({unequal}). A row ranks its budget as "
+            "much as its network; rerun the studies with this version of ctem for every row at one budget.")
+        add("")
     repeated = [ps for ps in by_row.values() if len(ps) > 1 and "table5" in ps[0].tables]
     if len(repeated) >= 2 and all(spread(ps, records) for ps in repeated[:2]):
         a, b = (spread(ps, records) for ps in repeated[:2])
@@ -264,6 +269,10 @@ def results_markdown(meta: dict[str, Any], plans: Sequence[RunPlan], records: di
         add(f"| {m} | {n} | {b} | {pct(r['miou'])} | {pm} | {r['params'] / 1e6:.2f} | {paper4[1]:.2f} | "
             f"{r['gmac']:.2f} | {paper4[2]:.1f} | {fps} | {paper4[3]:.1f} | {r['epochs']} | {p.name} |")
     add("")
+    unequal = _unequal_budgets([p for p in plans if "table4" in p.tables and not p.row.endswith("-long")], records)
+    if unequal:
+        add(f"**Not a comparison of module counts: the rows had unequal budgets** ({unequal}).")
+        add("")
 
     add("## Fig. 11: full vs partial annotation")
     add("")
@@ -339,6 +348,24 @@ def results_markdown(meta: dict[str, Any], plans: Sequence[RunPlan], records: di
         f"test split, profiling and the colour classifier took {minutes(extra)} min more. Parameters: "
         + ", ".join(f"{k} {json.dumps(v)}" for k, v in prm.items()) + ".")
     return "\n".join(L) + "\n"
+
+
+def _unequal_budgets(plans: Sequence[RunPlan], records: dict[str, dict[str, Any]]) -> str:
+    """Where the finished runs of one table had different time limits: each limit with its rows' epochs, e.g.
+    ``dabnet-lite: 60.0 min, 30 epochs; 9 other rows: 6.3 min, 1-5 epochs``; else the empty string."""
+    by_limit: dict[float | None, list[RunPlan]] = {}
+    for p in plans:
+        if p.name in records:
+            by_limit.setdefault(records[p.name]["time_limit_s"], []).append(p)
+    if len(by_limit) < 2:
+        return ""
+    parts = []
+    for limit, ps in sorted(by_limit.items(), key=lambda kv: (-len(kv[1]), kv[0] or 0.0)):
+        rows = sorted({p.row for p in ps})
+        who = rows[0] if len(rows) == 1 else f"{len(rows)} rows"
+        lim = "no time limit" if limit is None else f"{minutes(limit)} min"
+        parts.append(f"{who}: {lim}, {_epochs([records[p.name] for p in ps])} epochs")
+    return "; ".join(parts)
 
 
 def _epochs(recs: Sequence[dict[str, Any]]) -> str:
