@@ -22,8 +22,11 @@ from ctem.io.schema import read_json
 from ctem.labels.review import (
     ReviewParams,
     correct_from_ground_truth,
+    FLAG_DOUBT,
     even_frames,
+    flagged_frames,
     frame_scores,
+    label_doubt,
     repropagate,
     review_round,
     run_review,
@@ -82,6 +85,45 @@ def test_doubt_ranks_what_is_really_wrong(yard, capsys):
     print(f"Spearman {rho:.3f}, top 10 % / mean deficit {ratio:.2f}")
     assert rho >= 0.6
     assert ratio >= 2.0
+
+
+def test_flags_say_draw_me_by_coverage_and_correct_me_by_the_doubt_about_labels(yard):
+    """A frame is flagged when it is labelled over less than the coverage target, or when the doubt about the
+    labels it has (its doubt without the unlabelled share) reaches FLAG_DOUBT; an unlabelled share alone above the
+    coverage target is no reason (it used to be: the loop then drew frames that met the target)."""
+    def entry(frame, unlabelled, rest):
+        return {"frame": frame, "doubt": unlabelled + rest, "coverage": 1.0 - unlabelled,
+                "terms": {"unlabelled": unlabelled}}
+
+    queue = [entry(1, 0.10, 0.05), entry(2, 0.04, 0.15), entry(3, 0.01, FLAG_DOUBT), entry(4, 0.0, 0.0)]
+    assert label_doubt(queue[1]) == pytest.approx(0.15)
+    assert flagged_frames(queue) == [1, 3]
+    assert flagged_frames(queue, coverage=0.97) == [1, 2, 3]
+    # on the yard's queues: the labelled share of each frame read from its PNG, against the rule
+    for t in (T0, T1):
+        review = read_json(_trial(yard, t).dir / "review.json", "review")
+        want = []
+        for f in review["frames"]:
+            labelled = float(np.mean(read_label(_trial(yard, t).frame_path("labels", f["frame"])) != 255))
+            assert f["coverage"] == pytest.approx(labelled, abs=1e-6)
+            if labelled < 0.95 or f["doubt"] - f["terms"]["unlabelled"] >= FLAG_DOUBT:
+                want.append(f["frame"])
+        assert flagged_frames(review["frames"]) == want
+        assert [f["frame"] for f in review["frames"] if f["flag"]] == want
+        assert all(f["flag"] == ("draw" if f["coverage"] < 0.95 else "correct") for f in review["frames"] if f["flag"])
+
+
+def test_review_queue_says_which_frames_need_a_person_and_when_a_trial_is_done(coll, capsys):
+    assert main(["-q", "review-queue", str(coll), "--trial", T0, "--overwrite"]) == 0
+    flagged = run_review(coll, params=ReviewParams(), trials=[T0], overwrite=True).trials[0].flagged
+    line = capsys.readouterr().out.strip()
+    assert flagged and line.endswith(f"; {len(flagged)} need a person ({len(flagged)} draw, 0 correct)"), line
+    assert main(["-q", "review-queue", str(coll), "--trial", T0, "--overwrite", "--coverage", "0.5",
+                 "--flag-doubt", "5"]) == 0
+    assert capsys.readouterr().out.strip().endswith(
+        "; done: every frame labelled over 50% of it, no doubt about its labels reaching 5")
+    assert main(["-q", "review-queue", str(coll), "--overwrite", "--coverage", "1.5"]) == 1
+    assert "--coverage must be <= 1, got 1.5" in capsys.readouterr().err
 
 
 def test_review_queue_options_and_refusals(coll, capsys):

@@ -41,22 +41,36 @@ def review_queue(
     trial: list[str] = typer.Option(None, "--trial", "-t", help="Trial id (repeatable); default: all trials."),
     top: int = option(ReviewParams, "top"),
     spacing: int = option(ReviewParams, "spacing"),
+    coverage: float = option(ReviewParams, "coverage"),
+    flag_doubt: float = option(ReviewParams, "flag_doubt"),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace existing review.json files."),
 ) -> None:
     """Rank propagated frames by doubt: trials/<t>/review.json; print the top frames with their reasons."""
     from ctem.labels.review import run_review
 
-    params = build(ReviewParams, top=top, spacing=spacing)
+    params = build(ReviewParams, top=top, spacing=spacing, coverage=coverage, flag_doubt=flag_doubt)
     report = run_review(collection, params=params, trials=trial or None, overwrite=overwrite)
     for t in report.trials:  # the result, on stdout even when quiet
-        typer.echo(f"{t.trial}: review frames {' '.join(str(f['frame']) for f in t.queue[:params.top])}")
+        typer.echo(f"{t.trial}: review frames {' '.join(str(f['frame']) for f in t.queue[:params.top])}; "
+                   + _flag_summary(t.queue, params))
     if is_quiet():
         return
     for t in report.trials:
         table = Table(title=f"review queue of {t.trial} ({len(t.queue)} propagated frames, {t.key_frames} keys)")
-        for col in ("rank", "frame", "doubt", "cover", "cover depth", "reasons"):
-            table.add_column(col, justify="left" if col == "reasons" else "right")
+        for col in ("rank", "frame", "doubt", "cover", "cover depth", "flag", "reasons"):
+            table.add_column(col, justify="left" if col in ("flag", "reasons") else "right")
         for f in t.queue[: params.top]:
             cov = [f"{f[k]:.0%}" if k in f else "-" for k in ("coverage", "coverage_valid_depth")]
-            table.add_row(str(f["rank"]), str(f["frame"]), f"{f['doubt']:.3f}", *cov, "; ".join(f["reasons"]))
+            table.add_row(str(f["rank"]), str(f["frame"]), f"{f['doubt']:.3f}", *cov, f["flag"] or "",
+                          "; ".join(f["reasons"]))
         console.print(table)
+
+
+def _flag_summary(queue: list[dict], params: ReviewParams) -> str:
+    """``3 need a person (2 draw, 1 correct)``, or that the trial is done."""
+    draw = sum(f["flag"] == "draw" for f in queue)
+    correct = sum(f["flag"] == "correct" for f in queue)
+    if not draw and not correct:
+        return (f"done: every frame labelled over {params.coverage:.0%} of it, no doubt about its labels reaching "
+                f"{params.flag_doubt:g}")
+    return f"{draw + correct} need a person ({draw} draw, {correct} correct)"

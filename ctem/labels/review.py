@@ -66,10 +66,23 @@ REASON_SHARE = 0.2
 """A term is named as a reason when it makes up at least this share of the frame's doubt (the largest always)."""
 
 
+FLAG_DOUBT = 0.2
+"""A frame whose label doubt (its doubt without the unlabelled term, which coverage already judges) reaches this
+is flagged "correct me". Measured by ``tools/bench_effort.py`` (realistic yard, 3 trials x 120 frames, keys every
+12th-33rd frame): at 480x270 no frame fell below 99 % accuracy, and the label doubts of 1011 frames reached at most
+0.199, so a lower threshold only flags frames that are right; at 240x135 the 30 frames below 99 % (98.7-99.0 %,
+class borders) had a median label doubt of 0.114 against 0.087 for the others, and a threshold that flagged 90 %
+of them also flagged 36 % of the others: there, the doubt does not tell them apart."""
+
+
 @dataclass(frozen=True)
 class ReviewParams(Params):
     top: int = param(10, "Frames of the queue to show (review.json ranks them all).", ge=1, record=False)
     spacing: int = param(5, "Frames within this distance of a frame already queued wait for a later turn.", ge=0)
+    coverage: float = param(0.95, "A frame labelled over less of its whole frame is flagged: draw me.", gt=0.0,
+                            le=1.0)
+    flag_doubt: float = param(FLAG_DOUBT, "A frame whose doubt about its labels reaches this is flagged: correct me.",
+                              gt=0.0)
 
 
 @dataclass
@@ -78,6 +91,7 @@ class TrialReview(Report):
     frames: int
     key_frames: int
     queue: list[dict[str, Any]] = field(default_factory=list)
+    flagged: list[int] = field(default_factory=list)  #: frames that need a person, in queue order (none: done)
 
 
 @dataclass
@@ -158,10 +172,14 @@ def review_trial(trial: Trial, params: ReviewParams) -> dict[str, Any]:
         total = doubt[i]
         reasons = [_reason(k, terms[i][k]) for n, (c, k) in enumerate(parts)
                    if c > 0 and (n == 0 or c >= REASON_SHARE * total)]
-        frames.append({"frame": i, "doubt": round(total, 6), "rank": rank, "reasons": reasons,
-                       "terms": {k: round(v, 6) for k, v in terms[i].items()}, **coverage[i]})
+        entry = {"frame": i, "doubt": round(total, 6), "rank": rank, "reasons": reasons,
+                 "terms": {k: round(v, 6) for k, v in terms[i].items()}, **coverage[i]}
+        entry["flag"] = ("draw" if frame_coverage(entry) < params.coverage else
+                         "correct" if label_doubt(entry) >= params.flag_doubt else None)
+        frames.append(entry)
     return {"version": 1, "trial": trial.id, "ctem_version": __version__,
-            "parameters": {"spacing": params.spacing, "weights": dict(WEIGHTS)},
+            "parameters": {"spacing": params.spacing, "weights": dict(WEIGHTS), "coverage": params.coverage,
+                           "flag_doubt": params.flag_doubt},
             "num_frames": int(report["num_frames"]), "key_frames": [int(k) for k in report["key_frames"]],
             "frames": frames}
 
@@ -184,7 +202,8 @@ def run_review(
             todo.append((trial, review_trial(trial, params)))
         for trial, obj in todo:
             write_json(trial.dir / REVIEW_NAME, obj, SCHEMA)
-            out.trials.append(TrialReview(trial.id, obj["num_frames"], len(obj["key_frames"]), obj["frames"]))
+            out.trials.append(TrialReview(trial.id, obj["num_frames"], len(obj["key_frames"]), obj["frames"],
+                                          [f["frame"] for f in obj["frames"] if f["flag"]]))
     return out
 
 
@@ -276,20 +295,27 @@ def review_round(collection: Path | str, work: Path, *, top: int, trials: Sequen
     return RoundReport(ids, done, before, mean_accuracy_coverage(collection, ids))
 
 
-FLAG_DOUBT = 0.12
-"""A frame whose doubt reaches this is flagged "correct me" (measured by tools/bench_effort.py: see its note)."""
+def label_doubt(f: dict[str, Any]) -> float:
+    """A queued frame's doubt without its unlabelled term: the doubt about the labels it has."""
+    return float(f["doubt"]) - W_UNLABELLED * float(f["terms"]["unlabelled"])
+
+
+def frame_coverage(f: dict[str, Any]) -> float:
+    """A queued frame's labelled share of the whole frame (from its unlabelled term where an older file lacks
+    ``coverage``)."""
+    return float(f.get("coverage", 1.0 - f["terms"]["unlabelled"]))
 
 
 def flagged_frames(queue: Sequence[dict[str, Any]], coverage: float = 0.95,
                    doubt: float = FLAG_DOUBT) -> list[int]:
     """The frames of a review queue (``review.json``'s ``frames``) that need a person, in queue order: those
-    labelled over less than ``coverage`` of the whole frame ("draw me": too little to correct) and those whose
-    doubt reaches ``doubt`` ("correct me"). An empty list: the trial is done."""
-    return [int(f["frame"]) for f in queue
-            if float(f.get("coverage", 1.0 - f["terms"]["unlabelled"])) < coverage or float(f["doubt"]) >= doubt]
+    labelled over less than ``coverage`` of the whole frame ("draw me": what is missing, propagation knows
+    exactly) and those whose label doubt (:func:`label_doubt`) reaches ``doubt`` ("correct me"). An empty list:
+    the trial is done."""
+    return [int(f["frame"]) for f in queue if frame_coverage(f) < coverage or label_doubt(f) >= doubt]
 
 
 __all__ = ["FLAG_DOUBT", "REVIEW_NAME", "ReviewParams", "ReviewReport", "TrialReview", "W_CONTESTED",
            "W_DISAGREEMENT", "W_DISTANCE", "W_UNCERTAIN", "W_UNLABELLED", "RoundReport", "correct_from_ground_truth",
-           "doubt_of", "doubt_terms", "even_frames", "flagged_frames", "frame_scores", "mean_accuracy_coverage",
-           "rank_queue", "repropagate", "review_round", "review_trial", "run_review"]
+           "doubt_of", "doubt_terms", "even_frames", "flagged_frames", "frame_coverage", "frame_scores", "label_doubt",
+           "mean_accuracy_coverage", "rank_queue", "repropagate", "review_round", "review_trial", "run_review"]
