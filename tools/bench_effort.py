@@ -1,6 +1,6 @@
 """Annotation effort, end to end: how many frames a person draws for every frame of a trial to be labelled well.
 
-    python tools/bench_effort.py [--trials 6] [--frames 200] [--size 135x240] [--seed 0] [--per-round 2]
+    python tools/bench_effort.py [--trials 6] [--frames 200] [--size 270x480] [--seed 0] [--per-round 2]
 
 On realistic-sensor yards (``synth --sensor realistic``: depth holes, pose and calibration errors; the trials'
 speeds and turn rates differ, drawn by the yard), the annotator is the ground truth: a hand-drawn frame is that
@@ -191,7 +191,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trials", type=int, default=6)
     ap.add_argument("--frames", type=int, default=200)
-    ap.add_argument("--size", default="135x240", help="HEIGHTxWIDTH")
+    ap.add_argument("--size", default="270x480", help="HEIGHTxWIDTH (measured: with keys 12-20 frames apart, 30 "
+                    "of 666 frames fell to 98.7-99.0 %% accuracy at 135x240, none below 99 %% at 270x480 even 33 "
+                    "apart)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--accuracy", type=float, default=0.99)
     ap.add_argument("--coverage", type=float, default=0.95)
