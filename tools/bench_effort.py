@@ -73,8 +73,10 @@ def summary(name: str, drawn: int, frames: int, q: dict, acc: float, cov: float,
     worst_acc = min(v[0] for v in q.values())
     worst_cov = min(v[1] for v in q.values())
     mean_acc = float(np.mean([v[0] for v in q.values()]))
+    mean_cov = float(np.mean([v[1] for v in q.values()]))
     return {"policy": name, "per100": 100.0 * drawn / frames, "drawn": drawn, "meeting": float(np.mean(ok)),
-            "worst_acc": worst_acc, "worst_cov": worst_cov, "mean_acc": mean_acc, "seconds": seconds}
+            "worst_acc": worst_acc, "worst_cov": worst_cov, "mean_acc": mean_acc, "mean_cov": mean_cov,
+            "seconds": seconds}
 
 
 def propagate(collection: Path, workers: int, trials: list[str] | None = None) -> float:
@@ -240,7 +242,7 @@ def main(argv: list[str] | None = None) -> int:
               f"flag 90 % of the below-target frames and {np.mean(doubts[~bad] >= t90) if (~bad).any() else 0:.1%}"
               " of the others")
     ok1 = loop["per100"] <= 3.0 and loop["meeting"] == 1.0
-    ok2 = loop["per100"] <= 0.5 * nth["per100"]
+    ok2 = loop["per100"] <= 0.5 * nth["per100"] and loop["meeting"] == 1.0  # fewer frames but every frame right
     print(f"goal: ctem's loop meets the target everywhere with <= 3 drawn per 100: "
           f"{'met' if ok1 else 'NOT met'} ({loop['per100']:.2f}, {loop['meeting']:.1%} meeting)")
     print(f"goal: at most half of the best every-N-th ({nth['per100']:.2f} per 100, N = {n_best}): "
@@ -251,14 +253,16 @@ def main(argv: list[str] | None = None) -> int:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        fig, ax = plt.subplots(figsize=(6, 4))
-        for r, m in zip(rows, "osD^", strict=True):
-            ax.plot(r["per100"], 100 * r["mean_acc"], m, label=f"{r['policy']}: mean")
-            ax.plot(r["per100"], 100 * r["worst_acc"], m, mfc="none", label=f"{r['policy']}: worst frame")
-        ax.axhline(100 * args.accuracy, color="grey", lw=0.8, ls="--")
-        ax.set_xlabel("hand-drawn frames per 100 frames")
-        ax.set_ylabel("accuracy on labelled pixels (%)")
-        ax.legend(fontsize=6)
+        fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+        for ax, key, target, what in ((axes[0], "acc", args.accuracy, "accuracy on labelled pixels (%)"),
+                                      (axes[1], "cov", args.coverage, "labelled share of the whole frame (%)")):
+            for r, m in zip(rows, "osD^", strict=True):
+                ax.plot(r["per100"], 100 * r[f"mean_{key}"], m, label=f"{r['policy']}: mean")
+                ax.plot(r["per100"], 100 * r[f"worst_{key}"], m, mfc="none", label=f"{r['policy']}: worst frame")
+            ax.axhline(100 * target, color="grey", lw=0.8, ls="--")
+            ax.set_xlabel("hand-drawn frames per 100 frames")
+            ax.set_ylabel(what)
+        axes[0].legend(fontsize=6)
         fig.tight_layout()
         fig.savefig(args.plot, dpi=120)
         print(f"plot: {args.plot}")
