@@ -45,7 +45,8 @@ def review_queue(
     flag_doubt: float = option(ReviewParams, "flag_doubt"),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace existing review.json files."),
 ) -> None:
-    """Rank propagated frames by doubt: trials/<t>/review.json; print the top frames with their reasons."""
+    """Rank propagated frames by doubt: trials/<t>/review.json; print the top frames with their reasons and how
+    many frames need a person (none: the trial is done)."""
     from ctem.labels.review import run_review
 
     params = build(ReviewParams, top=top, spacing=spacing, coverage=coverage, flag_doubt=flag_doubt)

@@ -352,7 +352,8 @@ def results_markdown(meta: dict[str, Any], plans: Sequence[RunPlan], records: di
 
 def _unequal_budgets(plans: Sequence[RunPlan], records: dict[str, dict[str, Any]]) -> str:
     """Where the finished runs of one table had different time limits: each limit with its rows' epochs, e.g.
-    ``dabnet-lite: 60.0 min, 30 epochs; 9 other rows: 6.3 min, 1-5 epochs``; else the empty string."""
+    ``9 rows: 6.3 min, 1-5 epochs; dabnet-lite: 60.0 min, 30 epochs`` (most rows first); else the empty
+    string."""
     by_limit: dict[float | None, list[RunPlan]] = {}
     for p in plans:
         if p.name in records:

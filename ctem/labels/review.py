@@ -70,8 +70,8 @@ FLAG_DOUBT = 0.2
 """A frame whose label doubt (its doubt without the unlabelled term, which coverage already judges) reaches this
 is flagged "correct me". Measured by ``tools/bench_effort.py`` (realistic yard, 3 trials x 120 frames, keys every
 12th-33rd frame): at 480x270 no frame fell below 99 % accuracy, and the label doubts of 1011 frames reached at most
-0.199, so a lower threshold only flags frames that are right; at 240x135 the 30 frames below 99 % (98.7-99.0 %,
-class borders) had a median label doubt of 0.114 against 0.087 for the others, and a threshold that flagged 90 %
+0.199, so a lower threshold only flags frames that are right; at 240x135 the 30 frames below 99 % (98.7-99.0 %)
+had a median label doubt of 0.114 against 0.087 for the others, and a threshold that flagged 90 %
 of them also flagged 36 % of the others: there, the doubt does not tell them apart."""
 
 
@@ -174,8 +174,7 @@ def review_trial(trial: Trial, params: ReviewParams) -> dict[str, Any]:
                    if c > 0 and (n == 0 or c >= REASON_SHARE * total)]
         entry = {"frame": i, "doubt": round(total, 6), "rank": rank, "reasons": reasons,
                  "terms": {k: round(v, 6) for k, v in terms[i].items()}, **coverage[i]}
-        entry["flag"] = ("draw" if frame_coverage(entry) < params.coverage else
-                         "correct" if label_doubt(entry) >= params.flag_doubt else None)
+        entry["flag"] = frame_flag(entry, params.coverage, params.flag_doubt)
         frames.append(entry)
     return {"version": 1, "trial": trial.id, "ctem_version": __version__,
             "parameters": {"spacing": params.spacing, "weights": dict(WEIGHTS), "coverage": params.coverage,
@@ -306,16 +305,24 @@ def frame_coverage(f: dict[str, Any]) -> float:
     return float(f.get("coverage", 1.0 - f["terms"]["unlabelled"]))
 
 
+def frame_flag(f: dict[str, Any], coverage: float = 0.95, doubt: float = FLAG_DOUBT) -> str | None:
+    """Whether a queued frame needs a person: ``"draw"`` when it is labelled over less than ``coverage`` of the
+    whole frame (what is missing, propagation knows exactly), ``"correct"`` when its label doubt
+    (:func:`label_doubt`) reaches ``doubt``, else None."""
+    if frame_coverage(f) < coverage:
+        return "draw"
+    return "correct" if label_doubt(f) >= doubt else None
+
+
 def flagged_frames(queue: Sequence[dict[str, Any]], coverage: float = 0.95,
                    doubt: float = FLAG_DOUBT) -> list[int]:
-    """The frames of a review queue (``review.json``'s ``frames``) that need a person, in queue order: those
-    labelled over less than ``coverage`` of the whole frame ("draw me": what is missing, propagation knows
-    exactly) and those whose label doubt (:func:`label_doubt`) reaches ``doubt`` ("correct me"). An empty list:
-    the trial is done."""
-    return [int(f["frame"]) for f in queue if frame_coverage(f) < coverage or label_doubt(f) >= doubt]
+    """The frames of a review queue (``review.json``'s ``frames``) that need a person (:func:`frame_flag`), in
+    queue order. An empty list: the trial is done."""
+    return [int(f["frame"]) for f in queue if frame_flag(f, coverage, doubt)]
 
 
 __all__ = ["FLAG_DOUBT", "REVIEW_NAME", "ReviewParams", "ReviewReport", "TrialReview", "W_CONTESTED",
            "W_DISAGREEMENT", "W_DISTANCE", "W_UNCERTAIN", "W_UNLABELLED", "RoundReport", "correct_from_ground_truth",
-           "doubt_of", "doubt_terms", "even_frames", "flagged_frames", "frame_coverage", "frame_scores", "label_doubt",
-           "mean_accuracy_coverage", "rank_queue", "repropagate", "review_round", "review_trial", "run_review"]
+           "doubt_of", "doubt_terms", "even_frames", "flagged_frames", "frame_coverage", "frame_flag", "frame_scores",
+           "label_doubt", "mean_accuracy_coverage", "rank_queue", "repropagate", "review_round", "review_trial",
+           "run_review"]
