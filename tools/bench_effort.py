@@ -1,6 +1,7 @@
 """Annotation effort, end to end: how many frames a person draws for every frame of a trial to be labelled well.
 
     python tools/bench_effort.py [--trials 6] [--frames 200] [--size 270x480] [--seed 0] [--per-round 2]
+        [--plan-coverage C] [--loop-only]
 
 On realistic-sensor yards (``synth --sensor realistic``: depth holes, pose and calibration errors; the trials'
 speeds and turn rates differ, drawn by the yard), the annotator is the ground truth: a hand-drawn frame is that
@@ -86,11 +87,12 @@ def propagate(collection: Path, workers: int, trials: list[str] | None = None) -
 
 
 def ctem_loop(yard: Path, work: Path, per_round: int, acc: float, cov: float, workers: int,
-              max_rounds: int) -> tuple[dict, dict]:
-    """ctem's loop; returns its summary and the flag statistics."""
+              max_rounds: int, plan_cov: float | None = None) -> tuple[dict, dict]:
+    """ctem's loop (its first frames planned for ``plan_cov``, default the target coverage); returns its summary
+    and the flag statistics."""
     coll_ids = Collection.open(yard).trial_ids()
     t0 = time.perf_counter()
-    plan = plan_keyframes(yard, params=KeyframePlanParams(coverage=cov), write=False)
+    plan = plan_keyframes(yard, params=KeyframePlanParams(coverage=plan_cov or cov), write=False)
     plan_s = time.perf_counter() - t0
     keys = {p.trial: list(p.key_frames) for p in plan.plans}
     coll = linked_collection(yard, work / "loop", {t: [] for t in coll_ids})
@@ -125,7 +127,8 @@ def ctem_loop(yard: Path, work: Path, per_round: int, acc: float, cov: float, wo
             keys[t] = sorted(set(keys[t]) | set(fr))
         seconds += time.perf_counter() - t0 + propagate(coll, workers, sorted(todo))
     drawn = sum(len(v) for v in keys.values())
-    out = summary(f"ctem loop ({rounds} rounds)", drawn, frames, q, acc, cov, seconds)
+    planned = sum(len(p.key_frames) for p in plan.plans)
+    out = summary(f"ctem loop ({planned} planned, {rounds} rounds)", drawn, frames, q, acc, cov, seconds)
     flags = {"below": below_total, "flagged_below": flagged_below, "flagged": flagged_total, "pairs": pairs}
     return out, flags
 
@@ -201,6 +204,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--coverage", type=float, default=0.95)
     ap.add_argument("--per-round", type=int, default=2, help="flagged frames drawn per trial and round")
     ap.add_argument("--max-rounds", type=int, default=12)
+    ap.add_argument("--plan-coverage", type=float, help="coverage the first plan aims at (default: --coverage)")
+    ap.add_argument("--loop-only", action="store_true", help="ctem's loop alone (no every-N-th search)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--work", type=Path, help="keep the yard here (reused when it matches)")
     ap.add_argument("--plot", type=Path, help="draw effort against mean and worst-frame accuracy to this PNG")
@@ -213,15 +218,17 @@ def main(argv: list[str] | None = None) -> int:
         for d in ("loop", "tasks"):
             shutil.rmtree(work / d, ignore_errors=True)
         loop, flags = ctem_loop(yard, work, args.per_round, args.accuracy, args.coverage, args.workers,
-                                args.max_rounds)
-        n_best, nth = best_every_nth(yard, work, args.accuracy, args.coverage, args.workers, args.frames, False)
-        ids = Collection.open(yard).trial_ids()
-        same = {t: every_nth(args.frames, n_best) for t in ids}
-        fq = flow_quality(yard, same)
-        flow_same = summary(f"every {n_best}th, DIS flow", sum(map(len, same.values())), len(fq), fq,
-                            args.accuracy, args.coverage, None)
-        n_flow, flow_best = best_every_nth(yard, work, args.accuracy, args.coverage, args.workers, args.frames, True)
-    rows = [loop, nth, flow_same, flow_best]
+                                args.max_rounds, args.plan_coverage)
+        rows, nth = [loop], None
+        if not args.loop_only:
+            n_best, nth = best_every_nth(yard, work, args.accuracy, args.coverage, args.workers, args.frames, False)
+            ids = Collection.open(yard).trial_ids()
+            same = {t: every_nth(args.frames, n_best) for t in ids}
+            fq = flow_quality(yard, same)
+            flow_same = summary(f"every {n_best}th, DIS flow", sum(map(len, same.values())), len(fq), fq,
+                                args.accuracy, args.coverage, None)
+            flow_best = best_every_nth(yard, work, args.accuracy, args.coverage, args.workers, args.frames, True)[1]
+            rows += [nth, flow_same, flow_best]
     print(f"\n{args.trials} realistic trials x {args.frames} frames at {w}x{h}; target: accuracy >= "
           f"{args.accuracy:.0%} and whole-frame coverage >= {args.coverage:.0%} in every frame\n")
     print("| policy | drawn / 100 frames | frames meeting | worst accuracy | worst coverage | mean accuracy | "
@@ -242,11 +249,12 @@ def main(argv: list[str] | None = None) -> int:
               f"flag 90 % of the below-target frames and {np.mean(doubts[~bad] >= t90) if (~bad).any() else 0:.1%}"
               " of the others")
     ok1 = loop["per100"] <= 3.0 and loop["meeting"] == 1.0
-    ok2 = loop["per100"] <= 0.5 * nth["per100"] and loop["meeting"] == 1.0  # fewer frames but every frame right
     print(f"goal: ctem's loop meets the target everywhere with <= 3 drawn per 100: "
           f"{'met' if ok1 else 'NOT met'} ({loop['per100']:.2f}, {loop['meeting']:.1%} meeting)")
-    print(f"goal: at most half of the best every-N-th ({nth['per100']:.2f} per 100, N = {n_best}): "
-          f"{'met' if ok2 else 'NOT met'} (ratio {loop['per100'] / nth['per100']:.2f})")
+    if nth is not None:
+        ok2 = loop["per100"] <= 0.5 * nth["per100"] and loop["meeting"] == 1.0  # fewer frames, every frame right
+        print(f"goal: at most half of the best every-N-th ({nth['per100']:.2f} per 100, N = {n_best}): "
+              f"{'met' if ok2 else 'NOT met'} (ratio {loop['per100'] / nth['per100']:.2f})")
     if args.plot:
         import matplotlib
 
@@ -256,7 +264,7 @@ def main(argv: list[str] | None = None) -> int:
         fig, axes = plt.subplots(1, 2, figsize=(10, 4))
         for ax, key, target, what in ((axes[0], "acc", args.accuracy, "accuracy on labelled pixels (%)"),
                                       (axes[1], "cov", args.coverage, "labelled share of the whole frame (%)")):
-            for r, m in zip(rows, "osD^", strict=True):
+            for r, m in zip(rows, "osD^"[:len(rows)], strict=True):
                 ax.plot(r["per100"], 100 * r[f"mean_{key}"], m, label=f"{r['policy']}: mean")
                 ax.plot(r["per100"], 100 * r[f"worst_{key}"], m, mfc="none", label=f"{r['policy']}: worst frame")
             ax.axhline(100 * target, color="grey", lw=0.8, ls="--")
