@@ -20,9 +20,9 @@ from ctem.io.labels import read_label
 from ctem.io.layout import Collection
 from ctem.io.schema import read_json
 from ctem.labels.review import (
+    FLAG_DOUBT,
     ReviewParams,
     correct_from_ground_truth,
-    FLAG_DOUBT,
     even_frames,
     flagged_frames,
     frame_scores,
