@@ -232,8 +232,19 @@ def test_export_selections_and_refusals(coll, tmp_path, capsys):
     assert r.frames == [0, 20, 40] and not (tmp_path / "keys" / "masks").exists()
     with pytest.raises(CtemError, match=r"keyframe_plan\.json: file not found: run ctem plan-keyframes first"):
         export_annotation(coll, tmp_path / "p", trial=T0, params=ExportParams(frames="plan"))
-    with pytest.raises(ParamError, match="frames must be plan, review, keys, all or a list"):
+    with pytest.raises(ParamError, match="frames must be plan, review, flagged, keys, all or a list"):
         ExportParams(frames="3,x")
+    # the frames the review queue says need a person, in queue order, at most --top; none: the trial is done
+    queue = run_review(coll, params=ReviewParams(), trials=[T0], overwrite=True).trials[0].queue
+    flagged = [f["frame"] for f in queue if f["flag"]]
+    r = export_annotation(coll, tmp_path / "flagged", trial=T0, params=ExportParams(frames="flagged", top=3,
+                                                                                     format="folder"))
+    assert len(flagged) > 3 and r.frames == sorted(flagged[:3])
+    run_review(coll, params=ReviewParams(coverage=0.01, flag_doubt=9.0), trials=[T0], overwrite=True)
+    assert main(["-q", "export-annotation", str(coll), str(tmp_path / "none.zip"), "--trial", T0, "--frames",
+                 "flagged"]) == 1
+    assert f"review.json: no frame needs a person: trial {T0} is done" in capsys.readouterr().err
+    assert not (tmp_path / "none.zip").exists()
     assert main(["-q", "export-annotation", str(coll), str(tmp_path / "x.zip"), "--trial", T0, "--frames",
                  "3,70"]) == 1
     assert "--frames frame 70 is not in the trial (frames 0..59)" in capsys.readouterr().err

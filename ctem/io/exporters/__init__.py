@@ -38,14 +38,14 @@ from ctem.stage import ParamError, Params, Report, not_in_json, param
 
 EXPORT_FORMATS = ("cvat", "labelme", "folder")
 PRELABELS = ("none", "labels")
-SELECTIONS = ("plan", "review", "keys", "all")
+SELECTIONS = ("plan", "review", "flagged", "keys", "all")
 
 
 @dataclass(frozen=True)
 class ExportParams(Params):
-    frames: str = param("review", "Frames: plan, review (the review queue's first --top), keys, all, or a list "
-                        "such as 3,17,40-60.")
-    top: int = param(10, "With frames review: how many frames of the review queue.", ge=1)
+    frames: str = param("review", "Frames: plan, review (the review queue's first --top), flagged (the first "
+                        "--top that the queue says need a person), keys, all, or a list such as 3,17,40-60.")
+    top: int = param(10, "With frames review or flagged: how many frames of the review queue.", ge=1)
     format: str = param("cvat", "cvat (Segmentation mask 1.1 zip), labelme (JSON beside each image) or folder "
                         "(images and index PNGs).", choices=EXPORT_FORMATS)
     prelabel: str = param("labels", "labels: the propagated labels as editable pre-annotations; none: images only.",
@@ -94,8 +94,8 @@ def frame_spans(text: str, count: int | None, name: str = "frames") -> list[tupl
                 spans.append((int(part), int(part)))
         except ValueError:
             shown = text if len(text) <= 60 else text[:57] + "..."
-            raise ParamError(name, f"must be plan, review, keys, all or a list such as 3,17,40-60, got {shown!r}") \
-                from None
+            raise ParamError(name, "must be plan, review, flagged, keys, all or a list such as 3,17,40-60, got "
+                             f"{shown!r}") from None
     if count is not None:
         for a, b in spans:
             if a < 0 or b >= count:
@@ -118,13 +118,19 @@ def select_frames(trial: Any, params: ExportParams, count: int) -> list[int]:
         if not path.is_file():
             raise CtemError(f"{path}: file not found: run ctem plan-keyframes first (or name the frames)")
         return sorted(int(k) for k in read_json(path, "keyframe_plan")["key_frames"])
-    if sel == "review":
+    if sel in ("review", "flagged"):
         path = trial.dir / "review.json"
         if not path.is_file():
             raise CtemError(f"{path}: file not found: run ctem review-queue first (after ctem propagate-labels)")
         queue = read_json(path, "review")["frames"]
         if not queue:
             raise CtemError(f"{path}: the review queue is empty (every frame is a key frame)")
+        if sel == "flagged":
+            if any("flag" not in f for f in queue):
+                raise CtemError(f"{path}: written before frames were flagged: run ctem review-queue --overwrite")
+            queue = [f for f in queue if f["flag"]]
+            if not queue:
+                raise CtemError(f"{path}: no frame needs a person: trial {trial.id} is done")
         return sorted(int(f["frame"]) for f in queue[: params.top])
     return parse_frame_list(sel, count)
 
