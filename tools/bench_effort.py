@@ -44,7 +44,7 @@ from ctem.io.layout import Collection  # noqa: E402
 from ctem.io.recording import Recording  # noqa: E402
 from ctem.labels.keyframes import KeyframePlanParams, plan_keyframes  # noqa: E402
 from ctem.labels.propagation import PropagationParams, propagate_collection  # noqa: E402
-from ctem.labels.review import ReviewParams, correct_from_ground_truth, flagged_frames, run_review  # noqa: E402
+from ctem.labels.review import ReviewParams, correct_from_ground_truth, run_review  # noqa: E402
 
 
 def frame_quality(label: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
@@ -106,10 +106,10 @@ def ctem_loop(yard: Path, work: Path, per_round: int, acc: float, cov: float, wo
     while True:
         q = quality(coll)
         frames = len(q)
-        report = run_review(coll, params=ReviewParams(), overwrite=True)
+        report = run_review(coll, params=ReviewParams(coverage=cov), overwrite=True)
         todo: dict[str, list[int]] = {}
         for tr in report.trials:
-            flagged = set(flagged_frames(tr.queue, coverage=cov))
+            flagged = set(tr.flagged)  # what review-queue tells a person
             below = {i for (t, i), v in q.items() if t == tr.trial and not meets(v, acc, cov)}
             pairs += [(float(f["doubt"]), f["frame"] in below) for f in tr.queue]
             below_total += len(below)
