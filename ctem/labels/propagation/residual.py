@@ -133,6 +133,9 @@ POSE_FLOW_SCALE = 2
 needs correspondences, not their last pixel."""
 POSE_SAMPLES_ACROSS = 160
 """Points across the frame's width (a grid) that :func:`refine_pose` fits the pose to."""
+POSE_RANSAC_POINTS = 3000
+"""About this many of the grid's points (every n-th) go into the RANSAC of :func:`refine_pose`; the pose it finds
+is then refined (Levenberg-Marquardt) on every point that agrees with it."""
 POSE_INLIER_PX = 3.0
 """A correspondence agrees with a pose where the pose projects the point within this many pixels of it."""
 POSE_MIN_POINTS = 30
@@ -188,20 +191,24 @@ def refine_pose(target_gray: np.ndarray, key_gray: np.ndarray, depth: np.ndarray
     img = np.stack([uu + flow[vv, uu, 0], vv + flow[vv, uu, 1]], 1).astype(np.float64)
 
     def agreeing(T: np.ndarray) -> int:
-        p = pts @ T[:3, :3].T + T[:3, 3]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            q = p[:, :2] / p[:, 2:3] * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]]
-            return int(np.count_nonzero((p[:, 2] > 0) & (np.hypot(*(q - img).T) < POSE_INLIER_PX)))
+        return int(np.count_nonzero(_agreeing_mask(pts, img, K, T[:3, :3], T[:3, 3])))
 
     before = agreeing(T_key_target)
     if before >= POSE_FIT_BELOW * len(pts):  # the images confirm the pose
         return T_key_target, before / len(pts), before / len(pts)
     rvec = cv2.Rodrigues(np.ascontiguousarray(T_key_target[:3, :3]))[0]
     tvec = T_key_target[:3, 3].reshape(3, 1).copy()
-    ok, rvec, tvec, _ = cv2.solvePnPRansac(pts, img, K, None, rvec, tvec, useExtrinsicGuess=True,
+    # RANSAC on a subsample (POSE_RANSAC_POINTS), then Levenberg-Marquardt on every point that agrees with its pose
+    sub = slice(None, None, max(1, len(pts) // POSE_RANSAC_POINTS))
+    ok, rvec, tvec, _ = cv2.solvePnPRansac(pts[sub], img[sub], K, None, rvec, tvec, useExtrinsicGuess=True,
                                            iterationsCount=100, reprojectionError=POSE_INLIER_PX,
                                            flags=cv2.SOLVEPNP_ITERATIVE)
     if not ok or not np.all(np.isfinite(rvec)) or not np.all(np.isfinite(tvec)):
+        return T_key_target, before / len(pts), before / len(pts)
+    inl = _agreeing_mask(pts, img, K, cv2.Rodrigues(rvec)[0], tvec.ravel())
+    if np.count_nonzero(inl) >= POSE_MIN_POINTS:
+        rvec, tvec = cv2.solvePnPRefineLM(pts[inl], img[inl], K, None, rvec, tvec)
+    if not np.all(np.isfinite(rvec)) or not np.all(np.isfinite(tvec)):
         return T_key_target, before / len(pts), before / len(pts)
     T = np.eye(4)
     T[:3, :3] = cv2.Rodrigues(rvec)[0]
@@ -211,6 +218,15 @@ def refine_pose(target_gray: np.ndarray, key_gray: np.ndarray, depth: np.ndarray
                                                                           T_key_target):
         return T_key_target, before / len(pts), before / len(pts)
     return T, before / len(pts), after / len(pts)
+
+
+def _agreeing_mask(pts: np.ndarray, img: np.ndarray, K: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(N,) bool: the points ``pts`` (N, 3) that the pose (R, t) projects within ``POSE_INLIER_PX`` of ``img``
+    (N, 2)."""
+    p = pts @ R.T + t
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q = p[:, :2] / p[:, 2:3] * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]]
+        return (p[:, 2] > 0) & (np.hypot(*(q - img).T) < POSE_INLIER_PX)
 
 
 def _matches_better(target_gray: np.ndarray, key_gray: np.ndarray, uu: np.ndarray, vv: np.ndarray, pts: np.ndarray,
@@ -294,5 +310,6 @@ def refine_correspondence(target_color: np.ndarray, key_color: np.ndarray, gx: n
 
 __all__ = ["CONFIRMED_TOL_FACTOR", "DIS_ITERATIONS", "DIS_STRIDE", "HOLE_TOL_FACTOR", "HOLE_VOTE_FACTOR",
            "MAX_RESIDUAL", "MIXED_RANGE", "POSE_FIT_BELOW", "POSE_FLOW_SCALE", "POSE_INLIER_PX", "POSE_MIN_GAIN",
-           "POSE_MIN_POINTS", "POSE_PHOTO_GAIN", "POSE_SAMPLES_ACROSS", "SEARCH_RADIUS", "SEARCH_WINDOW", "fill_depth",
-           "mixed_pixels", "neighbour_search", "pose_agreement", "refine_correspondence", "refine_pose", "to_gray"]
+           "POSE_MIN_POINTS", "POSE_PHOTO_GAIN", "POSE_RANSAC_POINTS", "POSE_SAMPLES_ACROSS", "SEARCH_RADIUS",
+           "SEARCH_WINDOW", "fill_depth", "mixed_pixels", "neighbour_search", "pose_agreement", "refine_correspondence",
+           "refine_pose", "to_gray"]
