@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import concurrent.futures
 import shutil
+import threading
 from pathlib import Path
 
 import cv2
@@ -152,6 +154,51 @@ def test_workers_give_the_same_bytes(coll, tmp_path):
     shutil.copytree(coll, other)
     P.propagate_collection(coll, params=P.PropagationParams(workers=1))
     assert main(["-q", "propagate-labels", str(other), "--workers", "2"]) == 0
+    t1, t2 = coll / "trials/trial_000", other / "trials/trial_000"
+    files = sorted(p.relative_to(t1) for p in t1.rglob("*") if p.is_file() and p.parts[-2] in ("labels", "confidence"))
+    assert len(files) == 2 * FRAMES
+    for rel in files + [Path("propagation.json")]:
+        assert (t1 / rel).read_bytes() == (t2 / rel).read_bytes(), rel
+
+
+class _InlineExecutor:
+    """A stand-in for the I/O thread's executor: each task runs at once, in the calling thread."""
+
+    def __init__(self, *args, **kwargs):
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def submit(self, fn, *args):
+        done: concurrent.futures.Future = concurrent.futures.Future()
+        try:
+            done.set_result(fn(*args))
+        except BaseException as e:  # noqa: BLE001 - handed on as the executor would
+            done.set_exception(e)
+        return done
+
+
+def test_the_io_thread_reads_and_writes_beside_the_computation_and_changes_no_byte(coll, tmp_path, monkeypatch):
+    other = tmp_path / "other"
+    shutil.copytree(coll, other)
+    threads = set()
+    real_write = run.write_label
+
+    def recording_thread(path, label):
+        threads.add(threading.current_thread().name)
+        return real_write(path, label)
+
+    monkeypatch.setattr(run, "write_label", recording_thread)
+    P.propagate_collection(coll, params=P.PropagationParams(workers=1))
+    assert threads and all(n.startswith("ctem-propagation-io") for n in threads), threads
+    threads.clear()
+    monkeypatch.setattr(run, "ThreadPoolExecutor", _InlineExecutor)
+    P.propagate_collection(other, params=P.PropagationParams(workers=1))
+    assert threads == {threading.current_thread().name}
     t1, t2 = coll / "trials/trial_000", other / "trials/trial_000"
     files = sorted(p.relative_to(t1) for p in t1.rglob("*") if p.is_file() and p.parts[-2] in ("labels", "confidence"))
     assert len(files) == 2 * FRAMES

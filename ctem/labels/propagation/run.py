@@ -9,6 +9,7 @@ import dataclasses
 import logging
 import time
 from collections.abc import Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,7 +27,7 @@ from ctem.io.schema import read_json, write_json
 from ctem.io.trial_lock import reading_trials
 from ctem.labels.clock import estimate_clock_offset
 from ctem.labels.poses import choose_half_window, smoothed_camera_poses
-from ctem.labels.propagation.frame import propagate_frame
+from ctem.labels.propagation.frame import FrameResult, propagate_frame
 from ctem.labels.propagation.keys import KeyFrame, select_keys
 from ctem.labels.propagation.params import AUTO, PropagationParams, time_offset_value
 from ctem.parallel import Task, resolve_cluster, run_tasks
@@ -133,15 +134,30 @@ def _read_target_depth(plan: TrialPlan, rec: Recording, i: int) -> np.ndarray:
 def propagate_frames(plan: TrialPlan, frames: Sequence[int]) -> list[dict[str, Any]]:
     """Propagate ``frames`` (ascending) of a trial; write their PNGs into the build folder; return their stats.
 
-    Only the key frames the current target needs are kept in memory.
+    Only the key frames the current target needs are kept in memory. One I/O thread reads the next target (depth
+    and colour) and writes the last one's PNGs while this thread computes: HDF5's decompression and PNG's
+    compression run without the interpreter lock, so they overlap the computation (end to end at 960x540, the
+    realistic yard, one key: 30 ms of the 160 ms a target took). Files and bytes are those of a run without it.
     """
     classes = ClassMap.load(plan.classes_path)
     build = Path(plan.build_dir)
     key_set = set(plan.keys)
     cache: dict[int, KeyFrame] = {}
     out = []
-    with Recording(plan.recording) as rec:
-        for i in frames:
+    with Recording(plan.recording) as rec, ThreadPoolExecutor(1, thread_name_prefix="ctem-propagation-io") as io:
+
+        def read(i: int) -> tuple[np.ndarray, np.ndarray | None]:
+            depth = _read_target_depth(plan, rec, i)
+            color = _read_color(plan, rec, i) if plan.params.residual_align and i not in key_set else None
+            return depth, color
+
+        def write(i: int, res: FrameResult) -> None:
+            write_label(build / "labels" / f"{frame_name(i)}.png", res.label)
+            write_confidence(build / "confidence" / f"{frame_name(i)}.png", res.confidence, CONFIDENCE_PNG_LEVEL)
+
+        ahead = io.submit(read, frames[0]) if frames else None
+        written: Future | None = None
+        for n, i in enumerate(frames):
             chosen = select_keys(i, plan.keys, plan.params.window, plan.params.max_keys)
             for k in list(cache):
                 if k not in chosen:
@@ -149,15 +165,18 @@ def propagate_frames(plan: TrialPlan, frames: Sequence[int]) -> list[dict[str, A
             for k in chosen:
                 if k not in cache:
                     cache[k] = load_key(plan, rec, classes, k)
-            depth = _read_target_depth(plan, rec, i)
+            depth, color = ahead.result()
+            ahead = io.submit(read, frames[n + 1]) if n + 1 < len(frames) else None
             if not build.is_dir():  # the run failed elsewhere and removed its build folder: write nothing more
                 raise CtemError(f"{_where(plan, i)}: {build}: the build folder is gone (the run was stopped)")
-            color = _read_color(plan, rec, i) if plan.params.residual_align and i not in key_set else None
             res = propagate_frame(depth, plan.poses[i], i, [cache[k] for k in chosen], rec.camera, plan.params,
                                   target_color=color)
-            write_label(build / "labels" / f"{frame_name(i)}.png", res.label)
-            write_confidence(build / "confidence" / f"{frame_name(i)}.png", res.confidence, CONFIDENCE_PNG_LEVEL)
+            if written is not None:
+                written.result()
+            written = io.submit(write, i, res)
             out.append(res.stats(i, i in key_set))
+        if written is not None:
+            written.result()
     return out
 
 
