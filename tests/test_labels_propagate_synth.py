@@ -173,32 +173,39 @@ class _InlineExecutor:
     def __exit__(self, *exc):
         return False
 
-    def submit(self, fn, *args):
+    def submit(self, fn, *args, **kwargs):
         done: concurrent.futures.Future = concurrent.futures.Future()
         try:
-            done.set_result(fn(*args))
+            done.set_result(fn(*args, **kwargs))
         except BaseException as e:  # noqa: BLE001 - handed on as the executor would
             done.set_exception(e)
         return done
 
 
-def test_the_io_thread_reads_and_writes_beside_the_computation_and_changes_no_byte(coll, tmp_path, monkeypatch):
+def test_threads_read_compute_and_write_beside_each_other_and_change_no_byte(coll, tmp_path, monkeypatch):
     other = tmp_path / "other"
     shutil.copytree(coll, other)
-    threads = set()
-    real_write = run.write_label
+    writers, computers = set(), set()
+    real_write, real_frame = run.write_label, run.propagate_frame
 
-    def recording_thread(path, label):
-        threads.add(threading.current_thread().name)
+    def write_label(path, label):
+        writers.add(threading.current_thread().name)
         return real_write(path, label)
 
-    monkeypatch.setattr(run, "write_label", recording_thread)
-    P.propagate_collection(coll, params=P.PropagationParams(workers=1))
-    assert threads and all(n.startswith("ctem-propagation-io") for n in threads), threads
-    threads.clear()
+    def propagate_frame(*args, **kwargs):
+        computers.add(threading.current_thread().name)
+        return real_frame(*args, **kwargs)
+
+    monkeypatch.setattr(run, "write_label", write_label)
+    monkeypatch.setattr(run, "propagate_frame", propagate_frame)
+    P.propagate_collection(coll, params=P.PropagationParams(workers=1, threads=3))
+    assert writers and all(n.startswith("ctem-propagation-io") for n in writers), writers
+    assert computers and all(n.startswith("ctem-propagation_") for n in computers), computers
+    writers.clear()
+    computers.clear()
     monkeypatch.setattr(run, "ThreadPoolExecutor", _InlineExecutor)
-    P.propagate_collection(other, params=P.PropagationParams(workers=1))
-    assert threads == {threading.current_thread().name}
+    assert main(["-q", "propagate-labels", str(other), "--threads", "1"]) == 0
+    assert writers == computers == {threading.current_thread().name}
     t1, t2 = coll / "trials/trial_000", other / "trials/trial_000"
     files = sorted(p.relative_to(t1) for p in t1.rglob("*") if p.is_file() and p.parts[-2] in ("labels", "confidence"))
     assert len(files) == 2 * FRAMES

@@ -294,24 +294,57 @@ def _vm_hwm_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
+def flow_collection(root: Path, out: Path, max_keys: int = 1, window: int = 20) -> tuple[int, int]:
+    """The DIS flow baseline end to end on a collection, as a user of a flow tool would run it: every target
+    within ``window`` of an annotated frame labelled by flow chained from its nearest key (colour reads, DIS, label
+    warp, label PNG writes under ``out``). Returns (targets, frames)."""
+    from ctem.io.labels import read_label, write_label
+    from ctem.io.recording import Recording
+
+    assert max_keys == 1
+    targets = frames = 0
+    for tdir in sorted(p for p in (root / "trials").iterdir() if p.is_dir()):
+        keys = sorted(int(p.stem) for p in (tdir / "annotations").glob("*.png"))
+        with Recording(tdir / "recording.h5") as rec:
+            n = rec.num_frames
+            frames += n
+            near: dict[int, list[int]] = {}
+            for t in range(n):
+                k = min(keys, key=lambda k: (abs(t - k), k))
+                if t != k and abs(t - k) <= window:
+                    near.setdefault(k, []).append(t)
+            for k, ts in near.items():
+                label = read_label(tdir / "annotations" / f"{k:06d}.png")
+                for side in ([t for t in ts if t > k], sorted((t for t in ts if t < k), reverse=True)):
+                    for t, lab in flow_labels(rec, k, side, label):
+                        write_label(out / tdir.name / f"{t:06d}.png", lab)
+                        targets += 1
+    return targets, frames
+
+
 def _child(args: dict) -> None:
-    """Run one propagation in this (fresh) process and print its figures as JSON."""
+    """Run one propagation (or, with ``flow``, the flow baseline) in this (fresh) process and print its figures as
+    JSON."""
     set_quiet(True)
     from ctem.labels.propagation import PropagationParams, propagate_collection
 
     rss0 = _vm_hwm_mb()
     load0 = os.getloadavg()[0]
     c0, w0 = time.process_time(), time.perf_counter()
-    r = propagate_collection(args["root"], params=PropagationParams(workers=args["workers"], **args["params"]),
-                             overwrite=True)
+    if args.get("flow"):
+        targets, frames = flow_collection(Path(args["root"]), Path(args["flow"]))
+    else:
+        r = propagate_collection(args["root"], params=PropagationParams(workers=args["workers"], **args["params"]),
+                                 overwrite=True)
+        targets, frames = sum(t.summary["targets"] for t in r.trials), sum(t.summary["frames"] for t in r.trials)
     wall = time.perf_counter() - w0
     cpu = time.process_time() - c0
     ch = resource.getrusage(resource.RUSAGE_CHILDREN)
     out = {
         "wall": wall,
         "cpu": cpu + ch.ru_utime + ch.ru_stime,
-        "targets": sum(t.summary["targets"] for t in r.trials),
-        "frames": sum(t.summary["frames"] for t in r.trials),
+        "targets": targets,
+        "frames": frames,
         "rss_start_mb": rss0,
         "rss_peak_mb": _vm_hwm_mb(),
         "child_rss_peak_mb": ch.ru_maxrss / 1024,
@@ -320,13 +353,31 @@ def _child(args: dict) -> None:
     print(json.dumps(out))
 
 
-def timed_run(root: Path, workers: int, params: dict | None = None) -> dict:
+def timed_run(root: Path, workers: int, params: dict | None = None, flow: Path | None = None) -> dict:
+    """One run in a fresh process: propagation with ``params``, or the flow baseline writing under ``flow``."""
     cmd = [sys.executable, __file__, "--child", json.dumps({"root": str(root), "workers": workers,
-                                                            "params": params or {}})]
+                                                            "params": params or {},
+                                                            "flow": str(flow) if flow else None})]
     p = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if p.returncode != 0:
         raise SystemExit(f"timed run failed:\n{p.stderr}")
     return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def race(root: Path, flow_out: Path, repeats: int) -> None:
+    """Run (a)'s collection (one key per target) propagated with the defaults against the flow baseline end to
+    end, each in a fresh process, ``repeats`` rounds interleaved: the speed goal's figures."""
+    ours, flow = [], []
+    for _ in range(repeats):
+        ours.append(timed_run(root, 1, {"max_keys": 1, "window": 20}))
+        flow.append(timed_run(root, 1, flow=flow_out))
+    rate = {name: sorted(r["targets"] / r["wall"] for r in rs) for name, rs in (("ours", ours), ("flow", flow))}
+    med = {name: v[len(v) // 2] for name, v in rate.items()}
+    print(f"speed, run (a)'s collection ({ours[0]['targets']} targets, 1 key, --window 20), end to end in a fresh "
+          f"process each (HDF5 reads, PNG writes), {repeats} round(s) interleaved, median (range) targets/s: ctem "
+          f"default {med['ours']:.1f} ({rate['ours'][0]:.1f}-{rate['ours'][-1]:.1f}), DIS flow (medium, chained, "
+          f"label PNGs written) {med['flow']:.1f} ({rate['flow'][0]:.1f}-{rate['flow'][-1]:.1f}); ratio "
+          f"{med['ours'] / med['flow']:.2f}x (goal >= 1.0x: {'met' if med['ours'] >= med['flow'] else 'NOT met'})")
 
 
 # --- main ----------------------------------------------------------------------------------------------
@@ -404,6 +455,7 @@ def main(argv: list[str] | None = None) -> int:
         step = residual_step_cost(yard)
         print(f"the residual step alone (refine_correspondence, one key, {w}x{h}): {1000 * step:.1f} ms per frame "
               f"and key")
+        race(work / "one_key", work / "flow_labels", args.repeats)
         if args.accuracy_only:
             return 0
 

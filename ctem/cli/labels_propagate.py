@@ -24,6 +24,7 @@ def propagate_labels(
     depth_tol: float = option(PropagationParams, "depth_tol"),
     fill: str = option(PropagationParams, "fill"),
     workers: int = option(PropagationParams, "workers", "-j"),
+    threads: int = option(PropagationParams, "threads"),
     cluster: str | None = option(PropagationParams, "cluster"),
     time_offset: str = option(PropagationParams, "time_offset"),
     pose_smoothing: str = option(PropagationParams, "pose_smoothing"),
@@ -38,9 +39,9 @@ def propagate_labels(
     from ctem.labels.propagation import propagate_collection
 
     params = build(PropagationParams, window=window, max_keys=max_keys, depth_tol=depth_tol, fill=fill,
-                   workers=workers, cluster=cluster, time_offset=time_offset, pose_smoothing=pose_smoothing,
-                   residual_align=residual_align, residual_resolution=residual_resolution, reject_mixed=reject_mixed,
-                   pose_refine=pose_refine)
+                   workers=workers, threads=threads, cluster=cluster, time_offset=time_offset,
+                   pose_smoothing=pose_smoothing, residual_align=residual_align,
+                   residual_resolution=residual_resolution, reject_mixed=reject_mixed, pose_refine=pose_refine)
     show_propagation(propagate_collection(collection, params=params, trials=trial or None, overwrite=overwrite))
 
 

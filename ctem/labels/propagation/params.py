@@ -74,6 +74,8 @@ class PropagationParams(Params):
     reject_mixed: bool = param(True, "Give no label to mixed ('flying') pixels between two surfaces, and use none "
                                "of a key's (a local depth range beyond MIXED_RANGE times the depth tolerance).")
     workers: int = param(1, "Processes (frames are split into chunks).", ge=1, record=False)
+    threads: int = param(2, "Threads of each process that compute frames side by side (the labels do not depend on "
+                         "it).", ge=1, le=64, record=False)
     cluster: str | None = param(None, "Dask scheduler address (or local:N for a local cluster); default: "
                                 "$CTEM_CLUSTER, else this machine's processes.", optional=True, record=False)
 

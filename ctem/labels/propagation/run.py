@@ -8,6 +8,7 @@ import contextlib
 import dataclasses
 import logging
 import time
+from collections import deque
 from collections.abc import Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
@@ -134,17 +135,21 @@ def _read_target_depth(plan: TrialPlan, rec: Recording, i: int) -> np.ndarray:
 def propagate_frames(plan: TrialPlan, frames: Sequence[int]) -> list[dict[str, Any]]:
     """Propagate ``frames`` (ascending) of a trial; write their PNGs into the build folder; return their stats.
 
-    Only the key frames the current target needs are kept in memory. One I/O thread reads the next target (depth
-    and colour) and writes the last one's PNGs while this thread computes: HDF5's decompression and PNG's
-    compression run without the interpreter lock, so they overlap the computation (end to end at 960x540, the
-    realistic yard, one key: 30 ms of the 160 ms a target took). Files and bytes are those of a run without it.
+    ``params.threads`` threads compute that many frames side by side (NumPy and OpenCV work without the
+    interpreter lock), and one I/O thread reads the targets ahead (depth and colour) and writes the PNGs of those
+    done: HDF5's decompression and PNG's compression run without the lock too. Each frame's result depends on
+    its keys alone, so the files and their bytes are those of one thread doing everything in order. Only the key
+    frames the frames in progress need are kept in memory.
     """
     classes = ClassMap.load(plan.classes_path)
     build = Path(plan.build_dir)
     key_set = set(plan.keys)
+    threads = max(1, int(plan.params.threads))
     cache: dict[int, KeyFrame] = {}
     out = []
-    with Recording(plan.recording) as rec, ThreadPoolExecutor(1, thread_name_prefix="ctem-propagation-io") as io:
+    with (Recording(plan.recording) as rec,
+          ThreadPoolExecutor(1, thread_name_prefix="ctem-propagation-io") as io,
+          ThreadPoolExecutor(threads, thread_name_prefix="ctem-propagation") as pool):
 
         def read(i: int) -> tuple[np.ndarray, np.ndarray | None]:
             depth = _read_target_depth(plan, rec, i)
@@ -155,26 +160,38 @@ def propagate_frames(plan: TrialPlan, frames: Sequence[int]) -> list[dict[str, A
             write_label(build / "labels" / f"{frame_name(i)}.png", res.label)
             write_confidence(build / "confidence" / f"{frame_name(i)}.png", res.confidence, CONFIDENCE_PNG_LEVEL)
 
-        ahead = io.submit(read, frames[0]) if frames else None
+        reads = deque(io.submit(read, i) for i in frames[:threads])
+        running: deque[tuple[int, Future]] = deque()
         written: Future | None = None
+
+        def finish() -> None:
+            nonlocal written
+            i, job = running.popleft()
+            res = job.result()
+            if written is not None:
+                written.result()
+            written = io.submit(write, i, res)
+            out.append(res.stats(i, i in key_set))
+
         for n, i in enumerate(frames):
             chosen = select_keys(i, plan.keys, plan.params.window, plan.params.max_keys)
-            for k in list(cache):
+            for k in list(cache):  # a frame in progress holds its own references to its keys
                 if k not in chosen:
                     del cache[k]
             for k in chosen:
                 if k not in cache:
                     cache[k] = load_key(plan, rec, classes, k)
-            depth, color = ahead.result()
-            ahead = io.submit(read, frames[n + 1]) if n + 1 < len(frames) else None
+            depth, color = reads.popleft().result()
+            if n + threads < len(frames):
+                reads.append(io.submit(read, frames[n + threads]))
             if not build.is_dir():  # the run failed elsewhere and removed its build folder: write nothing more
                 raise CtemError(f"{_where(plan, i)}: {build}: the build folder is gone (the run was stopped)")
-            res = propagate_frame(depth, plan.poses[i], i, [cache[k] for k in chosen], rec.camera, plan.params,
-                                  target_color=color)
-            if written is not None:
-                written.result()
-            written = io.submit(write, i, res)
-            out.append(res.stats(i, i in key_set))
+            running.append((i, pool.submit(propagate_frame, depth, plan.poses[i], i, [cache[k] for k in chosen],
+                                           rec.camera, plan.params, target_color=color)))
+            if len(running) >= threads:
+                finish()
+        while running:
+            finish()
         if written is not None:
             written.result()
     return out
