@@ -8,7 +8,9 @@ key-frame planning against a key every 10th frame.
    pixels with valid depth) and mIoU (classes accumulated over the frames, mmseg convention), over both
    trials and both sides. The baseline labels the same pixels by OpenCV DIS optical flow (preset medium)
    chained frame by frame from the same key, with a nearest-neighbour label warp; its coverage counts the
-   pixels that land inside the key image.
+   pixels that land inside the key image. Then the speed goal's race: run (a)'s collection propagated with the
+   defaults against the flow baseline end to end (colour reads, DIS, label warp, label PNG writes), each in a
+   fresh process, ``--race-rounds`` rounds interleaved, medians.
 2. Speed. ``propagate_collection`` end to end (HDF5 reads, PNG writes, the report) with the synth's own
    annotations (a key every 10th frame, so 2 keys per target), each run in a fresh process: wall time, CPU
    time, target frames per second, peak resident memory. A palindromic trial 3x as long (the frames of the
@@ -20,7 +22,7 @@ The machine may be shared: the load average is printed before and after each tim
 less load-sensitive figure.
 
     python tools/bench_propagation.py [--trials 2] [--frames 41] [--size 540x960] [--work DIR] [--keep]
-        [--accuracy-only]
+        [--race-rounds 5] [--accuracy-only]
 """
 
 from __future__ import annotations
@@ -390,6 +392,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--work", type=Path, default=None, help="work folder (kept; the yard is reused when it matches)")
     ap.add_argument("--keep", action="store_true", help="keep the temporary work folder")
     ap.add_argument("--repeats", type=int, default=3, help="rounds of the end-to-end speed runs (medians printed)")
+    ap.add_argument("--race-rounds", type=int, default=5,
+                    help="rounds of the race against the flow baseline (section 1; medians printed)")
     ap.add_argument("--accuracy-only", action="store_true", help="section 1 only (no speed runs, no key plan)")
     ap.add_argument("--child", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -455,7 +459,7 @@ def main(argv: list[str] | None = None) -> int:
         step = residual_step_cost(yard)
         print(f"the residual step alone (refine_correspondence, one key, {w}x{h}): {1000 * step:.1f} ms per frame "
               f"and key")
-        race(work / "one_key", work / "flow_labels", args.repeats)
+        race(work / "one_key", work / "flow_labels", args.race_rounds)
         if args.accuracy_only:
             return 0
 

@@ -43,7 +43,7 @@ def project_to_key(
     """Move target pixels into the key camera.
 
     z: target z-depth, any shape S broadcastable with u and v (e.g. (h, W) with u (1, W), v (h, 1), or all
-    (n,)). Returns (z_key (S,) float32 predicted z-depth in the key, idx (S,) int64 flat index of the nearest
+    (n,)). Returns (z_key (S,) float32 predicted z-depth in the key, idx (S,) int32 flat index of the nearest
     key pixel (0 where outside), inside (S,) bool: the point projects into the key image). Points behind the
     key camera may count as inside; the visibility test rejects them (their depth cannot agree).
     """
@@ -66,8 +66,8 @@ def project_to_key(
         vk += m[1]
         vk *= inv
         inside = (uk >= _OFFSET) & (uk < W + _OFFSET) & (vk >= _OFFSET) & (vk < H + _OFFSET)
-        ui = uk.astype(np.int64)
-        idx = vk.astype(np.int64)
+        ui = uk.astype(np.int32)  # int32 halves the traffic of int64: an image has fewer than 2^31 pixels
+        idx = vk.astype(np.int32)
     idx *= W
     idx += ui
     idx -= int(_OFFSET) * (W + 1)
