@@ -185,7 +185,8 @@ class _InlineExecutor:
 def test_threads_read_compute_and_write_beside_each_other_and_change_no_byte(coll, tmp_path, monkeypatch):
     other = tmp_path / "other"
     shutil.copytree(coll, other)
-    writers, computers = set(), set()
+    writers, computers, opencv = set(), set(), set()
+    before = cv2.getNumThreads()
     real_write, real_frame = run.write_label, run.propagate_frame
 
     def write_label(path, label):
@@ -194,6 +195,7 @@ def test_threads_read_compute_and_write_beside_each_other_and_change_no_byte(col
 
     def propagate_frame(*args, **kwargs):
         computers.add(threading.current_thread().name)
+        opencv.add(cv2.getNumThreads())
         return real_frame(*args, **kwargs)
 
     monkeypatch.setattr(run, "write_label", write_label)
@@ -201,6 +203,7 @@ def test_threads_read_compute_and_write_beside_each_other_and_change_no_byte(col
     P.propagate_collection(coll, params=P.PropagationParams(workers=1, threads=3))
     assert writers and all(n.startswith("ctem-propagation-io") for n in writers), writers
     assert computers and all(n.startswith("ctem-propagation_") for n in computers), computers
+    assert opencv == {1} and cv2.getNumThreads() == before  # OpenCV's own pool held at one thread, then given back
     writers.clear()
     computers.clear()
     monkeypatch.setattr(run, "ThreadPoolExecutor", _InlineExecutor)

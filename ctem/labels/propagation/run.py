@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 
 from ctem import __version__
@@ -132,6 +133,17 @@ def _read_target_depth(plan: TrialPlan, rec: Recording, i: int) -> np.ndarray:
     return depth
 
 
+@contextlib.contextmanager
+def _opencv_threads(n: int):
+    """OpenCV's own thread pool at ``n`` threads for the block, then as it was."""
+    old = cv2.getNumThreads()
+    cv2.setNumThreads(n)
+    try:
+        yield
+    finally:
+        cv2.setNumThreads(old)
+
+
 def propagate_frames(plan: TrialPlan, frames: Sequence[int]) -> list[dict[str, Any]]:
     """Propagate ``frames`` (ascending) of a trial; write their PNGs into the build folder; return their stats.
 
@@ -139,7 +151,8 @@ def propagate_frames(plan: TrialPlan, frames: Sequence[int]) -> list[dict[str, A
     interpreter lock), and one I/O thread reads the targets ahead (depth and colour) and writes the PNGs of those
     done: HDF5's decompression and PNG's compression run without the lock too. Each frame's result depends on
     its keys alone, so the files and their bytes are those of one thread doing everything in order. Only the key
-    frames the frames in progress need are kept in memory.
+    frames the frames in progress need are kept in memory. With more than one thread OpenCV's own pool is held at
+    one thread for the run (its threads would spin beside ours: 10 % more CPU a target at 960x540; the same bytes).
     """
     classes = ClassMap.load(plan.classes_path)
     build = Path(plan.build_dir)
@@ -147,7 +160,7 @@ def propagate_frames(plan: TrialPlan, frames: Sequence[int]) -> list[dict[str, A
     threads = max(1, int(plan.params.threads))
     cache: dict[int, KeyFrame] = {}
     out = []
-    with (Recording(plan.recording) as rec,
+    with (Recording(plan.recording) as rec, _opencv_threads(1) if threads > 1 else contextlib.nullcontext(),
           ThreadPoolExecutor(1, thread_name_prefix="ctem-propagation-io") as io,
           ThreadPoolExecutor(threads, thread_name_prefix="ctem-propagation") as pool):
 
