@@ -4,7 +4,7 @@ clipped to one tolerance, blind to occluders and to pixels without measured dept
 import numpy as np
 import pytest
 
-from ctem.labels.propagation.bias import BIAS_CELL, depth_bias
+from ctem.labels.propagation.bias import BIAS_CELL, BIAS_STRIDE, depth_bias
 
 
 def _frame(H=96, W=128):
@@ -57,7 +57,8 @@ def test_a_cell_needs_a_tenth_of_its_pixels_as_evidence(share):
 
 def test_each_cell_is_the_median_of_its_evidence():
     """Noisy residuals and holes, odd and even counts: at each cell centre the bias is np.nanmedian of the cell's
-    residuals within BIAS_LOOSE, computed here cell by cell."""
+    residuals within BIAS_LOOSE (at every BIAS_STRIDE-th pixel of every BIAS_STRIDE-th row), computed here cell by
+    cell."""
     rng = np.random.default_rng(4)
     H, W = 3 * BIAS_CELL, 4 * BIAS_CELL
     x, y, z_key = _frame(H, W)
@@ -69,5 +70,5 @@ def test_each_cell_is_the_median_of_its_evidence():
     c = BIAS_CELL
     for i in range(H // c):
         for j in range(W // c):
-            want = np.nanmedian(r[i * c:(i + 1) * c, j * c:(j + 1) * c])
+            want = np.nanmedian(r[i * c:(i + 1) * c:BIAS_STRIDE, j * c:(j + 1) * c:BIAS_STRIDE])
             assert b[i * c + c // 2, j * c + c // 2] == pytest.approx(want, abs=2e-4), (i, j)

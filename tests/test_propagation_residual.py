@@ -260,3 +260,36 @@ def test_sevenscenes_auto_smoothing_stays_within_1mm_and_005deg_of_interpolation
         assert np.linalg.norm(a[:3, 3] - b[:3, 3]) < 0.001
         c = np.clip((np.trace(a[:3, :3].T @ b[:3, :3]) - 1) / 2, -1, 1)
         assert np.degrees(np.arccos(c)) < 0.05
+
+
+def test_the_key_depth_at_the_correspondence_is_the_lookup_that_votes_and_the_bias_would_make():
+    from ctem.labels.propagation.bias import depth_bias
+    from ctem.labels.propagation.warp import votes_at
+
+    H, W = CAM.height, CAM.width
+    big = _texture(H + 20, W + 20, seed=4)
+    key_color, target_color = big[10 : 10 + H, 10 : 10 + W], big[10 : 10 + H, 13 : 13 + W]
+    rng = np.random.default_rng(1)
+    key_depth = np.full((H, W), 2.0, np.float32) + rng.normal(0, 0.01, (H, W)).astype(np.float32)
+    key_depth[:, :20] = 0.0  # a hole in the key
+    target_depth = np.full((H, W), 2.0, np.float32)
+    T = np.eye(4)
+    T[0, 3] = 0.02  # 2 px of shift at 2 m: correspondences leave the key at its left edge
+    z_key, gx, gy = key_coordinates(target_depth, CAM, T)
+    gx[:5, :5] = np.nan  # no geometry
+    key = KeyFrame.build(0, (np.arange(W)[None, :] // 8 % 6).astype(np.uint8).repeat(H, 0), key_depth, np.eye(4),
+                         color=key_color, depth_tol=0.03)
+    key_depth = key.depth.reshape(H, W)  # as the key frame keeps it (its mixed pixels dropped)
+    x, y, moved, d_at = refine_correspondence(target_color, key_color, gx, gy, key.depth, 0.03, with_depth=True)
+    assert moved.any() and (~moved).any()
+    # the independent lookup: the nearest key pixel of (x, y), 0 outside the key or without a position
+    xi, yi = np.round(np.nan_to_num(x, nan=-1e6)), np.round(np.nan_to_num(y, nan=-1e6))
+    inside = (xi >= 0) & (xi < W) & (yi >= 0) & (yi < H)
+    want = np.where(inside, key_depth[np.clip(yi, 0, H - 1).astype(int), np.clip(xi, 0, W - 1).astype(int)], 0.0)
+    assert np.array_equal(d_at, want.astype(np.float32))
+    measured = target_depth > 0
+    assert np.array_equal(depth_bias(z_key, x, y, key_depth, measured, 0.03),
+                          depth_bias(z_key, x, y, key_depth, measured, 0.03, key_depth_at=d_at))
+    for a, b in zip(votes_at(z_key, x, y, key, 3, 0.03), votes_at(z_key, x, y, key, 3, 0.03, key_depth_at=d_at),
+                    strict=True):
+        assert np.array_equal(a, b)

@@ -36,6 +36,9 @@ from ctem.labels.propagation.warp import FAR
 BIAS_CELL = 32
 """Side (px) of the squares over which the bias is a median. 16 and 64 gave the same coverage within 0.01 on
 7-Scenes and DTTD at 20 frames."""
+BIAS_STRIDE = 2
+"""The median of a cell is taken over every BIAS_STRIDE-th pixel of every BIAS_STRIDE-th row (256 of a 32-px cell's
+1024): a median of a smooth bias needs no more, at a quarter of the sort."""
 BIAS_LOOSE = 0.15
 """Relative residuals beyond this are no evidence of a bias (occlusions, wrong correspondences)."""
 BIAS_MIN_SHARE = 0.1
@@ -45,27 +48,33 @@ BIAS_MAX = 1.0
 
 
 def depth_bias(z_key: np.ndarray, x: np.ndarray, y: np.ndarray, key_depth: np.ndarray, measured: np.ndarray,
-               depth_tol: float) -> np.ndarray:
+               depth_tol: float, key_depth_at: np.ndarray | None = None) -> np.ndarray:
     """(H, W) float32 relative depth bias of a warp (see the module docstring): ``z_key`` (H, W) predicted key
     z-depth of each target pixel, ``x, y`` (H, W) float32 its key position (NaN = none), ``key_depth`` (h, w)
     the key's depth (0 = none), ``measured`` (H, W) bool the target pixels with depth of their own. 0 where no
-    cell near has evidence."""
+    cell near has evidence. ``key_depth_at``: the key's depth at the nearest pixel of (x, y) (0 = none) where the
+    caller has it already (then ``key_depth`` is not looked up)."""
     H, W = z_key.shape
-    xs = cv2.patchNaNs(np.array(x, np.float32), FAR)
-    ys = np.ascontiguousarray(y, np.float32)
-    d = cv2.remap(np.ascontiguousarray(key_depth, np.float32), xs, ys, cv2.INTER_NEAREST,
-                  borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    if key_depth_at is None:
+        xs = cv2.patchNaNs(np.array(x, np.float32), FAR)
+        ys = np.ascontiguousarray(y, np.float32)
+        d = cv2.remap(np.ascontiguousarray(key_depth, np.float32), xs, ys, cv2.INTER_NEAREST,
+                      borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    else:
+        d = key_depth_at
     with np.errstate(divide="ignore", invalid="ignore"):
         r = d / z_key - np.float32(1.0)
     ok = measured & (d > 0) & (z_key > 0) & (np.abs(r) < BIAS_LOOSE)
-    c = BIAS_CELL
+    c, s = BIAS_CELL, BIAS_STRIDE
     ny, nx = -(-H // c), -(-W // c)
-    grid = np.full((ny * c, nx * c), np.nan, np.float32)
-    grid[:H, :W] = np.where(ok, r, np.float32(np.nan))
-    cells = grid.reshape(ny, c, nx, c).transpose(0, 2, 1, 3).reshape(ny, nx, c * c)
+    e = c // s  # evidence per cell side: every s-th pixel of every s-th row
+    grid = np.full((ny * e, nx * e), np.nan, np.float32)
+    sub = np.where(ok[::s, ::s], r[::s, ::s], np.float32(np.nan))
+    grid[: sub.shape[0], : sub.shape[1]] = sub
+    cells = grid.reshape(ny, e, nx, e).transpose(0, 2, 1, 3).reshape(ny, nx, e * e)
     n = np.count_nonzero(~np.isnan(cells), axis=2)
     med = np.zeros((ny, nx), np.float32)
-    enough = n >= BIAS_MIN_SHARE * c * c
+    enough = n >= BIAS_MIN_SHARE * e * e
     if not enough.any():
         return np.zeros((H, W), np.float32)
     # the median of each cell's evidence: NaN sorts last, so the middle of its first n values (np.nanmedian's
@@ -79,4 +88,4 @@ def depth_bias(z_key: np.ndarray, x: np.ndarray, y: np.ndarray, key_depth: np.nd
     return np.clip(full, -lim, lim).astype(np.float32)
 
 
-__all__ = ["BIAS_CELL", "BIAS_LOOSE", "BIAS_MAX", "BIAS_MIN_SHARE", "depth_bias"]
+__all__ = ["BIAS_CELL", "BIAS_LOOSE", "BIAS_STRIDE", "BIAS_MAX", "BIAS_MIN_SHARE", "depth_bias"]

@@ -196,8 +196,9 @@ def _aligned_votes(
                                                   params.depth_tol)
         else:
             z_key, gx, gy = key_coordinates(warp_depth, camera, T)
-            x, y, moved, rx, ry = refine_correspondence(target_gray, key.gray, gx, gy, key.depth, params.depth_tol,
-                                                        params.residual_resolution, raw=True)
+            x, y, moved, rx, ry, d_at = refine_correspondence(target_gray, key.gray, gx, gy, key.depth,
+                                                              params.depth_tol, params.residual_resolution, raw=True,
+                                                              with_depth=True)
             # the images disagree with the pose: correct it (refine_pose), and warp again with the corrected one
             if params.pose_refine and pose_agreement(clean, gx, gy, rx, ry) < POSE_FIT_BELOW:
                 T_fit = refine_pose(target_gray, key.gray, clean, camera, T)[0]
@@ -206,16 +207,17 @@ def _aligned_votes(
                     if complete:
                         warp_depth, hole = _completed(clean, usable, mixed, key, T, camera)
                     z_key, gx, gy = key_coordinates(warp_depth, camera, T)
-                    x, y, moved = refine_correspondence(target_gray, key.gray, gx, gy, key.depth, params.depth_tol,
-                                                        params.residual_resolution)
+                    x, y, moved, d_at = refine_correspondence(target_gray, key.gray, gx, gy, key.depth,
+                                                              params.depth_tol, params.residual_resolution,
+                                                              with_depth=True)
             if DEBIAS:  # the warp's smooth depth bias out of the test (ctem.labels.propagation.bias)
                 z_key = z_key * (np.float32(1.0) + depth_bias(z_key, x, y, key.depth.reshape(H, W), usable,
-                                                              params.depth_tol))
+                                                              params.depth_tol, key_depth_at=d_at))
             tol = np.where(moved, np.float32(CONFIRMED_TOL_FACTOR * params.depth_tol), np.float32(params.depth_tol))
             tol[hole] = np.float32(max(HOLE_TOL_FACTOR, CONFIRMED_TOL_FACTOR) * params.depth_tol)  # a filled depth
             # no measured depth on either side: nothing to test
             untested = hole if HOLE_TEST == "key-measured" and hole.any() else None
-            lab, w = votes_at(z_key, x, y, key, target - key.index, tol, untested)
+            lab, w = votes_at(z_key, x, y, key, target - key.index, tol, untested, key_depth_at=d_at)
         w = np.where(usable, w, np.where(hole, w * np.float32(HOLE_VOTE_FACTOR), np.float32(0.0)))
         labs.append(lab)
         ws.append(w.astype(np.float32))

@@ -271,14 +271,16 @@ def pose_agreement(depth: np.ndarray, gx: np.ndarray, gy: np.ndarray, rx: np.nda
 
 def refine_correspondence(target_color: np.ndarray, key_color: np.ndarray, gx: np.ndarray, gy: np.ndarray,
                           key_depth: np.ndarray, depth_tol: float, resolution: str = "half", raw: bool = False,
-                          ) -> tuple[np.ndarray, ...]:
+                          with_depth: bool = False) -> tuple[np.ndarray, ...]:
     """Correct the geometric correspondence of every target pixel by the images (see the module's doc).
 
     target_color, key_color: (H, W, 3) uint8 RGB or (H, W) uint8 grey (:func:`to_gray`, e.g. a key's, made
     once); gx, gy: (H, W) float32 key pixel coordinates of each target pixel from the geometry (NaN: none);
     key_depth: (H*W,) float32 the key's depth (0 = none); resolution: of the flow, "half" or "full". Returns
     (x, y, moved): the corrected coordinates (the geometric ones where not moved; NaN where none) and (H, W)
-    bool where corrected; with ``raw``, also the flow's own positions (rx, ry) before the checks.
+    bool where corrected; with ``raw``, also the flow's own positions (rx, ry) before the checks; with
+    ``with_depth``, last, the key's depth at the nearest key pixel of (x, y) (H, W) float32, 0 where none: the
+    lookup of :func:`~ctem.labels.propagation.warp.votes_at`, made here from the two this test makes anyway.
     """
     H, W = gx.shape
     u = np.arange(W, dtype=np.float32)[None, :]
@@ -303,9 +305,12 @@ def refine_correspondence(target_color: np.ndarray, key_color: np.ndarray, gx: n
     moved &= at_g > 0
     # the same surface (at_r > 0 follows: the tolerance is below 1)
     moved &= np.abs(at_r - at_g) <= np.float32(depth_tol) * at_g
+    out = [np.where(moved, rx, gx), np.where(moved, ry, gy), moved]
     if raw:
-        return np.where(moved, rx, gx), np.where(moved, ry, gy), moved, rx, ry
-    return np.where(moved, rx, gx), np.where(moved, ry, gy), moved
+        out += [rx, ry]
+    if with_depth:
+        out.append(np.where(moved, at_r, at_g))
+    return tuple(out)
 
 
 __all__ = ["CONFIRMED_TOL_FACTOR", "DIS_ITERATIONS", "DIS_STRIDE", "HOLE_TOL_FACTOR", "HOLE_VOTE_FACTOR",

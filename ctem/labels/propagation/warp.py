@@ -139,7 +139,8 @@ def key_coordinates(z: np.ndarray, camera: PinholeCamera, T_key_target: np.ndarr
 
 
 def votes_at(z_key: np.ndarray, x: np.ndarray, y: np.ndarray, key: KeyFrame, distance: int,
-             depth_tol: float | np.ndarray, untested: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+             depth_tol: float | np.ndarray, untested: np.ndarray | None = None,
+             key_depth_at: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """One key's votes for points at key pixel coordinates (x, y) (float32, any shape S, NaN = none) with
     predicted key depth ``z_key``: the nearest key pixel's label and the weight of its depth test, as
     :func:`warp_votes` (``depth_tol`` a number or one per point). ``untested`` (bool, shape S): points that pass
@@ -147,7 +148,9 @@ def votes_at(z_key: np.ndarray, x: np.ndarray, y: np.ndarray, key: KeyFrame, dis
 
     The key's label, depth and flags are looked up by one nearest-neighbour ``cv2.remap`` each (pixel centres at
     integers: the nearest pixel is the rounded position, a tie at exactly half a pixel going to the even one); a
-    point outside the key, or without a position, meets the border's depth 0 and gets no vote."""
+    point outside the key, or without a position, meets the border's depth 0 and gets no vote. ``key_depth_at``
+    (shape S): the key's depth looked up so already (by :func:`~ctem.labels.propagation.residual.
+    refine_correspondence`), then used as it is."""
     H, W = key.label.shape
     shape = np.shape(x)
     x2 = np.array(x, np.float32).reshape(-1, shape[-1] if len(shape) else 1)  # a copy: NaN patched below
@@ -157,7 +160,8 @@ def votes_at(z_key: np.ndarray, x: np.ndarray, y: np.ndarray, key: KeyFrame, dis
     def at(img: np.ndarray) -> np.ndarray:
         return cv2.remap(img, x2, y2, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0).reshape(shape)
 
-    step = residual_step(z_key, at(key.depth.reshape(H, W)), depth_tol)  # depth 0 (none, outside): hidden
+    depth_at = at(key.depth.reshape(H, W)) if key_depth_at is None else key_depth_at
+    step = residual_step(z_key, depth_at, depth_tol)  # depth 0 (none, outside): hidden
     flags = at(key.flags.reshape(H, W))
     if untested is not None:
         step[untested & ((flags & FLAG_FILLED) > 0)] = 0
