@@ -93,6 +93,14 @@ class KeyFrame:
     def __post_init__(self) -> None:
         if self.color is not None and self.gray is None:
             self.gray = to_gray(self.color)
+        self._measured: np.ndarray | None = None
+
+    @property
+    def measured_depth(self) -> np.ndarray:
+        """(H*W,) float32 ``depth`` where measured, 0 where filled or none (made once, for every target)."""
+        if self._measured is None:  # two threads may both make it: the same values either way
+            self._measured = np.where((self.flags & FLAG_FILLED) == 0, self.depth, np.float32(0.0))
+        return self._measured
 
     @classmethod
     def build(cls, index: int, label: np.ndarray, depth: np.ndarray, T_world_camera: np.ndarray,

@@ -60,7 +60,7 @@ def splat_depth(key: KeyFrame, T_target_key: np.ndarray, camera: PinholeCamera, 
     measured points (not its filled ones) that land on ``holes`` ((H, W) bool), the nearest per pixel (a
     z-buffer); 0 elsewhere."""
     H, W = camera.height, camera.width
-    z = np.where((key.flags & FLAG_FILLED) == 0, key.depth, np.float32(0.0)).reshape(H, W)
+    z = key.measured_depth.reshape(H, W)
     u = np.arange(W, dtype=np.float32)[None, :]
     v = np.arange(H, dtype=np.float32)[:, None]
     zt, idx, inside = project_to_key(z, u, v, camera, T_target_key)  # the whole grid at once (no gathers)
