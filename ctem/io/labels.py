@@ -13,6 +13,7 @@ from __future__ import annotations
 import io
 from pathlib import Path
 
+import cv2
 import numpy as np
 from PIL import Image
 
@@ -21,8 +22,21 @@ from ctem.io.atomic import write_bytes
 from ctem.io.classes import ClassMap
 from ctem.io.inputs import decode_image
 
+GREY_PNG_FILTER = cv2.IMWRITE_PNG_FILTER_SUB
+"""PNG row filter of label and confidence maps (OpenCV's encoder, with zlib's run-length strategy): maps of regions
+compress as well as with the adaptive filters of PIL's encoder, in a quarter of its time. A propagated 960x540 map
+of the yard: label at level 6 8.6 kB in 1.7 ms (PIL 8.7 kB in 6.5 ms); confidence at level 1 26.2 kB in 1.7 ms
+(PIL 35.9 kB in 5.5 ms)."""
+
 
 def _png_bytes(arr: np.ndarray, mode: str, compress_level: int = 6) -> bytes:
+    if mode == "L":  # (H, W) uint8, written as 8-bit grey
+        ok, buf = cv2.imencode(".png", arr, [cv2.IMWRITE_PNG_COMPRESSION, int(compress_level),
+                                             cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE,
+                                             cv2.IMWRITE_PNG_FILTER, GREY_PNG_FILTER])
+        if not ok:
+            raise CtemError(f"could not encode a {arr.shape} map as PNG")
+        return buf.tobytes()
     buf = io.BytesIO()
     Image.fromarray(arr, mode=mode).save(buf, format="PNG", compress_level=compress_level)
     return buf.getvalue()
