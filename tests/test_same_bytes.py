@@ -5,7 +5,9 @@ build-splits from the ground truth, plan-keyframes, fit-properties) writes exact
 The digests were recorded with the code of ac696a9 (before issue 31's restructuring: one experiments layer,
 logging, the split modules) and the code after it gave the same 99 files byte for byte. A change that alters
 any of these outputs on purpose records them anew (and says why in its commit); the absolute path of the run
-folder, which splits.json holds, is written as ROOT."""
+folder, which splits.json holds, is written as ROOT. Recorded anew at 69dc793, when label and confidence PNGs
+moved to OpenCV's encoder: 73 PNGs changed their bytes, every one decodes to the same pixels and mode as before
+(checked against a run of c43e853), and no other file changed."""
 
 from __future__ import annotations
 
