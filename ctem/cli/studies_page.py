@@ -4,12 +4,14 @@ as Markdown, here on the command line's side (the library draws the pictures and
 
 from __future__ import annotations
 
+import html
 import json
 import os
 from collections.abc import Sequence
 from pathlib import Path
 from statistics import fmean
 from typing import Any
+from urllib.parse import quote
 
 import numpy as np
 
@@ -47,11 +49,13 @@ def write_page(results: Path | str, doc: Path | str, loaded: StudiesResults, pic
     """Write ``doc`` from the results folder ``results`` (``loaded``: its JSON; ``pictures``: the files that
     :func:`ctem.seg.studies.draw_pictures` drew there, by kind), with links relative to ``doc``; return its text."""
     results, doc = Path(results), Path(doc)
+    subs = sorted(p.parent for p in results.glob("*/studies.json"))
     text = results_markdown(loaded.meta, loaded.plans, loaded.records,
                             {k: _rel(results / v, doc) for k, v in pictures.items()},
                             {n: {k: _rel(results / v, doc) for k, v in r.get("pictures", {}).items()}
-                             for n, r in loaded.records.items()})
-    for sub in sorted(p.parent for p in results.glob("*/studies.json")):
+                             for n, r in loaded.records.items()},
+                            at_one_budget=[sub.name for sub in subs if _table5_at_one_budget(load_results(sub))])
+    for sub in subs:
         text += "\n" + terrain_section(sub, doc)
     write_bytes(doc, text.encode())
     return text
@@ -68,7 +72,8 @@ def terrain_section(results: Path, doc: Path) -> str:
     seeds = prm.get("seeds") or [prm.get("seed")]
     name = ("real Mars terrain (MarsScapes)" if prm.get("goals") == "marsscapes"
             else f"the synthetic yard, every run at one budget, {len(seeds)} seed(s) ({Path(ds['path']).name})")
-    L = [f"## {name[0].upper() + name[1:]}: `{results.name}`", ""]
+    anchor = f'<a id="{html.escape(results.name, quote=True)}"></a>'  # linked from the main tables' warning
+    L = [anchor, "", f"## {name[0].upper() + name[1:]}: `{results.name}`", ""]
     L.append(f"Command: `{meta['command'] or 'ctem studies'}`; dataset `{ds['path']}` (fingerprint "
              f"`{ds['fingerprint']}`): {ds['images']['train']} train / {ds['images']['val']} val / "
              f"{ds['images']['test']} test images; classes {', '.join(classes)}. {_budget_text(meta, plans)}")
@@ -103,8 +108,11 @@ def terrain_section(results: Path, doc: Path) -> str:
 
 
 def results_markdown(meta: dict[str, Any], plans: Sequence[RunPlan], records: dict[str, dict[str, Any]],
-                     pictures: dict[str, str], run_pictures: dict[str, dict[str, str]]) -> str:
-    """The text of ``docs/results.md`` (pure: the same inputs give the same text)."""
+                     pictures: dict[str, str], run_pictures: dict[str, dict[str, str]],
+                     at_one_budget: Sequence[str] = ()) -> str:
+    """The text of ``docs/results.md`` (pure: the same inputs give the same text). ``at_one_budget``: the sections
+    below (results folders inside this one) whose Table V ran every row at one budget, linked from the warning
+    where this one's did not."""
     classes = meta["dataset"]["classes"]
     devices = sorted({d for r in records.values() for d in r["fps"]}, key=lambda d: (d != "cpu", d))
     done = [p for p in plans if p.name in records]
@@ -233,8 +241,10 @@ def results_markdown(meta: dict[str, Any], plans: Sequence[RunPlan], records: di
     add("")
     unequal = _unequal_budgets([p for p in plans if "table5" in p.tables and not p.row.endswith("-long")], records)
     if unequal:
+        fair = ", ".join(f"[`{n}`](#{quote(n)})" for n in at_one_budget)
         add(f"**Not a comparison of networks: the rows had unequal budgets** ({unequal}). A row ranks its budget as "
-            "much as its network; rerun the studies with this version of ctem for every row at one budget.")
+            "much as its network; rerun the studies with this version of ctem for every row at one budget."
+            + (f" Table V of the yard with every row at one budget: {fair} below." if fair else ""))
         add("")
     repeated = [ps for ps in by_row.values() if len(ps) > 1 and "table5" in ps[0].tables]
     if len(repeated) >= 2 and all(spread(ps, records) for ps in repeated[:2]):
@@ -348,6 +358,16 @@ def results_markdown(meta: dict[str, Any], plans: Sequence[RunPlan], records: di
         f"test split, profiling and the colour classifier took {minutes(extra)} min more. Parameters: "
         + ", ".join(f"{k} {json.dumps(v)}" for k, v in prm.items()) + ".")
     return "\n".join(L) + "\n"
+
+
+def _table5_at_one_budget(loaded: StudiesResults) -> bool:
+    """Whether a results folder of the yard (not of real terrain) holds finished Table V runs of more than one
+    network, all at one budget."""
+    if loaded.meta["params"].get("goals") == "marsscapes":
+        return False
+    t5 = [p for p in loaded.plans if "table5" in p.tables and not p.row.endswith("-long")]
+    done = {p.model for p in t5 if p.name in loaded.records}
+    return len(done) > 1 and not _unequal_budgets(t5, loaded.records)
 
 
 def _unequal_budgets(plans: Sequence[RunPlan], records: dict[str, dict[str, Any]]) -> str:
