@@ -264,8 +264,7 @@ def test_seeds_make_rows_with_a_mean_and_a_spread(dataset, tmp_path):
     from ctem.cli.studies_page import terrain_section
 
     section = terrain_section(results, doc).splitlines()
-    assert section[:3] == ['<a id="results"></a>', "",
-                           "## The synthetic yard, every run at one budget, 2 seed(s) (ds): `results`"]
+    assert section[0] == "## The synthetic yard, every run at one budget, 2 seed(s) (ds): `results`"
     row = next(ln for ln in section if ln.startswith("| DABNet-Lite |"))
     assert row.split(" | ")[1] == f"{sum(m) / 2:.1f} ({min(m):.1f}-{max(m):.1f}, 2 seeds)"
     assert sum(ln.startswith("| DABNet-Lite |") for ln in section) == 1
@@ -336,9 +335,11 @@ def test_report_only_rebuilds_the_committed_results_page(tmp_path):
                "epochs)")
     line = next(ln for ln in ours if ln.startswith(warning))
     # it points to the yard's Table V at one budget below (not to the real-terrain sections), by an anchor there
-    assert line.endswith(" Table V of the yard with every row at one budget: "
-                         "[`yard-quarter-table5`](#yard-quarter-table5) below.")
-    assert '<a id="yard-quarter-table5"></a>' in ours and "marsscapes`](" not in line
+    anchor = "the-synthetic-yard-every-run-at-one-budget-3-seeds-dataset-yard-quarter-table5"  # GitHub's, by hand
+    assert line.endswith(f" Table V of the yard with every row at one budget: [`yard-quarter-table5`](#{anchor}) "
+                         "below.")
+    assert "## The synthetic yard, every run at one budget, 3 seed(s) (dataset): `yard-quarter-table5`" in ours
+    assert "marsscapes`](" not in line
     assert any(ln.startswith("**Not a comparison of module counts") for ln in ours)
     for kind in ("learning_curve", "ratio_curve", "table5_val_curves", "confusion_dabnet-lite"):
         assert (results / f"{kind}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -4,9 +4,9 @@ as Markdown, here on the command line's side (the library draws the pictures and
 
 from __future__ import annotations
 
-import html
 import json
 import os
+import re
 from collections.abc import Sequence
 from pathlib import Path
 from statistics import fmean
@@ -54,11 +54,30 @@ def write_page(results: Path | str, doc: Path | str, loaded: StudiesResults, pic
                             {k: _rel(results / v, doc) for k, v in pictures.items()},
                             {n: {k: _rel(results / v, doc) for k, v in r.get("pictures", {}).items()}
                              for n, r in loaded.records.items()},
-                            at_one_budget=[sub.name for sub in subs if _table5_at_one_budget(load_results(sub))])
+                            at_one_budget=[(sub.name, heading_anchor(section_heading(sub.name, r.meta)))
+                                           for sub in subs if _table5_at_one_budget(r := load_results(sub))])
     for sub in subs:
         text += "\n" + terrain_section(sub, doc)
     write_bytes(doc, text.encode())
     return text
+
+
+def section_heading(name: str, meta: dict[str, Any]) -> str:
+    """The heading of the section of the results folder ``name`` (its studies.json's ``meta``), without the
+    ``##``."""
+    prm, ds = meta["params"], meta["dataset"]
+    seeds = prm.get("seeds") or [prm.get("seed")]
+    what = ("real Mars terrain (MarsScapes)" if prm.get("goals") == "marsscapes"
+            else f"the synthetic yard, every run at one budget, {len(seeds)} seed(s) ({Path(ds['path']).name})")
+    return f"{what[0].upper() + what[1:]}: `{name}`"
+
+
+def heading_anchor(heading: str) -> str:
+    """The anchor GitHub gives a Markdown heading: lower case, without the characters that are neither word
+    characters, hyphens nor spaces (backticks, emphasis marks and underscores dropped first), spaces as
+    hyphens."""
+    text = re.sub(r"[`*_]", "", heading.strip().lower())
+    return re.sub(r"[^\w\- ]", "", text).replace(" ", "-")
 
 
 def terrain_section(results: Path, doc: Path) -> str:
@@ -69,11 +88,7 @@ def terrain_section(results: Path, doc: Path) -> str:
     meta, plans, records = loaded.meta, loaded.plans, loaded.records
     classes, prm, ds = meta["dataset"]["classes"], meta["params"], meta["dataset"]
     judge = marsscapes_goals if prm.get("goals") == "marsscapes" else goals
-    seeds = prm.get("seeds") or [prm.get("seed")]
-    name = ("real Mars terrain (MarsScapes)" if prm.get("goals") == "marsscapes"
-            else f"the synthetic yard, every run at one budget, {len(seeds)} seed(s) ({Path(ds['path']).name})")
-    anchor = f'<a id="{html.escape(results.name, quote=True)}"></a>'  # linked from the main tables' warning
-    L = [anchor, "", f"## {name[0].upper() + name[1:]}: `{results.name}`", ""]
+    L = [f"## {section_heading(results.name, meta)}", ""]
     L.append(f"Command: `{meta['command'] or 'ctem studies'}`; dataset `{ds['path']}` (fingerprint "
              f"`{ds['fingerprint']}`): {ds['images']['train']} train / {ds['images']['val']} val / "
              f"{ds['images']['test']} test images; classes {', '.join(classes)}. {_budget_text(meta, plans)}")
@@ -109,10 +124,10 @@ def terrain_section(results: Path, doc: Path) -> str:
 
 def results_markdown(meta: dict[str, Any], plans: Sequence[RunPlan], records: dict[str, dict[str, Any]],
                      pictures: dict[str, str], run_pictures: dict[str, dict[str, str]],
-                     at_one_budget: Sequence[str] = ()) -> str:
+                     at_one_budget: Sequence[tuple[str, str]] = ()) -> str:
     """The text of ``docs/results.md`` (pure: the same inputs give the same text). ``at_one_budget``: the sections
     below (results folders inside this one) whose Table V ran every row at one budget, linked from the warning
-    where this one's did not."""
+    where this one's did not: (folder name, anchor of its heading) each."""
     classes = meta["dataset"]["classes"]
     devices = sorted({d for r in records.values() for d in r["fps"]}, key=lambda d: (d != "cpu", d))
     done = [p for p in plans if p.name in records]
@@ -241,7 +256,7 @@ def results_markdown(meta: dict[str, Any], plans: Sequence[RunPlan], records: di
     add("")
     unequal = _unequal_budgets([p for p in plans if "table5" in p.tables and not p.row.endswith("-long")], records)
     if unequal:
-        fair = ", ".join(f"[`{n}`](#{quote(n)})" for n in at_one_budget)
+        fair = ", ".join(f"[`{n}`](#{quote(a)})" for n, a in at_one_budget)
         add(f"**Not a comparison of networks: the rows had unequal budgets** ({unequal}). A row ranks its budget as "
             "much as its network; rerun the studies with this version of ctem for every row at one budget."
             + (f" Table V of the yard with every row at one budget: {fair} below." if fair else ""))
