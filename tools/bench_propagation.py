@@ -296,14 +296,13 @@ def _vm_hwm_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def flow_collection(root: Path, out: Path, max_keys: int = 1, window: int = 20) -> tuple[int, int]:
+def flow_collection(root: Path, out: Path, window: int = 20) -> tuple[int, int]:
     """The DIS flow baseline end to end on a collection, as a user of a flow tool would run it: every target
     within ``window`` of an annotated frame labelled by flow chained from its nearest key (colour reads, DIS, label
     warp, label PNG writes under ``out``). Returns (targets, frames)."""
     from ctem.io.labels import read_label, write_label
     from ctem.io.recording import Recording
 
-    assert max_keys == 1
     targets = frames = 0
     for tdir in sorted(p for p in (root / "trials").iterdir() if p.is_dir()):
         keys = sorted(int(p.stem) for p in (tdir / "annotations").glob("*.png"))
