@@ -193,3 +193,41 @@ def test_a_signal_inside_a_weakref_callback_still_interrupts(tmp_path):
 
     r = subprocess.run([_sys.executable, str(script)], capture_output=True, text=True, timeout=60)
     assert r.stdout.strip() == "interrupted 130" and "Traceback" not in r.stderr, (r.stdout, r.stderr)
+
+
+MKDIR_SIGNAL = """
+import os, signal, sys
+from pathlib import Path
+real = Path.mkdir
+nth = int(sys.argv[1])
+seen = []
+def mkdir(self, *a, **k):
+    real(self, *a, **k)
+    if ".tmp-" in self.name:  # a build folder: the signal lands right after it exists (as close as it can be)
+        seen.append(self.name)
+        if len(seen) == nth:
+            os.kill(os.getpid(), signal.SIGINT)
+Path.mkdir = mkdir
+sys.argv = ["ctem", *sys.argv[2:]]
+from ctem.entry import run
+run()
+"""
+
+
+@pytest.mark.parametrize(("args", "nth"), [
+    (["make-partial", "{coll}", "--source", "ground_truth"], 1),
+    (["make-partial", "{coll}", "--source", "ground_truth"], 2),
+    (["propagate-labels", "{coll}", "--overwrite", "--workers", "1"], 2),
+])
+def test_signal_just_after_a_build_folder_is_made(tmp_path, yard, args, nth):
+    """A signal in the instant between a build folder's mkdir and the code that removes it on an error (the
+    suite's make-partial case hit it once in CI: a ``.partial.tmp-`` folder left in a trial): nothing left."""
+    coll = tmp_path / "coll"
+    shutil.copytree(yard, coll)
+    before = digest(coll)
+    script = tmp_path / "s.py"
+    script.write_text(MKDIR_SIGNAL)
+    p = subprocess.Popen([sys.executable, str(script), str(nth), *[a.format(coll=coll) for a in args]], env=ENV,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert_interrupted(p, signal.SIGINT)
+    assert leftovers(coll) == [] and digest(coll) == before

@@ -194,10 +194,9 @@ def atomic_dir(final: Path | str, overwrite: bool = False, lock: Path | None = N
     prepare_parent(final)
     clean_stale(final)
     tmp = temp_sibling(final)
-    with _os_errors(final):
-        tmp.mkdir()
-    try:
+    try:  # made inside the try: a signal just after the mkdir still removes it
         with _os_errors(final):
+            tmp.mkdir()
             yield tmp
             with writing(lock) if lock is not None else contextlib.nullcontext():
                 _commit(tmp, final, overwrite)
@@ -240,10 +239,9 @@ def swap_entries(folder: Path, names: Sequence[str], overwrite: bool, tag: str =
         check_overwrite(folder / name, overwrite)
     clean_stale(folder / tag, tag)
     build = temp_sibling(folder / tag, tag)
-    with _os_errors(folder / names[0] if names else folder):
-        build.mkdir()
-    try:
+    try:  # made inside the try: a signal just after the mkdir still removes it
         with _os_errors(folder / names[0] if names else folder):
+            build.mkdir()
             yield build
             with writing(folder):  # the folder's readers see all old or all new entries (ctem.io.trial_lock)
                 _swap_in(build, folder, names, overwrite)

@@ -17,6 +17,7 @@ import numpy as np
 from ctem import __version__
 from ctem.errors import CtemError
 from ctem.geometry.se3 import invert
+from ctem.interrupts import deferred
 from ctem.io.atomic import atomic_dir, check_overwrite, prepare_parent
 from ctem.io.classes import ClassMap
 from ctem.io.layout import Collection, Trial
@@ -276,10 +277,11 @@ def run_map(collection: Path | str, out: Path | str, *, params: MapParams | None
     stacks: list[contextlib.ExitStack] = []
     try:
         builds = []
-        for p in plans:
-            stack = contextlib.ExitStack()
-            builds.append(stack.enter_context(atomic_dir(out / p.trial.id, overwrite)))
-            stacks.append(stack)
+        with deferred():  # a signal between a build folder's mkdir and its stack's listing would leave it behind
+            for p in plans:
+                stack = contextlib.ExitStack()
+                stacks.append(stack)
+                builds.append(stack.enter_context(atomic_dir(out / p.trial.id, overwrite)))
         tasks = [Task(f"trial {p.trial.id}, frames {p.frames[0]}-{p.frames[-1]}", (p, classes, params, arrays, str(b)),
                       weight=len(p.frames)) for p, b in zip(plans, builds, strict=True)]
         results = list(run_tasks(map_trial, tasks, workers=params.workers, cluster=params.cluster,

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from ctem.errors import CtemError
+from ctem.interrupts import deferred
 from ctem.io.atomic import check_overwrite, os_error_message, swap_entries
 from ctem.io.classes import ClassMap
 from ctem.io.labels import read_label, write_label
@@ -295,10 +296,11 @@ def make_partial_collection(
         stacks: list[contextlib.ExitStack] = []
         try:
             builds = []
-            for t in todo:
-                stack = contextlib.ExitStack()
-                builds.append(stack.enter_context(swap_entries(t.dir, OUTPUTS, overwrite, BUILD_TAG)))
-                stacks.append(stack)
+            with deferred():  # a signal between a build folder's mkdir and its stack's listing would leave it behind
+                for t in todo:
+                    stack = contextlib.ExitStack()
+                    stacks.append(stack)
+                    builds.append(stack.enter_context(swap_entries(t.dir, OUTPUTS, overwrite, BUILD_TAG)))
             tasks = [Task(f"trial {t.id}, frames {_frame_span(t, source)}", (t, classes, params, str(b)),
                           weight=max(1, len(t.frames_in(source)))) for t, b in zip(todo, builds, strict=True)]
             results = list(run_tasks(_write_trial, tasks, cluster=params.cluster, description="partial labels",

@@ -20,6 +20,7 @@ import numpy as np
 
 from ctem import __version__
 from ctem.errors import CtemError
+from ctem.interrupts import deferred
 from ctem.io.atomic import check_overwrite, swap_entries
 from ctem.io.classes import ClassMap
 from ctem.io.labels import read_label, write_confidence, write_label
@@ -345,11 +346,12 @@ def propagate_collection(
         t_all = time.perf_counter()
         with contextlib.ExitStack() as stack:
             builds = []
-            for trial, plan, _report in prepared:
-                build = stack.enter_context(swap_entries(trial.dir, OUTPUTS, overwrite, BUILD_TAG))
-                (build / "labels").mkdir()
-                (build / "confidence").mkdir()
-                builds.append(dataclasses.replace(plan, build_dir=str(build)))
+            with deferred():  # a signal between a build folder's mkdir and the stack's hold on it would leave it
+                for trial, plan, _report in prepared:
+                    build = stack.enter_context(swap_entries(trial.dir, OUTPUTS, overwrite, BUILD_TAG))
+                    (build / "labels").mkdir()
+                    (build / "confidence").mkdir()
+                    builds.append(dataclasses.replace(plan, build_dir=str(build)))
             cluster = resolve_cluster(params.cluster)
             jobs = [(b, ch) for b, (_, _, r) in zip(builds, prepared, strict=True)
                     for ch in _chunks(r.num_frames, _chunk_count(r.num_frames, workers, cluster))]
