@@ -63,6 +63,18 @@ def test_writer_leaves_nothing_on_error(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+
+def test_writer_leaves_nothing_when_stopped_while_starting(tmp_path, monkeypatch):
+    """An interrupt while the writer sets its file up (before a ``with`` holds it): the file is removed."""
+    def stop(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(h5py.Group, "create_dataset", stop)
+    with pytest.raises(KeyboardInterrupt):
+        RecordingWriter(tmp_path / "recording.h5", "t0", info())
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_refuses_overwrite(tmp_path):
     p = tmp_path / "recording.h5"
     write(p)

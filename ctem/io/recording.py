@@ -139,6 +139,17 @@ class RecordingWriter:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         clean_stale(self.path)  # a killed writer's .recording.tmp-PID-*.h5
         self._tmp = temp_sibling(self.path)
+        try:  # an error or a signal before the caller's ``with`` holds the writer: the file is removed here
+            self._start(trial, source, yard_seed, color_jpeg)
+        except BaseException as e:
+            if hasattr(self, "_f"):
+                self.abort(e)
+            else:
+                self._tmp.unlink(missing_ok=True)
+            raise
+
+    def _start(self, trial: str, source: str, yard_seed: int | None, color_jpeg: bool) -> None:
+        camera = self.camera
         self._f = h5py.File(self._tmp, "w", track_order=True)
         root = {
             "format": FORMAT,
