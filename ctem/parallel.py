@@ -46,6 +46,7 @@ from pathlib import Path
 from typing import Any
 
 import ctem
+from ctem.allocator import keep_freed_memory
 from ctem.console import make_progress
 from ctem.errors import CtemError, os_error_message
 from ctem.interrupts import deferred, ignore_in_worker
@@ -203,6 +204,13 @@ def single_openmp_thread():
             os.environ["OMP_NUM_THREADS"] = old
 
 
+def _worker_start() -> None:
+    """A local worker process's initializer: Ctrl-C left to the main process (:func:`ignore_in_worker`), and the
+    allocator set as in the ``ctem`` command's own process (:mod:`ctem.allocator`)."""
+    ignore_in_worker()
+    keep_freed_memory()
+
+
 def _call(fn, args, kwargs):
     return fn(*args, **kwargs)
 
@@ -210,7 +218,7 @@ def _call(fn, args, kwargs):
 def _run_pool(fn, tasks: list[Task], workers: int, description: str) -> Iterator[Any]:
     ctx = multiprocessing.get_context("spawn")
     with single_openmp_thread(), deferred():  # a Ctrl-C while the workers start waits until they are known
-        pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=ignore_in_worker)
+        pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_start)
         try:
             futures = [pool.submit(_call, fn, t.args, dict(t.kwargs)) for t in tasks]
         except BaseException:

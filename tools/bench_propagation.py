@@ -40,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ctem.allocator import keep_freed_memory
 from ctem.console import set_quiet
 
 TARGETS = {"accuracy": 0.99, "coverage": 0.95, "fps": 25.0}
@@ -325,8 +326,9 @@ def flow_collection(root: Path, out: Path, window: int = 20) -> tuple[int, int]:
 
 def _child(args: dict) -> None:
     """Run one propagation (or, with ``flow``, the flow baseline) in this (fresh) process and print its figures as
-    JSON."""
+    JSON. Both runs get the allocator of the ``ctem`` command's process (:mod:`ctem.allocator`)."""
     set_quiet(True)
+    keep_freed_memory()
     from ctem.labels.propagation import PropagationParams, propagate_collection
 
     rss0 = _vm_hwm_mb()

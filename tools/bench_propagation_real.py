@@ -35,6 +35,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ctem.allocator import keep_freed_memory
 from ctem.console import set_quiet
 
 DISTANCES = (5, 10, 20, 29)
@@ -210,6 +211,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--dttd", type=Path, default=ROOT.parent / "shared" / "data" / "dttd-scene002")
     ap.add_argument("--skip-7scenes", action="store_true")
     args = ap.parse_args(argv)
+    keep_freed_memory()  # as the ctem command's process (ctem.allocator); ctem and flow are timed in this one
     for path in ([] if args.skip_7scenes else [args.data]) + [args.dttd]:
         if not path.is_dir():
             print(f"real data not available: {path} is absent")
