@@ -174,7 +174,8 @@ def propagate_frames(plan: TrialPlan, frames: Sequence[int]) -> list[dict[str, A
             write_label(build / "labels" / f"{frame_name(i)}.png", res.label)
             write_confidence(build / "confidence" / f"{frame_name(i)}.png", res.confidence, CONFIDENCE_PNG_LEVEL)
 
-        reads = deque(io.submit(read, i) for i in frames[:threads])
+        ahead = threads + 1  # one frame queued beyond those in progress: a thread that finishes takes it at once
+        reads = deque(io.submit(read, i) for i in frames[:ahead])
         running: deque[tuple[int, Future]] = deque()
         written: Future | None = None
 
@@ -196,13 +197,13 @@ def propagate_frames(plan: TrialPlan, frames: Sequence[int]) -> list[dict[str, A
                 if k not in cache:
                     cache[k] = load_key(plan, rec, classes, k)
             depth, color = reads.popleft().result()
-            if n + threads < len(frames):
-                reads.append(io.submit(read, frames[n + threads]))
+            if n + ahead < len(frames):
+                reads.append(io.submit(read, frames[n + ahead]))
             if not build.is_dir():  # the run failed elsewhere and removed its build folder: write nothing more
                 raise CtemError(f"{_where(plan, i)}: {build}: the build folder is gone (the run was stopped)")
             running.append((i, pool.submit(propagate_frame, depth, plan.poses[i], i, [cache[k] for k in chosen],
                                            rec.camera, plan.params, target_color=color)))
-            if len(running) >= threads:
+            if len(running) >= ahead:
                 finish()
         while running:
             finish()
