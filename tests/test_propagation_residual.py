@@ -221,6 +221,33 @@ def test_pose_smoother_auto_smooths_jittery_mocap_and_leaves_frame_rate_poses_al
     assert dev < 0.001
 
 
+
+def test_loo_errors_from_the_largest_window_s_pairs_are_the_same_numbers():
+    """choose_half_window makes the (sample, neighbour) rotations once, for its largest half-window; each smaller
+    one takes its subset and must give exactly what it gives alone, and agree with an independent least-squares
+    leave-one-out fit (numpy's lstsq, sample by sample)."""
+    from ctem.labels.poses import HALF_WINDOWS, LEVER, window_pairs_rotvecs
+
+    rng = np.random.default_rng(3)
+    t = np.cumsum(rng.uniform(0.006, 0.011, 500))  # an uneven 120 Hz stream
+    trans = np.stack([0.3 * t, 0.05 * t**2, 0.01 * t], 1) + rng.normal(0, 0.0005, (500, 3))
+    rots = Rotation.from_rotvec(np.stack([0 * t, 0.01 * t, 0.05 * t], 1) + rng.normal(0, 0.001, (500, 3)))
+    sel = np.arange(40, 460, 7)
+    pairs = window_pairs_rotvecs(t, rots, sel, max(HALF_WINDOWS))
+    for h in HALF_WINDOWS:
+        assert loo_errors(t, trans, rots, sel, h, pairs) == loo_errors(t, trans, rots, sel, h)
+    h = 0.1
+    sq = []
+    for i in sel:
+        near = np.flatnonzero((np.abs(t - t[i]) <= h) & (np.arange(500) != i))
+        dt = t[near] - t[i]
+        A = np.stack([np.ones_like(dt), dt, dt * dt], 1)
+        Y = np.concatenate([trans[near], (rots[int(i)].inv() * rots[near]).as_rotvec()], 1)
+        c = np.linalg.lstsq(A, Y, rcond=None)[0][0]
+        sq.append(np.sum((c[:3] - trans[i]) ** 2) + LEVER**2 * np.sum(c[3:] ** 2))
+    assert loo_errors(t, trans, rots, sel, h, pairs) == pytest.approx(np.mean(sq), rel=1e-9)
+
+
 def test_pose_smoothing_divides_jitter():
     from ctem.labels.poses import smoothed_camera_poses  # noqa: F401  (the fit itself: test_labels_propagate)
 

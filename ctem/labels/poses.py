@@ -102,13 +102,30 @@ def _local_fits(stamps: np.ndarray, trans: np.ndarray, rots: Rotation, t: np.nda
     return T_wb
 
 
-def loo_errors(stamps: np.ndarray, trans: np.ndarray, rots: Rotation, sel: np.ndarray, half_window: float) -> float:
+def window_pairs_rotvecs(stamps: np.ndarray, rots: Rotation, sel: np.ndarray,
+                         half_window: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The (sample, neighbour) pairs of :func:`loo_errors` for the samples ``sel`` within ``half_window`` s, the
+    sample itself left out, grouped by sample: (owner (pairs,) index into ``sel``, j (pairs,) the neighbour's
+    index, (pairs, 3) rotation vector of ``R_sel^-1 R_j``). Made once for the largest half-window: a smaller one
+    takes its subset, the same pairs with the same values (the rotations are most of the cost)."""
+    sel = np.asarray(sel, np.int64)
+    lo = np.searchsorted(stamps, stamps[sel] - half_window, side="left")
+    hi = np.searchsorted(stamps, stamps[sel] + half_window, side="right")
+    owner, j = _window_pairs(lo, hi)
+    keep = j != sel[owner]
+    owner, j = owner[keep], j[keep]
+    return owner, j, (rots[sel[owner]].inv() * rots[j]).as_rotvec()
+
+
+def loo_errors(stamps: np.ndarray, trans: np.ndarray, rots: Rotation, sel: np.ndarray, half_window: float,
+               pairs: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> float:
     """Mean squared leave-one-out error (m^2, rotation as LEVER x angle) of predicting the samples ``sel`` from
     their neighbours by the half-window's estimator (see :func:`choose_half_window`).
 
-    All samples at once: every (sample, neighbour) pair's relative rotation vector in one batch, and each
-    sample's quadratic least-squares fit by its 3x3 normal equations (the same fit as ``lstsq``: the windows
-    hold at least ``MIN_SAMPLES`` distinct stamps)."""
+    All samples at once: every (sample, neighbour) pair's relative rotation vector in one batch (``pairs``: those
+    of :func:`window_pairs_rotvecs` for this or a larger half-window, made once for several), and each sample's
+    quadratic least-squares fit by its 3x3 normal equations (the same fit as ``lstsq``: the windows hold at least
+    ``MIN_SAMPLES`` distinct stamps)."""
     n = len(stamps)
     sel = np.asarray(sel, np.int64)
     if half_window > 0:
@@ -127,13 +144,14 @@ def loo_errors(stamps: np.ndarray, trans: np.ndarray, rots: Rotation, sel: np.nd
         pr = (1 - a)[:, None] * (inv * rots[i - 1]).as_rotvec() + a[:, None] * (inv * rots[i + 1]).as_rotvec()
         sq[inner] = np.sum((pt - trans[i]) ** 2, axis=1) + LEVER**2 * np.sum(pr**2, axis=1)
     if fit.any():
-        i = sel[fit]
-        owner, j = _window_pairs(lo[fit], hi[fit])  # owner: which fitted sample each pair belongs to
-        keep = j != i[owner]  # leave the sample itself out
-        owner, j = owner[keep], j[keep]
-        Y = np.concatenate([trans[j], (rots[i[owner]].inv() * rots[j]).as_rotvec()], axis=1)  # (pairs, 6)
+        owner, j, rv = pairs if pairs is not None else window_pairs_rotvecs(stamps, rots, sel, half_window)
+        t = stamps[sel[owner]]
+        use = fit[owner] & (stamps[j] >= t - half_window) & (stamps[j] <= t + half_window)  # the window's pairs
+        owner, j, rv, t = owner[use], j[use], rv[use], t[use]
+        Y = np.concatenate([trans[j], rv], axis=1)  # (pairs, 6)
         starts = np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]])  # pairs are grouped by sample, none empty
-        coef = _fits_at_zero(stamps[j] - stamps[i[owner]], Y, starts)  # the fit's value at the sample's stamp
+        coef = _fits_at_zero(stamps[j] - t, Y, starts)  # the fit's value at the sample's stamp
+        i = sel[fit]
         sq[fit] = np.sum((coef[:, :3] - trans[i]) ** 2, axis=1) + LEVER**2 * np.sum(coef[:, 3:] ** 2, axis=1)
     counted = fit | inner
     return float(sq[counted].sum()) / max(1, len(sel))
@@ -151,7 +169,8 @@ def choose_half_window(recording: Recording, clock_offset: float | None = None) 
     if len(span) < 3:
         span = np.arange(len(stamps))
     sel = span[np.unique(np.linspace(0, len(span) - 1, min(CV_SAMPLES, len(span))).round().astype(int))]
-    errors = {h: loo_errors(stamps, trans, rots, sel, h) for h in HALF_WINDOWS}
+    pairs = window_pairs_rotvecs(stamps, rots, sel, max(HALF_WINDOWS))  # every window's pairs: a subset
+    errors = {h: loo_errors(stamps, trans, rots, sel, h, pairs) for h in HALF_WINDOWS}
     best = min(errors.values())
     chosen = min(h for h, e in errors.items() if e <= best * (1 + CV_SLACK))
     return float(chosen), {f"{h:g}": round(float(np.sqrt(e)) * 1000.0, 4) for h, e in errors.items()}
