@@ -14,7 +14,10 @@ the heap's top is kept). The command line calls it when it starts, and so does e
 pool (:mod:`ctem.parallel`); a Dask cluster's workers are the cluster's processes, and as a library ctem leaves
 the host process's allocator alone. Elsewhere than
 glibc (macOS, musl, Windows), or where the user has chosen the thresholds (``MALLOC_MMAP_THRESHOLD_``,
-``MALLOC_TRIM_THRESHOLD_`` in the environment, as glibc reads them), nothing changes.
+``MALLOC_TRIM_THRESHOLD_`` in the environment, as glibc reads them), nothing changes. The user's environment is the
+one this module finds when it is first imported (the command imports it first thing): Dask's nanny later writes
+its own ``MALLOC_TRIM_THRESHOLD_`` into the process's environment for its workers, and a local pool started after
+that is told what the user's environment held, not what Dask added.
 
 This module imports only the standard library: the entry point calls it before the command line's heavy imports.
 """
@@ -32,6 +35,9 @@ first, then twice the mmap threshold): a few frames' arrays at 1280x720, far bel
 ENVIRONMENT = ("MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_")
 """glibc's own settings of the two thresholds: where either is set, the user's choice stands."""
 
+USER_SET = any(name in os.environ for name in ENVIRONMENT)
+"""Whether the user's environment chose either threshold (read once, when this module is first imported)."""
+
 _M_TRIM_THRESHOLD = -1  # glibc's malloc.h
 _M_MMAP_THRESHOLD = -3
 _applied: bool | None = None
@@ -45,14 +51,15 @@ def glibc() -> bool:
         return False
 
 
-def keep_freed_memory() -> bool:
+def keep_freed_memory(user_set: bool | None = None) -> bool:
     """Set glibc's mmap and trim thresholds to ``MMAP_THRESHOLD`` and ``TRIM_THRESHOLD`` for this process (once);
-    True where they were set, False where nothing changed (not glibc, or the user's environment sets them)."""
+    True where they were set, False where nothing changed (not glibc, or the user chose them). ``user_set``:
+    whether the user's environment sets them (default ``USER_SET``; a worker is told its parent's)."""
     global _applied
     if _applied is not None:
         return _applied
     _applied = False
-    if not glibc() or any(name in os.environ for name in ENVIRONMENT):
+    if not glibc() or (USER_SET if user_set is None else user_set):
         return False
     try:
         mallopt = ctypes.CDLL(None).mallopt
@@ -64,4 +71,4 @@ def keep_freed_memory() -> bool:
     return _applied
 
 
-__all__ = ["ENVIRONMENT", "MMAP_THRESHOLD", "TRIM_THRESHOLD", "glibc", "keep_freed_memory"]
+__all__ = ["ENVIRONMENT", "MMAP_THRESHOLD", "TRIM_THRESHOLD", "USER_SET", "glibc", "keep_freed_memory"]

@@ -46,7 +46,7 @@ from pathlib import Path
 from typing import Any
 
 import ctem
-from ctem.allocator import keep_freed_memory
+from ctem import allocator
 from ctem.console import make_progress
 from ctem.errors import CtemError, os_error_message
 from ctem.interrupts import deferred, ignore_in_worker
@@ -204,11 +204,12 @@ def single_openmp_thread():
             os.environ["OMP_NUM_THREADS"] = old
 
 
-def _worker_start() -> None:
+def _worker_start(user_set: bool) -> None:
     """A local worker process's initializer: Ctrl-C left to the main process (:func:`ignore_in_worker`), and the
-    allocator set as in the ``ctem`` command's own process (:mod:`ctem.allocator`)."""
+    allocator set as in the ``ctem`` command's own process (:mod:`ctem.allocator`) unless the user's environment
+    (``user_set``: as the parent found it) chose it."""
     ignore_in_worker()
-    keep_freed_memory()
+    allocator.keep_freed_memory(user_set)
 
 
 def _call(fn, args, kwargs):
@@ -218,7 +219,8 @@ def _call(fn, args, kwargs):
 def _run_pool(fn, tasks: list[Task], workers: int, description: str) -> Iterator[Any]:
     ctx = multiprocessing.get_context("spawn")
     with single_openmp_thread(), deferred():  # a Ctrl-C while the workers start waits until they are known
-        pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_start)
+        pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_start,
+                                   initargs=(allocator.USER_SET,))
         try:
             futures = [pool.submit(_call, fn, t.args, dict(t.kwargs)) for t in tasks]
         except BaseException:

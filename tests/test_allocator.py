@@ -11,7 +11,8 @@ import textwrap
 
 import pytest
 
-from ctem.allocator import glibc
+from ctem import allocator
+from ctem.allocator import ENVIRONMENT, glibc
 from ctem.parallel import Task, run_tasks
 
 pytestmark = pytest.mark.skipif(not glibc(), reason="the allocator's settings are glibc's")
@@ -58,8 +59,10 @@ SCRIPT = textwrap.dedent("""
 def measured(tmp_path, how: str, env: dict | None = None) -> tuple[float, str]:
     script = tmp_path / "s.py"
     script.write_text(SCRIPT.format(tests=os.path.dirname(__file__)))
+    shell = {k: v for k, v in os.environ.items() if k not in ENVIRONMENT}  # a user's shell: neither set (a Dask
+    # cluster started earlier in this test process wrote one into its environment)
     r = subprocess.run([sys.executable, str(script), how], capture_output=True, text=True, timeout=120,
-                       env={**os.environ, **(env or {})})
+                       env={**shell, **(env or {})})
     assert r.returncode == 0, r.stderr
     return float(r.stdout.strip().splitlines()[-1]), r.stderr.strip()
 
@@ -79,8 +82,16 @@ def test_the_user_s_own_settings_stand(tmp_path):
     assert said == "False" and faults > 0.3 * PAGES
 
 
-def test_pool_workers_reuse_freed_frame_memory():
-    """The workers of a local process pool start as the command does."""
+def test_pool_workers_reuse_freed_frame_memory(monkeypatch):
+    """The workers of a local process pool start as the command does, even where Dask's nanny has written its own
+    ``MALLOC_TRIM_THRESHOLD_`` into this process's environment since (what the user's environment held decides);
+    where the user chose it, the workers keep the user's choice."""
+    monkeypatch.setattr(allocator, "USER_SET", False)
+    monkeypatch.setenv("MALLOC_TRIM_THRESHOLD_", "65536")  # as distributed.nanny leaves it
     got = list(run_tasks(faults_per_frame, [Task(f"worker {i}", ()) for i in range(2)], workers=2,
                          description="faults"))
     assert max(got) < 0.05 * PAGES, got
+    monkeypatch.setattr(allocator, "USER_SET", True)
+    got = list(run_tasks(faults_per_frame, [Task(f"worker {i}", ()) for i in range(2)], workers=2,
+                         description="faults"))
+    assert min(got) > 0.3 * PAGES, got

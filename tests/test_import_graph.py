@@ -14,8 +14,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 #: the layers, lowest first; a module may import its own layer and those below
 LAYERS = [
-    ("ctem", "ctem.errors", "ctem.interrupts", "ctem.console", "ctem.stage", "ctem.compute", "ctem.parallel",
-     "ctem.schemas"),
+    ("ctem", "ctem.errors", "ctem.interrupts", "ctem.allocator", "ctem.console", "ctem.stage", "ctem.compute",
+     "ctem.parallel", "ctem.schemas"),
     ("ctem.geometry", "ctem.terramech"),  # pure models: numpy and scipy only
     ("ctem.io",),
     ("ctem.synth", "ctem.labels", "ctem.splits"),
