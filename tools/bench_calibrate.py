@@ -125,15 +125,44 @@ def _import_dttd(src: Path, root: Path) -> Path:
     return root / "trials" / "real" / "recording.h5"
 
 
-def real_table(name: str, src: Path, load, work: Path, points: int, weak: float) -> Table:
+AGREEMENT_DISTANCES = (5, 10, 20)
+
+
+def proxy_agreement(path: Path) -> dict[int, float]:
+    """Propagation agreement on a recording as imported (its poses through its stored extrinsic): the key at its
+    first frame labelled by its own colour clusters (the proxy of ``bench_propagation_real.py``), ctem's defaults
+    with ``--window 20 --max-keys 1``, each target's colour clusters as the reference, at ``AGREEMENT_DISTANCES``."""
+    from ctem.labels.colour_clusters import colour_codebook, quantise_colours
+    from ctem.labels.propagation import KeyFrame, PropagationParams, propagate_frame
+
+    params = PropagationParams(window=20, max_keys=1)
+    out = {}
+    with Recording(path) as rec:
+        poses = rec.camera_poses()
+        color = rec.color(0)
+        centres = colour_codebook(color)
+        key = KeyFrame.build(0, quantise_colours(color, centres), rec.depth(0), poses[0], color=color,
+                             depth_tol=params.depth_tol, fill_all=True)
+        for d in AGREEMENT_DISTANCES:
+            color = rec.color(d)
+            res = propagate_frame(rec.depth(d), poses[d], d, [key], rec.camera, params, target_color=color)
+            m = res.label != 255
+            out[d] = float(np.mean(res.label[m] == quantise_colours(color, centres)[m]))
+    return out
+
+
+def real_table(name: str, src: Path, load, work: Path, points: int, weak: float) -> tuple[Table, str]:
     """A planted 20 mm / 2 deg error on the given extrinsic, extrinsic only (no clock, depth only), against the
-    given extrinsic and against the estimate from the recording without a planted error."""
+    given extrinsic and against the estimate from the recording without a planted error; and a line with the
+    propagation agreement (:func:`proxy_agreement`) with the given extrinsic, the planted one, and the planted one
+    after ``calibrate --store`` (issue 29: within 0.005 of the given's)."""
     real = Table(title=f"real data {name} ({src.name}): planted 20 mm / 2 deg, extrinsic only, depth only, "
                        f"--weak {weak:g}")
     for col in ("against", "rot err deg", "trans err mm", "unobservable", "s"):
         real.add_column(col, justify="right")
     rp = CalibrateParams(clock=False, photometric=0.0, points=points, weak=weak)
     cals = {}
+    agree: dict[str, dict[int, float]] = {}
     T_given = None
     for kind, planted in (("given", False), ("planted", True)):
         root = work / f"real_{name}_{kind}"
@@ -142,8 +171,21 @@ def real_table(name: str, src: Path, load, work: Path, points: int, weak: float)
             T_given = Recording(path).info.T_body_camera.copy()
         if planted:
             plant(path, 20.0, 2.0, seed=7)
+        agree[kind] = proxy_agreement(path)
         t1 = time.perf_counter()
-        cals[kind] = (run_calibrate(root, params=rp).trials[0], time.perf_counter() - t1)
+        cals[kind] = (run_calibrate(root, params=rp, store=planted).trials[0], time.perf_counter() - t1)
+        if planted:
+            agree["planted, then calibrate --store"] = proxy_agreement(path)
+    def at(a: dict[int, float]) -> str:
+        return " / ".join(f"{a[d]:.3f}" for d in AGREEMENT_DISTANCES)
+
+    stored = agree["planted, then calibrate --store"]
+    line = (f"{name}: propagation agreement at {' / '.join(map(str, AGREEMENT_DISTANCES))} frames (key frame 0 "
+                    "labelled by its colour clusters, defaults, --window 20 --max-keys 1): "
+                    + "; ".join(f"{kind} extrinsic {at(a)}" for kind, a in agree.items())
+                    + "; after --store minus given: "
+                    + " / ".join(f"{stored[d] - agree['given'][d]:+.3f}" for d in AGREEMENT_DISTANCES)
+                    + " (goal: within 0.005)")
     cal, sec = cals["planted"]
     for against, T in (("the given extrinsic", T_given), ("the estimate without a planted error",
                                                            cals["given"][0].T_body_camera)):
@@ -153,7 +195,7 @@ def real_table(name: str, src: Path, load, work: Path, points: int, weak: float)
     rot, trans, _, _, _ = errors(cals["given"][0], T_given, None)
     real.add_row("no planted error, against the given", f"{rot:.3f}", f"{trans:.2f}",
                  str(sum(not p["observable"] for p in cals["given"][0].parameters[:6])), f"{cals['given'][1]:.0f}")
-    return real
+    return real, line
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -237,7 +279,9 @@ def main(argv: list[str] | None = None) -> int:
         for name, path, load, weak in (("7-Scenes", args.real, _import_7scenes, params.weak),
                                        ("DTTD", args.dttd, _import_dttd, DTTD_WEAK)):
             if path.is_dir():
-                console.print(real_table(name, path, load, work, args.points, weak))
+                table, line = real_table(name, path, load, work, args.points, weak)
+                console.print(table)
+                console.print(line)
             else:
                 console.print(f"real data not available: {path} is absent")
     finally:

@@ -172,6 +172,44 @@ def print_dttd(root: Path) -> None:
               f"{'met' if c_ok else 'MISSED'} ({new[d][1] - flow[d][1] + 0.05:+.3f})")
 
 
+def print_dttd_imported(src: Path) -> None:
+    """The same proxy on the recording that the documented commands make of the excerpt (``make-calibration`` with
+    its distortion, ``import-rgbd``: frames undistorted, K that of the undistorted frames, poses through the
+    recording): ctem's defaults against DIS flow, key at the excerpt's first frame."""
+    import tempfile
+
+    from bench_calibrate import _import_dttd  # tools/ is this script's folder
+
+    from ctem.io.recording import Recording
+    from ctem.labels.colour_clusters import colour_codebook, quantise_colours
+    from ctem.labels.propagation import KeyFrame, PropagationParams, propagate_frame
+
+    params = PropagationParams(window=20, max_keys=1)
+    with tempfile.TemporaryDirectory(prefix="bench_dttd_") as work:
+        path = _import_dttd(src, Path(work) / "coll")
+        rows: dict[str, dict[int, tuple[float, float]]] = {DEFAULT: {}, FLOW: {}}
+        with Recording(path) as rec:
+            poses = rec.camera_poses()
+            key_color = rec.color(0)
+            centres = colour_codebook(key_color)
+            key_label = quantise_colours(key_color, centres)
+            key = KeyFrame.build(0, key_label, rec.depth(0), poses[0], color=key_color, depth_tol=params.depth_tol,
+                                 fill_all=True)
+            for d in DTTD_DISTANCES:
+                color = rec.color(d)
+                own = quantise_colours(color, centres)
+                res = propagate_frame(rec.depth(d), poses[d], d, [key], rec.camera, params, target_color=color)
+                for name, lab in ((DEFAULT, res.label), (FLOW, flow_label(key_color, color, key_label))):
+                    m = lab != 255
+                    rows[name][d] = (float(np.mean(lab[m] == own[m])), float(m.mean()))
+    print("\nDTTD imported by the documented commands (frames undistorted), the same proxy, agreement (coverage of "
+          "the whole frame):")
+    for d in DTTD_DISTANCES:
+        (a, c), (fa, fc) = rows[DEFAULT][d], rows[FLOW][d]
+        print(f"  {d:>2} frames: ctem default {a:.3f} ({c:.2f}), DIS flow {fa:.3f} ({fc:.2f}): agreement "
+              f"{'met' if a >= fa else 'MISSED'} ({a - fa:+.3f})")
+
+
 def print_in_view(name: str, share: dict[int, float], in_view: dict[str, dict[int, float]]) -> None:
     """The coverage of what the key saw: of the target pixels whose point lies in the key's field of view, the
     labelled share, ctem's default beside DIS flow's, against the coverage target measured there."""
@@ -220,6 +258,7 @@ def main(argv: list[str] | None = None) -> int:
     if not args.skip_7scenes:
         print_7scenes(args.data)
     print_dttd(args.dttd)
+    print_dttd_imported(args.dttd)
     return 0
 
 

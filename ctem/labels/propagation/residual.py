@@ -154,6 +154,18 @@ POSE_MIN_GAIN = 0.02
 this much: a pose the images already confirm is not moved by a fit's sub-pixel noise."""
 
 
+POSE_RETRY_BELOW = 0.1
+"""Where the fit keeps nothing and fewer than this share of the points agree with the given pose on its flow (the
+pose far off, or that quick flow lost), it is tried once more on a finer flow: DIS's fast preset down to
+``POSE_RETRY_SCALE``, from the same geometric start. DTTD imported by the documented commands (frames undistorted),
+20 frames from the key: the first fit finds nothing (0.019 of the points agree before and after), the retry moves
+0.040 -> 0.191 of them and the agreement 0.762 -> 0.906 (DIS flow: 0.848); the medium preset there 0.898, at a
+quarter of the resolution 0.826, from a zero flow 0.792. On the yard a fit runs where about half the points agree
+(``POSE_FIT_BELOW``) and never retries."""
+POSE_RETRY_SCALE = 1
+"""Finest scale of the retry's flow (1 = half the resolution)."""
+
+
 def refine_pose(target_gray: np.ndarray, key_gray: np.ndarray, depth: np.ndarray, camera,
                 T_key_target: np.ndarray) -> tuple[np.ndarray, float, float]:
     """The relative pose corrected by the images: DIS flow from the target to the key initialised with the
@@ -167,8 +179,24 @@ def refine_pose(target_gray: np.ndarray, key_gray: np.ndarray, depth: np.ndarray
 
     target_gray, key_gray: (H, W) uint8; depth: (H, W) float32 the target's usable depth (0 = none); camera: a
     :class:`~ctem.geometry.camera.PinholeCamera`. Returns (T_key_target (4, 4), share of the points agreeing
-    with the given pose, share agreeing with the returned one)."""
+    with the given pose, share agreeing with the returned one). Where that keeps nothing and fewer than
+    ``POSE_RETRY_BELOW`` of the points agreed with the given pose, the fit is tried once more on a finer flow
+    (``POSE_RETRY_SCALE``)."""
+    step = max(1, int(round(depth.shape[1] / POSE_SAMPLES_ACROSS)))
+    if np.count_nonzero(depth[step // 2::step, step // 2::step] > 0) < POSE_MIN_POINTS:
+        return T_key_target, 0.0, 0.0
+    first = _fit_pose(target_gray, key_gray, depth, camera, T_key_target, cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST,
+                      POSE_FLOW_SCALE)
+    if first[0] is not T_key_target or first[1] >= POSE_RETRY_BELOW:
+        return first
+    retry = _fit_pose(target_gray, key_gray, depth, camera, T_key_target, cv2.DISOPTICAL_FLOW_PRESET_FAST,
+                      POSE_RETRY_SCALE)
+    return retry if retry[0] is not T_key_target else first
 
+
+def _fit_pose(target_gray: np.ndarray, key_gray: np.ndarray, depth: np.ndarray, camera, T_key_target: np.ndarray,
+              preset: int, scale: int) -> tuple[np.ndarray, float, float]:
+    """One fit of :func:`refine_pose` on a DIS flow of ``preset`` down to finest scale ``scale``."""
     H, W = depth.shape
     step = max(1, int(round(W / POSE_SAMPLES_ACROSS)))
     grid = np.zeros((H, W), bool)
@@ -182,8 +210,8 @@ def refine_pose(target_gray: np.ndarray, key_gray: np.ndarray, depth: np.ndarray
     init = cv2.patchNaNs(np.dstack([gx - u, gy - v]).astype(np.float32), 0.0)
     # the preset's 16 iterations and stride 4: with DIS_ITERATIONS and DIS_STRIDE (40 % faster) DTTD's agreement
     # at 10 / 20 frames fell 0.917 / 0.873 -> 0.906 / 0.780
-    dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST)
-    dis.setFinestScale(POSE_FLOW_SCALE)
+    dis = cv2.DISOpticalFlow_create(preset)
+    dis.setFinestScale(scale)
     flow = dis.calc(target_gray, key_gray, init)
     K = camera.K
     z = depth[vv, uu].astype(np.float64)
@@ -315,6 +343,7 @@ def refine_correspondence(target_color: np.ndarray, key_color: np.ndarray, gx: n
 
 __all__ = ["CONFIRMED_TOL_FACTOR", "DIS_ITERATIONS", "DIS_STRIDE", "HOLE_TOL_FACTOR", "HOLE_VOTE_FACTOR",
            "MAX_RESIDUAL", "MIXED_RANGE", "POSE_FIT_BELOW", "POSE_FLOW_SCALE", "POSE_INLIER_PX", "POSE_MIN_GAIN",
-           "POSE_MIN_POINTS", "POSE_PHOTO_GAIN", "POSE_RANSAC_POINTS", "POSE_SAMPLES_ACROSS", "SEARCH_RADIUS",
+           "POSE_MIN_POINTS", "POSE_PHOTO_GAIN", "POSE_RANSAC_POINTS", "POSE_RETRY_BELOW", "POSE_RETRY_SCALE",
+           "POSE_SAMPLES_ACROSS", "SEARCH_RADIUS",
            "SEARCH_WINDOW", "fill_depth", "mixed_pixels", "neighbour_search", "pose_agreement", "refine_correspondence",
            "refine_pose", "to_gray"]
