@@ -532,3 +532,32 @@ def test_dttd_with_a_clock_offset_keeps_its_frames(tmp_path, capsys):
     dropped = read_json(out / "import.json", "import")["dropped"]
     assert [x["name"] for x in dropped] == ["data/00287_color.jpg"]
     assert math.isclose(json.loads((tmp_path / "dttd-calibration.json").read_text())["clock_offset"], -0.05)
+
+
+def test_dttd_propagation_from_the_documented_import_is_ahead_of_flow_at_20_frames(dttd):
+    """On the recording the documented commands make (frames undistorted), one key, the colour-cluster proxy of
+    tools/bench_propagation_real.py: ctem's defaults agree with the target's own clusters better than DIS flow at
+    20 frames (0.906 against 0.848; before the pose fit's retry on a finer flow 0.762)."""
+    from ctem.labels.colour_clusters import colour_codebook, quantise_colours
+    from ctem.labels.propagation import KeyFrame, PropagationParams, propagate_frame
+
+    rec, _ = dttd
+    params = PropagationParams(window=20, max_keys=1)
+    poses = rec.camera_poses()
+    key_color, color = rec.color(0), rec.color(20)
+    centres = colour_codebook(key_color)
+    key_label, own = quantise_colours(key_color, centres), quantise_colours(color, centres)
+    key = KeyFrame.build(0, key_label, rec.depth(0), poses[0], color=key_color, depth_tol=params.depth_tol,
+                         fill_all=True)
+    res = propagate_frame(rec.depth(20), poses[20], 20, [key], rec.camera, params, target_color=color)
+    m = res.label != 255
+    ours = float(np.mean(res.label[m] == own[m]))
+    grey = [cv2.cvtColor(c, cv2.COLOR_RGB2GRAY) for c in (color, key_color)]
+    flow = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM).calc(grey[0], grey[1], None)
+    h, w = own.shape
+    x = (np.arange(w, dtype=np.float32)[None] + flow[..., 0]).astype(np.float32)
+    y = (np.arange(h, dtype=np.float32)[:, None] + flow[..., 1]).astype(np.float32)
+    warped = cv2.remap(key_label, x, y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=255)
+    mf = warped != 255
+    theirs = float(np.mean(warped[mf] == own[mf]))
+    assert ours > theirs + 0.02 and m.mean() > 0.7, (ours, theirs, m.mean())
