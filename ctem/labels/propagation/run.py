@@ -149,8 +149,9 @@ def propagate_frames(plan: TrialPlan, frames: Sequence[int]) -> list[dict[str, A
     """Propagate ``frames`` (ascending) of a trial; write their PNGs into the build folder; return their stats.
 
     ``params.threads`` threads compute that many frames side by side (NumPy and OpenCV work without the
-    interpreter lock), and one I/O thread reads the targets ahead (depth and colour) and writes the PNGs of those
-    done: HDF5's decompression and PNG's compression run without the lock too. Each frame's result depends on
+    interpreter lock), one more frame queued for the first of them that finishes, and one I/O thread reads the
+    targets ahead (depth and colour) and writes the PNGs of those done: HDF5's decompression and PNG's
+    compression run without the lock too. Each frame's result depends on
     its keys alone, so the files and their bytes are those of one thread doing everything in order. Only the key
     frames the frames in progress need are kept in memory. With more than one thread OpenCV's own pool is held at
     one thread for the run (its threads would spin beside ours: 10 % more CPU a target at 960x540; the same bytes).
