@@ -12,12 +12,12 @@ below 63 thousand faults, 0.45 s in the kernel, the run 10-20 % shorter, the pea
 come from the heap and are reused) and the trim threshold to ``TRIM_THRESHOLD`` (up to that much free memory at
 the heap's top is kept). The command line calls it when it starts, and so does every worker of a local process
 pool (:mod:`ctem.parallel`); a Dask cluster's workers are the cluster's processes, and as a library ctem leaves
-the host process's allocator alone. Elsewhere than
-glibc (macOS, musl, Windows), or where the user has chosen the thresholds (``MALLOC_MMAP_THRESHOLD_``,
-``MALLOC_TRIM_THRESHOLD_`` in the environment, as glibc reads them), nothing changes. The user's environment is the
-one this module finds when it is first imported (the command imports it first thing): Dask's nanny later writes
-its own ``MALLOC_TRIM_THRESHOLD_`` into the process's environment for its workers, and a local pool started after
-that is told what the user's environment held, not what Dask added.
+the host process's allocator alone. Elsewhere than glibc (macOS, musl, Windows), or where the user has chosen the
+thresholds (``MALLOC_MMAP_THRESHOLD_``, ``MALLOC_TRIM_THRESHOLD_`` in the environment, as glibc reads them),
+nothing changes. The user's environment is the one this module finds when it is first imported (the command
+imports it first thing): Dask's nanny later writes its own ``MALLOC_TRIM_THRESHOLD_`` into the process's
+environment for its workers, and a local pool started after that is told what the user's environment held, not
+what Dask added.
 
 This module imports only the standard library: the entry point calls it before the command line's heavy imports.
 """

@@ -125,30 +125,13 @@ def _import_dttd(src: Path, root: Path) -> Path:
     return root / "trials" / "real" / "recording.h5"
 
 
-AGREEMENT_DISTANCES = (5, 10, 20)
-
-
 def proxy_agreement(path: Path) -> dict[int, float]:
-    """Propagation agreement on a recording as imported (its poses through its stored extrinsic): the key at its
-    first frame labelled by its own colour clusters (the proxy of ``bench_propagation_real.py``), ctem's defaults
-    with ``--window 20 --max-keys 1``, each target's colour clusters as the reference, at ``AGREEMENT_DISTANCES``."""
-    from ctem.labels.colour_clusters import colour_codebook, quantise_colours
-    from ctem.labels.propagation import KeyFrame, PropagationParams, propagate_frame
+    """Propagation agreement on a recording as imported (its poses through its stored extrinsic) by the proxy of
+    ``bench_propagation_real.py`` (:func:`recording_proxy`: key at its first frame labelled by its own colour
+    clusters, ctem's defaults, ``--window 20 --max-keys 1``), by distance from the key."""
+    from bench_propagation_real import DEFAULT, recording_proxy  # tools/ is this script's folder
 
-    params = PropagationParams(window=20, max_keys=1)
-    out = {}
-    with Recording(path) as rec:
-        poses = rec.camera_poses()
-        color = rec.color(0)
-        centres = colour_codebook(color)
-        key = KeyFrame.build(0, quantise_colours(color, centres), rec.depth(0), poses[0], color=color,
-                             depth_tol=params.depth_tol, fill_all=True)
-        for d in AGREEMENT_DISTANCES:
-            color = rec.color(d)
-            res = propagate_frame(rec.depth(d), poses[d], d, [key], rec.camera, params, target_color=color)
-            m = res.label != 255
-            out[d] = float(np.mean(res.label[m] == quantise_colours(color, centres)[m]))
-    return out
+    return {d: a for d, (a, _) in recording_proxy(path, flow=False)[DEFAULT].items()}
 
 
 def real_table(name: str, src: Path, load, work: Path, points: int, weak: float) -> tuple[Table, str]:
@@ -176,16 +159,16 @@ def real_table(name: str, src: Path, load, work: Path, points: int, weak: float)
         cals[kind] = (run_calibrate(root, params=rp, store=planted).trials[0], time.perf_counter() - t1)
         if planted:
             agree["planted, then calibrate --store"] = proxy_agreement(path)
-    def at(a: dict[int, float]) -> str:
-        return " / ".join(f"{a[d]:.3f}" for d in AGREEMENT_DISTANCES)
 
-    stored = agree["planted, then calibrate --store"]
-    line = (f"{name}: propagation agreement at {' / '.join(map(str, AGREEMENT_DISTANCES))} frames (key frame 0 "
-                    "labelled by its colour clusters, defaults, --window 20 --max-keys 1): "
-                    + "; ".join(f"{kind} extrinsic {at(a)}" for kind, a in agree.items())
-                    + "; after --store minus given: "
-                    + " / ".join(f"{stored[d] - agree['given'][d]:+.3f}" for d in AGREEMENT_DISTANCES)
-                    + " (goal: within 0.005)")
+    def at(a: dict[int, float]) -> str:
+        return " / ".join(f"{a[d]:.3f}" for d in sorted(a))
+
+    given, stored = agree["given"], agree["planted, then calibrate --store"]
+    line = (f"{name}: propagation agreement at {' / '.join(map(str, sorted(given)))} frames (key frame 0 labelled "
+            "by its colour clusters, defaults, --window 20 --max-keys 1): "
+            + "; ".join(f"{kind} extrinsic {at(a)}" for kind, a in agree.items())
+            + "; after --store minus given: " + " / ".join(f"{stored[d] - given[d]:+.3f}" for d in sorted(stored))
+            + " (goal: within 0.005)")
     cal, sec = cals["planted"]
     for against, T in (("the given extrinsic", T_given), ("the estimate without a planted error",
                                                            cals["given"][0].T_body_camera)):

@@ -172,36 +172,46 @@ def print_dttd(root: Path) -> None:
               f"{'met' if c_ok else 'MISSED'} ({new[d][1] - flow[d][1] + 0.05:+.3f})")
 
 
-def print_dttd_imported(src: Path) -> None:
-    """The same proxy on the recording that the documented commands make of the excerpt (``make-calibration`` with
-    its distortion, ``import-rgbd``: frames undistorted, K that of the undistorted frames, poses through the
-    recording): ctem's defaults against DIS flow, key at the excerpt's first frame."""
-    import tempfile
-
-    from bench_calibrate import _import_dttd  # tools/ is this script's folder
-
+def recording_proxy(path: Path, flow: bool = True) -> dict[str, dict[int, tuple[float, float]]]:
+    """The colour-cluster proxy on a recording as imported (its poses through its stored extrinsic, its own K):
+    the key at its first frame, ctem's defaults with ``--window 20 --max-keys 1`` (and, with ``flow``, DIS flow)
+    at ``DTTD_DISTANCES``: {method: {distance: (agreement, coverage of the whole frame)}}."""
     from ctem.io.recording import Recording
     from ctem.labels.colour_clusters import colour_codebook, quantise_colours
     from ctem.labels.propagation import KeyFrame, PropagationParams, propagate_frame
 
     params = PropagationParams(window=20, max_keys=1)
+    rows: dict[str, dict[int, tuple[float, float]]] = {DEFAULT: {}, **({FLOW: {}} if flow else {})}
+    with Recording(path) as rec:
+        poses = rec.camera_poses()
+        key_color = rec.color(0)
+        centres = colour_codebook(key_color)
+        key_label = quantise_colours(key_color, centres)
+        key = KeyFrame.build(0, key_label, rec.depth(0), poses[0], color=key_color, depth_tol=params.depth_tol,
+                             fill_all=True)
+        for d in DTTD_DISTANCES:
+            color = rec.color(d)
+            own = quantise_colours(color, centres)
+            labels = {DEFAULT: propagate_frame(rec.depth(d), poses[d], d, [key], rec.camera, params,
+                                               target_color=color).label}
+            if flow:
+                labels[FLOW] = flow_label(key_color, color, key_label)
+            for name, lab in labels.items():
+                m = lab != 255
+                rows[name][d] = (float(np.mean(lab[m] == own[m])), float(m.mean()))
+    return rows
+
+
+def print_dttd_imported(src: Path) -> None:
+    """The proxy on the recording that the documented commands make of the excerpt (``make-calibration`` with its
+    distortion, ``import-rgbd``: frames undistorted, K that of the undistorted frames, poses through the
+    recording): ctem's defaults against DIS flow, key at the excerpt's first frame."""
+    import tempfile
+
+    from bench_calibrate import _import_dttd  # tools/ is this script's folder
+
     with tempfile.TemporaryDirectory(prefix="bench_dttd_") as work:
-        path = _import_dttd(src, Path(work) / "coll")
-        rows: dict[str, dict[int, tuple[float, float]]] = {DEFAULT: {}, FLOW: {}}
-        with Recording(path) as rec:
-            poses = rec.camera_poses()
-            key_color = rec.color(0)
-            centres = colour_codebook(key_color)
-            key_label = quantise_colours(key_color, centres)
-            key = KeyFrame.build(0, key_label, rec.depth(0), poses[0], color=key_color, depth_tol=params.depth_tol,
-                                 fill_all=True)
-            for d in DTTD_DISTANCES:
-                color = rec.color(d)
-                own = quantise_colours(color, centres)
-                res = propagate_frame(rec.depth(d), poses[d], d, [key], rec.camera, params, target_color=color)
-                for name, lab in ((DEFAULT, res.label), (FLOW, flow_label(key_color, color, key_label))):
-                    m = lab != 255
-                    rows[name][d] = (float(np.mean(lab[m] == own[m])), float(m.mean()))
+        rows = recording_proxy(_import_dttd(src, Path(work) / "coll"))
     print("\nDTTD imported by the documented commands (frames undistorted), the same proxy, agreement (coverage of "
           "the whole frame):")
     for d in DTTD_DISTANCES:

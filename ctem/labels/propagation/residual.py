@@ -182,21 +182,6 @@ def refine_pose(target_gray: np.ndarray, key_gray: np.ndarray, depth: np.ndarray
     with the given pose, share agreeing with the returned one). Where that keeps nothing and fewer than
     ``POSE_RETRY_BELOW`` of the points agreed with the given pose, the fit is tried once more on a finer flow
     (``POSE_RETRY_SCALE``)."""
-    step = max(1, int(round(depth.shape[1] / POSE_SAMPLES_ACROSS)))
-    if np.count_nonzero(depth[step // 2::step, step // 2::step] > 0) < POSE_MIN_POINTS:
-        return T_key_target, 0.0, 0.0
-    first = _fit_pose(target_gray, key_gray, depth, camera, T_key_target, cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST,
-                      POSE_FLOW_SCALE)
-    if first[0] is not T_key_target or first[1] >= POSE_RETRY_BELOW:
-        return first
-    retry = _fit_pose(target_gray, key_gray, depth, camera, T_key_target, cv2.DISOPTICAL_FLOW_PRESET_FAST,
-                      POSE_RETRY_SCALE)
-    return retry if retry[0] is not T_key_target else first
-
-
-def _fit_pose(target_gray: np.ndarray, key_gray: np.ndarray, depth: np.ndarray, camera, T_key_target: np.ndarray,
-              preset: int, scale: int) -> tuple[np.ndarray, float, float]:
-    """One fit of :func:`refine_pose` on a DIS flow of ``preset`` down to finest scale ``scale``."""
     H, W = depth.shape
     step = max(1, int(round(W / POSE_SAMPLES_ACROSS)))
     grid = np.zeros((H, W), bool)
@@ -207,12 +192,28 @@ def _fit_pose(target_gray: np.ndarray, key_gray: np.ndarray, depth: np.ndarray, 
     _, gx, gy = key_coordinates(depth, camera, T_key_target)
     u = np.arange(W, dtype=np.float32)[None, :]
     v = np.arange(H, dtype=np.float32)[:, None]
-    init = cv2.patchNaNs(np.dstack([gx - u, gy - v]).astype(np.float32), 0.0)
+    init = cv2.patchNaNs(np.dstack([gx - u, gy - v]).astype(np.float32), 0.0)  # the geometry's flow: the start
+    points = (uu, vv, init)
+    first = _fit_pose(target_gray, key_gray, depth, camera, T_key_target, points,
+                      cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST, POSE_FLOW_SCALE)
+    if first[0] is not T_key_target or first[1] >= POSE_RETRY_BELOW:
+        return first
+    retry = _fit_pose(target_gray, key_gray, depth, camera, T_key_target, points, cv2.DISOPTICAL_FLOW_PRESET_FAST,
+                      POSE_RETRY_SCALE)
+    return retry if retry[0] is not T_key_target else first
+
+
+def _fit_pose(target_gray: np.ndarray, key_gray: np.ndarray, depth: np.ndarray, camera, T_key_target: np.ndarray,
+              points: tuple[np.ndarray, np.ndarray, np.ndarray], preset: int,
+              scale: int) -> tuple[np.ndarray, float, float]:
+    """One fit of :func:`refine_pose` on a DIS flow of ``preset`` down to finest scale ``scale``, started from
+    ``points``' initial flow: (uu, vv) the grid's pixels with depth, (H, W, 2) the geometry's flow."""
+    uu, vv, init = points
     # the preset's 16 iterations and stride 4: with DIS_ITERATIONS and DIS_STRIDE (40 % faster) DTTD's agreement
     # at 10 / 20 frames fell 0.917 / 0.873 -> 0.906 / 0.780
     dis = cv2.DISOpticalFlow_create(preset)
     dis.setFinestScale(scale)
-    flow = dis.calc(target_gray, key_gray, init)
+    flow = dis.calc(target_gray, key_gray, init.copy())  # calc writes into its flow argument
     K = camera.K
     z = depth[vv, uu].astype(np.float64)
     pts = np.stack([(uu - K[0, 2]) / K[0, 0] * z, (vv - K[1, 2]) / K[1, 1] * z, z], 1)
