@@ -6,9 +6,11 @@ Geometry only, no labels: for every pair of frames (t, k) within the propagation
 decides it (same projection, same relative depth test against k's depth with its small holes filled). A
 set of key frames S then gives frame t the coverage ``|union of its visible samples over the keys that
 propagation would pick for t (select_keys)| / |valid samples of t|``, 1 for a key frame itself (a key is
-assumed annotated in full). The plan is a greedy set cover: repeatedly add the frame that most increases
-``sum_t min(coverage_t, goal)`` until every frame reaches the goal, then drop keys that have become
-redundant (latest first). The same model scores the usual alternative, a key every N frames, for comparison;
+assumed annotated in full). Two plans are made: the exact fewest keys for fusing the nearest key before and
+after each frame (:func:`ctem.labels.keyplan.plan_pairs`, a shortest path through pairs of consecutive keys),
+and a greedy set cover (repeatedly add the frame that most increases ``sum_t min(coverage_t, goal)`` until
+every frame reaches the goal, then drop keys that have become redundant, latest first); the one with fewer
+keys is the plan. The same model scores the usual alternative, a key every N frames, for comparison;
 where that alternative (its redundant keys dropped) reaches the goal with fewer keys, it is the plan.
 """
 
@@ -24,11 +26,11 @@ import numpy as np
 from ctem import __version__
 from ctem.console import track
 from ctem.errors import CtemError
-from ctem.geometry.camera import PinholeCamera
 from ctem.io.atomic import check_overwrite, check_overwrite_appeared
 from ctem.io.layout import Collection, Trial
 from ctem.io.recording import Recording
 from ctem.io.schema import write_json
+from ctem.labels.keyplan import plan_pairs
 from ctem.labels.propagation.keys import fill_holes, hole_radius, select_keys
 from ctem.labels.propagation.params import PropagationParams, pose_smoothing_value, time_offset_value
 from ctem.labels.propagation.run import resolve_pose_smoothing, resolve_time_offset, trial_poses
@@ -95,19 +97,6 @@ def sample_stride(height: int, width: int, samples: int = SAMPLES) -> int:
     return max(1, int(round(np.sqrt(height * width / samples))))
 
 
-def sample_camera(camera: PinholeCamera, stride: int) -> tuple[PinholeCamera, int]:
-    """The camera of the sample grid (pixel (j, i) = full pixel (o + stride j, o + stride i)) and offset o."""
-    o = stride // 2
-    K = camera.K.copy()
-    K[0, 0] /= stride
-    K[1, 1] /= stride
-    K[0, 2] = (K[0, 2] - o) / stride
-    K[1, 2] = (K[1, 2] - o) / stride
-    w = len(range(o, camera.width, stride))
-    h = len(range(o, camera.height, stride))
-    return PinholeCamera(K, w, h), o
-
-
 @dataclass
 class VisibilityModel:
     """Predicted visibility of every frame's valid samples in every frame within ``window``.
@@ -144,30 +133,42 @@ def build_model(
     rec: Recording, poses: np.ndarray, params: PropagationParams, stride: int, description: str = "visibility",
     progress: bool = True,
 ) -> VisibilityModel:
-    """Predict pairwise visibility for a recording with camera poses (N, 4, 4) (``progress``: with bars)."""
+    """Predict pairwise visibility for a recording with camera poses (N, 4, 4) (``progress``: with bars).
+
+    Each frame's samples are tested against the other frame's depth at full resolution, as propagation tests
+    them. A depth grid as coarse as the samples misses the surface where depth changes fast from one sample row
+    to the next: on the true geometry of the realistic yard's first trial (200 frames at 480x270, every 16th
+    pixel sampled) the least number of keys came to 10.1 with it and to 8.4 with the full-resolution test
+    (``tools/bench_effort_bound.py``). Reads every frame once; holds the full-resolution depth of the
+    ``2 window + 1`` frames around the target."""
     n = rec.num_frames
-    cam, o = sample_camera(rec.camera, stride)
-    radius = hole_radius(rec.camera.width)
-    depth, key_depth = [], []
-    for i in track(range(n), f"{description}: depth", show=progress):
-        d = rec.depth(i)
-        depth.append(d[o::stride, o::stride].copy())
-        key_depth.append(fill_holes(d, radius)[o::stride, o::stride].ravel().copy())
-    jj, ii = np.meshgrid(np.arange(cam.width, dtype=np.float32), np.arange(cam.height, dtype=np.float32))
-    samples = []
-    for i in range(n):
-        ok = depth[i] > 0
-        samples.append((depth[i][ok], jj[ok], ii[ok]))
-    valid = np.array([len(s[0]) for s in samples], np.int64)
+    cam = rec.camera
+    o = stride // 2
+    radius = hole_radius(cam.width)
+    jj, ii = np.meshgrid(np.arange(o, cam.width, stride, dtype=np.float32),
+                         np.arange(o, cam.height, stride, dtype=np.float32))
+    key_depth: dict[int, np.ndarray] = {}  # holes filled, full resolution: the frames within the window
+    samples: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+    valid = np.zeros(n, np.int64)
     bits: dict[tuple[int, int], np.ndarray] = {}
     inv = np.linalg.inv(poses)
     for t in track(range(n), f"{description}: pairs", show=progress):
-        z, u, v = samples[t]
-        for k in range(max(0, t - params.window), min(n, t + params.window + 1)):
-            if k == t:
-                continue
-            zk, idx, inside = project_to_key(z, u, v, cam, inv[k] @ poses[t])
-            bits[(t, k)] = np.packbits(visibility(zk, idx, inside, key_depth[k], params.depth_tol))
+        lo, hi = max(0, t - params.window), min(n, t + params.window + 1)
+        for k in [k for k in key_depth if k < lo]:
+            del key_depth[k]
+        for k in range(lo, hi):
+            if k not in key_depth:
+                d = rec.depth(k)
+                sub = d[o::stride, o::stride]
+                ok = sub > 0
+                samples[k] = (sub[ok], jj[ok], ii[ok])
+                valid[k] = int(np.count_nonzero(ok))
+                key_depth[k] = fill_holes(d, radius).ravel()
+        z, u, v = samples.pop(t)
+        for k in range(lo, hi):
+            if k != t:
+                zk, idx, inside = project_to_key(z, u, v, cam, inv[k] @ poses[t])
+                bits[(t, k)] = np.packbits(visibility(zk, idx, inside, key_depth[k], params.depth_tol))
     return VisibilityModel(n, params.window, params.max_keys, valid, bits)
 
 
@@ -209,10 +210,12 @@ def drop_redundant(model: VisibilityModel, keys: Sequence[int], goal: float) -> 
 
 
 def best_plan(model: VisibilityModel, goal: float, alternatives: Sequence[Sequence[int]] = ()) -> list[int]:
-    """The greedy plan, or an alternative (redundant keys dropped) that reaches ``goal`` with fewer keys, or as
-    few with a higher least coverage: greedy set cover is not optimal, and the plan should never need more
-    keys than a key every N frames where that already suffices."""
-    plans = [greedy_plan(model, goal)]
+    """The plan with the fewest keys (then the highest least coverage) among the greedy plan, the exact plan for
+    two keys per frame (:func:`ctem.labels.keyplan.plan_pairs`) and the alternatives (redundant keys dropped)
+    that reach ``goal``: greedy set cover is not optimal (on the realistic yard of ``tools/bench_effort.py`` it
+    planned 78 keys for 6 trials of 200 frames where the exact plan needs 64), and the plan should never need
+    more keys than a key every N frames where that already suffices."""
+    plans = [greedy_plan(model, goal), plan_pairs(model, goal)]
     for alt in alternatives:  # coverages are reported to 6 decimals: a goal given so is met when they round to it
         if alt and np.all(np.round(model.coverages(alt), 6) >= goal):
             plans.append(drop_redundant(model, alt, goal))
@@ -306,4 +309,4 @@ def plan_keyframes(
 
 
 __all__ = ["KeyframePlan", "KeyframePlanParams", "KeyframePlanReport", "VisibilityModel", "best_plan", "build_model",
-           "drop_redundant", "every_nth", "greedy_plan", "plan_keyframes", "sample_camera", "sample_stride"]
+           "drop_redundant", "every_nth", "greedy_plan", "plan_keyframes", "sample_stride"]
