@@ -80,25 +80,27 @@ def summary(name: str, drawn: int, frames: int, q: dict, acc: float, cov: float,
             "seconds": seconds}
 
 
-def propagate(collection: Path, workers: int, trials: list[str] | None = None) -> float:
+def propagate(collection: Path, workers: int, window: int, trials: list[str] | None = None) -> float:
     t0 = time.perf_counter()
-    propagate_collection(collection, params=PropagationParams(workers=workers), trials=trials, overwrite=True)
+    propagate_collection(collection, params=PropagationParams(workers=workers, window=window), trials=trials,
+                         overwrite=True)
     return time.perf_counter() - t0
 
 
 def ctem_loop(yard: Path, work: Path, per_round: int, acc: float, cov: float, workers: int,
-              max_rounds: int, plan_cov: float | None = None) -> tuple[dict, dict]:
+              max_rounds: int, plan_cov: float | None = None,
+              window: int = PropagationParams().window) -> tuple[dict, dict]:
     """ctem's loop (its first frames planned for ``plan_cov``, default the target coverage); returns its summary
     and the flag statistics."""
     coll_ids = Collection.open(yard).trial_ids()
     t0 = time.perf_counter()
-    plan = plan_keyframes(yard, params=KeyframePlanParams(coverage=plan_cov or cov), write=False)
+    plan = plan_keyframes(yard, params=KeyframePlanParams(coverage=plan_cov or cov, window=window), write=False)
     plan_s = time.perf_counter() - t0
     keys = {p.trial: list(p.key_frames) for p in plan.plans}
     coll = linked_collection(yard, work / "loop", {t: [] for t in coll_ids})
     for t in coll_ids:  # the first frames drawn: the plan's
         correct_from_ground_truth(coll, t, keys[t], work / "tasks" / f"{t}-plan")
-    seconds = plan_s + propagate(coll, workers)
+    seconds = plan_s + propagate(coll, workers, window)
     below_total = flagged_below = flagged_total = 0
     pairs: list[tuple[float, bool]] = []  # (doubt, below target) of every queued frame of every round
     rounds = 0
@@ -125,7 +127,7 @@ def ctem_loop(yard: Path, work: Path, per_round: int, acc: float, cov: float, wo
         for t, fr in todo.items():
             correct_from_ground_truth(coll, t, fr, work / "tasks" / f"{t}-round{rounds}")
             keys[t] = sorted(set(keys[t]) | set(fr))
-        seconds += time.perf_counter() - t0 + propagate(coll, workers, sorted(todo))
+        seconds += time.perf_counter() - t0 + propagate(coll, workers, window, sorted(todo))
     drawn = sum(len(v) for v in keys.values())
     planned = sum(len(p.key_frames) for p in plan.plans)
     out = summary(f"ctem loop ({planned} planned, {rounds} rounds)", drawn, frames, q, acc, cov, seconds)
@@ -167,7 +169,7 @@ CANDIDATES = (100, 67, 50, 40, 33, 25, 20, 15, 12, 10, 8, 6, 5, 4, 3, 2)
 
 
 def best_every_nth(yard: Path, work: Path, acc: float, cov: float, workers: int, num_frames: int,
-                   flow: bool) -> tuple[int, dict]:
+                   flow: bool, window: int = PropagationParams().window) -> tuple[int, dict]:
     """The largest N whose every-N-th frames meet the target in every frame (ctem's propagation, or DIS flow)."""
     ids = Collection.open(yard).trial_ids()
     best = None
@@ -181,7 +183,7 @@ def best_every_nth(yard: Path, work: Path, acc: float, cov: float, workers: int,
             seconds = time.perf_counter() - t0
         else:
             coll = linked_collection(yard, work / f"every{n}", keys)
-            seconds = propagate(coll, workers)
+            seconds = propagate(coll, workers, window)
             q = quality(coll)
             shutil.rmtree(coll)
         s = summary(f"every {n}th{' (DIS flow)' if flow else ''}", sum(map(len, keys.values())), len(q), q, acc,
@@ -206,6 +208,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-rounds", type=int, default=12)
     ap.add_argument("--plan-coverage", type=float, help="coverage the first plan aims at (default: --coverage)")
     ap.add_argument("--loop-only", action="store_true", help="ctem's loop alone (no every-N-th search)")
+    ap.add_argument("--window", type=int, default=PropagationParams().window,
+                    help="propagation window of ctem's policies (planned and propagated alike; default: "
+                    "propagate-labels' default)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--work", type=Path, help="keep the yard here (reused when it matches)")
     ap.add_argument("--plot", type=Path, help="draw effort against mean and worst-frame accuracy to this PNG")
@@ -218,10 +223,11 @@ def main(argv: list[str] | None = None) -> int:
         for d in ("loop", "tasks"):
             shutil.rmtree(work / d, ignore_errors=True)
         loop, flags = ctem_loop(yard, work, args.per_round, args.accuracy, args.coverage, args.workers,
-                                args.max_rounds, args.plan_coverage)
+                                args.max_rounds, args.plan_coverage, args.window)
         rows, nth = [loop], None
         if not args.loop_only:
-            n_best, nth = best_every_nth(yard, work, args.accuracy, args.coverage, args.workers, args.frames, False)
+            n_best, nth = best_every_nth(yard, work, args.accuracy, args.coverage, args.workers, args.frames, False,
+                                         args.window)
             ids = Collection.open(yard).trial_ids()
             same = {t: every_nth(args.frames, n_best) for t in ids}
             fq = flow_quality(yard, same)
@@ -229,8 +235,8 @@ def main(argv: list[str] | None = None) -> int:
                                 args.accuracy, args.coverage, None)
             flow_best = best_every_nth(yard, work, args.accuracy, args.coverage, args.workers, args.frames, True)[1]
             rows += [nth, flow_same, flow_best]
-    print(f"\n{args.trials} realistic trials x {args.frames} frames at {w}x{h}; target: accuracy >= "
-          f"{args.accuracy:.0%} and whole-frame coverage >= {args.coverage:.0%} in every frame\n")
+    print(f"\n{args.trials} realistic trials x {args.frames} frames at {w}x{h}, window {args.window}; target: "
+          f"accuracy >= {args.accuracy:.0%} and whole-frame coverage >= {args.coverage:.0%} in every frame\n")
     print("| policy | drawn / 100 frames | frames meeting | worst accuracy | worst coverage | mean accuracy | "
           "ctem wall s |\n|---|---|---|---|---|---|---|")
     for r in rows:
