@@ -26,6 +26,7 @@ import numpy as np
 from ctem import __version__
 from ctem.console import track
 from ctem.errors import CtemError
+from ctem.geometry.camera import PinholeCamera
 from ctem.io.atomic import check_overwrite, check_overwrite_appeared
 from ctem.io.layout import Collection, Trial
 from ctem.io.recording import Recording
@@ -97,6 +98,19 @@ def sample_stride(height: int, width: int, samples: int = SAMPLES) -> int:
     return max(1, int(round(np.sqrt(height * width / samples))))
 
 
+def sample_camera(camera: PinholeCamera, stride: int) -> tuple[PinholeCamera, int]:
+    """The camera of the sample grid (pixel (j, i) = full pixel (o + stride j, o + stride i)) and offset o."""
+    o = stride // 2
+    K = camera.K.copy()
+    K[0, 0] /= stride
+    K[1, 1] /= stride
+    K[0, 2] = (K[0, 2] - o) / stride
+    K[1, 2] = (K[1, 2] - o) / stride
+    w = len(range(o, camera.width, stride))
+    h = len(range(o, camera.height, stride))
+    return PinholeCamera(K, w, h), o
+
+
 @dataclass
 class VisibilityModel:
     """Predicted visibility of every frame's valid samples in every frame within ``window``.
@@ -135,40 +149,34 @@ def build_model(
 ) -> VisibilityModel:
     """Predict pairwise visibility for a recording with camera poses (N, 4, 4) (``progress``: with bars).
 
-    Each frame's samples are tested against the other frame's depth at full resolution, as propagation tests
-    them. A depth grid as coarse as the samples misses the surface where depth changes fast from one sample row
-    to the next: on the true geometry of the realistic yard's first trial (200 frames at 480x270, every 16th
-    pixel sampled) the least number of keys came to 10.1 with it and to 8.4 with the full-resolution test
-    (``tools/bench_effort_bound.py``). Reads every frame once; holds the full-resolution depth of the
-    ``2 window + 1`` frames around the target."""
+    The depth test reads the other frame's depth on the same sample grid, coarser than propagation's. That
+    under-predicts sloped ground a little, which leaves a margin for the pixels that the prediction does not
+    count (the target's depth holes; a plan's goal is the whole frame's in ``tools/bench_effort.py``): tested at
+    full resolution, the realistic yard's 6 x 200 frames were planned with 62 keys instead of 64, and the loop
+    then drew 75 frames in all instead of 72."""
     n = rec.num_frames
-    cam = rec.camera
-    o = stride // 2
-    radius = hole_radius(cam.width)
-    jj, ii = np.meshgrid(np.arange(o, cam.width, stride, dtype=np.float32),
-                         np.arange(o, cam.height, stride, dtype=np.float32))
-    key_depth: dict[int, np.ndarray] = {}  # holes filled, full resolution: the frames within the window
-    samples: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-    valid = np.zeros(n, np.int64)
+    cam, o = sample_camera(rec.camera, stride)
+    radius = hole_radius(rec.camera.width)
+    depth, key_depth = [], []
+    for i in track(range(n), f"{description}: depth", show=progress):
+        d = rec.depth(i)
+        depth.append(d[o::stride, o::stride].copy())
+        key_depth.append(fill_holes(d, radius)[o::stride, o::stride].ravel().copy())
+    jj, ii = np.meshgrid(np.arange(cam.width, dtype=np.float32), np.arange(cam.height, dtype=np.float32))
+    samples = []
+    for i in range(n):
+        ok = depth[i] > 0
+        samples.append((depth[i][ok], jj[ok], ii[ok]))
+    valid = np.array([len(s[0]) for s in samples], np.int64)
     bits: dict[tuple[int, int], np.ndarray] = {}
     inv = np.linalg.inv(poses)
     for t in track(range(n), f"{description}: pairs", show=progress):
-        lo, hi = max(0, t - params.window), min(n, t + params.window + 1)
-        for k in [k for k in key_depth if k < lo]:
-            del key_depth[k]
-        for k in range(lo, hi):
-            if k not in key_depth:
-                d = rec.depth(k)
-                sub = d[o::stride, o::stride]
-                ok = sub > 0
-                samples[k] = (sub[ok], jj[ok], ii[ok])
-                valid[k] = int(np.count_nonzero(ok))
-                key_depth[k] = fill_holes(d, radius).ravel()
-        z, u, v = samples.pop(t)
-        for k in range(lo, hi):
-            if k != t:
-                zk, idx, inside = project_to_key(z, u, v, cam, inv[k] @ poses[t])
-                bits[(t, k)] = np.packbits(visibility(zk, idx, inside, key_depth[k], params.depth_tol))
+        z, u, v = samples[t]
+        for k in range(max(0, t - params.window), min(n, t + params.window + 1)):
+            if k == t:
+                continue
+            zk, idx, inside = project_to_key(z, u, v, cam, inv[k] @ poses[t])
+            bits[(t, k)] = np.packbits(visibility(zk, idx, inside, key_depth[k], params.depth_tol))
     return VisibilityModel(n, params.window, params.max_keys, valid, bits)
 
 
@@ -309,4 +317,4 @@ def plan_keyframes(
 
 
 __all__ = ["KeyframePlan", "KeyframePlanParams", "KeyframePlanReport", "VisibilityModel", "best_plan", "build_model",
-           "drop_redundant", "every_nth", "greedy_plan", "plan_keyframes", "sample_stride"]
+           "drop_redundant", "every_nth", "greedy_plan", "plan_keyframes", "sample_camera", "sample_stride"]
