@@ -6,7 +6,7 @@
 A propagated label can only be right where some drawn frame saw the same surface. On the trials of
 ``tools/bench_effort.py`` (the same seeds, so the same yards, paths and cameras), this renders every frame's
 true depth from its true pose (no sensor error, no holes) and finds, for a sample grid of every frame (every
-``--stride``-th pixel), the frames within ``--window`` that see the sample's surface point: it projects into
+``--stride``-th pixel), the frames within each of ``--windows`` that see the sample's surface point: it projects into
 them and agrees within 3 % (ctem's depth tolerance) with their true depth at full resolution. A frame is
 covered by a set of drawn frames when at least ``--coverage`` of its samples are seen by one of them (a drawn
 frame covers itself).
@@ -16,11 +16,14 @@ relaxation is a **lower bound** (no integer choice can do better), computed with
 lets a frame fuse every drawn frame in the window (ctem fuses the nearest two) and replaces each sample's set of
 seeing frames by the interval that spans it: both only enlarge what a choice can cover, so the bound stays a
 bound. Beside it, the fewest drawn frames with ctem's own fusion rule (the nearest before and after, within the
-window) on the same true geometry, found exactly by :func:`ctem.labels.keyplan.plan_pairs`: what a perfect
-sensor would let ctem reach.
+window) on the same true geometry, found by :func:`ctem.labels.keyplan.plan_pairs` (exact but for the
+caution its docstring states): what a perfect sensor would let ctem's planner reach.
 
-Cost: rendering every frame at full size (linear in frames), pairs within the window (frames x window) of
-``(H/stride) x (W/stride)`` samples each, and a linear program whose size grows with frames x window.
+Cost: rendering every frame at full size (linear in frames), every pair of frames (frames^2) of
+``(H/stride) x (W/stride)`` samples each, and per window a linear program whose size grows with frames x window
+(frames^2 for ``all``). Measured at the defaults: 5 minutes for one trial on a quiet 2-core machine, of which
+the program for ``all`` took 3.6 minutes and that for 20 frames half a minute; 7-12 minutes a trial beside
+other work.
 """
 
 from __future__ import annotations
@@ -29,19 +32,16 @@ import argparse
 import math
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import linprog
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from ctem.io.classes import default_ctem  # noqa: E402
-from ctem.labels.keyframes import VisibilityModel  # noqa: E402
-from ctem.labels.keyplan import plan_pairs  # noqa: E402
-from ctem.labels.propagation.warp import project_to_key, visibility  # noqa: E402
-from ctem.synth.generate import make_trial  # noqa: E402
+from ctem.io.classes import default_ctem
+from ctem.labels.keyframes import VisibilityModel
+from ctem.labels.keyplan import plan_pairs
+from ctem.labels.propagation.warp import project_to_key, visibility
+from ctem.synth.generate import make_trial
 
 DEPTH_TOL = 0.03
 """Relative depth agreement for "sees the same surface" (ctem's default ``--depth-tol``)."""
@@ -101,8 +101,7 @@ def lower_bound(model: VisibilityModel, goal: float) -> float:
     minimise sum x subject to z_tg <= x_t + sum of x_k over g's interval, and sum_g n_g z_tg >= goal n_t."""
     n = model.num_frames
     rows, cols, vals, rhs = [], [], [], []
-    nvar = r = 0
-    nvar = n
+    nvar, r = n, 0  # x_0 .. x_{n-1} first, then the z of every frame's groups
     for t in range(n):
         nv = int(model.valid[t])
         if nv == 0:
