@@ -1,7 +1,7 @@
 """Annotation effort, end to end: how many frames a person draws for every frame of a trial to be labelled well.
 
     python tools/bench_effort.py [--trials 6] [--frames 200] [--size 270x480] [--seed 0] [--per-round 2]
-        [--plan-coverage C] [--loop-only]
+        [--plan-coverage C] [--window W] [--loop-only]
 
 On realistic-sensor yards (``synth --sensor realistic``: depth holes, pose and calibration errors; the trials'
 speeds and turn rates differ, drawn by the yard), the annotator is the ground truth: a hand-drawn frame is that
