@@ -19,11 +19,11 @@ bound. Beside it, the fewest drawn frames with ctem's own fusion rule (the neare
 window) on the same true geometry, found by :func:`ctem.labels.keyplan.plan_pairs` (exact but for the
 caution its docstring states): what a perfect sensor would let ctem's planner reach.
 
-Cost: rendering every frame at full size (linear in frames), every pair of frames (frames^2) of
-``(H/stride) x (W/stride)`` samples each, and per window a linear program whose size grows with frames x window
-(frames^2 for ``all``). Measured at the defaults: 5 minutes for one trial on a quiet 2-core machine, of which
-the program for ``all`` took 3.6 minutes and that for 20 frames half a minute; 7-12 minutes a trial beside
-other work.
+Cost: rendering every frame at full size (linear in frames), every pair of frames within the largest window
+(frames^2 for ``all``) of ``(H/stride) x (W/stride)`` samples each, and per window a linear program whose size
+grows with frames x window (frames^2 for ``all``). Measured at the defaults: 5 minutes for one trial on a quiet
+2-core machine, of which the program for ``all`` took 3.6 minutes and that for 20 frames half a minute; 7-12
+minutes a trial beside other work.
 """
 
 from __future__ import annotations
@@ -47,8 +47,11 @@ DEPTH_TOL = 0.03
 """Relative depth agreement for "sees the same surface" (ctem's default ``--depth-tol``)."""
 
 
-def true_visibility(seed: int, index: int, frames: int, h: int, w: int, stride: int) -> VisibilityModel:
-    """Visibility of every frame's samples in every other frame of trial ``index`` (true depth and poses)."""
+def true_visibility(seed: int, index: int, frames: int, h: int, w: int, stride: int,
+                    window: int | None = None) -> VisibilityModel:
+    """Visibility of every frame's samples in every other frame at most ``window`` away (default: all) of trial
+    ``index`` (true depth and poses)."""
+    window = frames if window is None else min(window, frames)
     trial = make_trial(seed, index, frames, h, w, default_ctem(), 0.0, "realistic")
     cam = trial.camera
     poses = trial.path.pose(trial.times) @ trial.T_body_camera  # the colour camera's true poses
@@ -66,11 +69,11 @@ def true_visibility(seed: int, index: int, frames: int, h: int, w: int, stride: 
         ok = dt > 0
         z, u, v = dt[ok], jj[ok], ii[ok]
         valid[t] = len(z)
-        for k in range(frames):
+        for k in range(max(0, t - window), min(frames, t + window + 1)):
             if k != t:
                 zk, idx, inside = project_to_key(z, u, v, cam, inv[k] @ poses[t])
                 bits[(t, k)] = np.packbits(visibility(zk, idx, inside, depth[k], DEPTH_TOL))
-    return VisibilityModel(frames, frames, 2, valid, bits)
+    return VisibilityModel(frames, window, 2, valid, bits)
 
 
 def within(model: VisibilityModel, window: int) -> VisibilityModel:
@@ -149,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for i in range(args.trials):
         t0 = time.perf_counter()
-        full = true_visibility(args.seed, i, args.frames, h, w, args.stride)
+        full = true_visibility(args.seed, i, args.frames, h, w, args.stride, max(windows))  # pairs in reach
         row = {"trial": f"trial_{i:03d}", "cells": []}
         for win in windows:
             m = within(full, win)
