@@ -128,6 +128,51 @@ def test_planted_flip_pad_and_brightness():
     np.testing.assert_array_equal(x[:, 0, 0], (np.float32(255) - np.float32(MEAN_RGB)) / np.float32(STD_RGB))
 
 
+def test_a_crop_keeps_the_training_sizes_scale_at_the_crops_cost():
+    """With ``crop`` the pair is scaled for the training size and then cut to the crop: at scale 1 a crop of the
+    native pair, pixel for pixel (the scale the network is evaluated at); the reference and the batched path stay
+    equal; a training set yields crop-sized batches and evaluation is not cropped."""
+    image, label = _pair(40, 60, seed=2)
+    exact = AugmentConfig(scale=(1.0, 1.0), hflip_probability=0.0, brightness=(1.0, 1.0), crop=(16, 24))
+    found = set()
+    for i in range(20):
+        p = place_pair(image, label, (40, 60), exact, np.random.default_rng([7, i]))
+        assert p.label.shape == (16, 24) and (p.rows, p.cols) == (16, 24)
+        hits = [(y, x) for y in range(25) for x in range(37) if np.array_equal(label[y:y + 16, x:x + 24], p.label)
+                and np.array_equal(image[y:y + 16, x:x + 24], p.image)]
+        assert hits, "a crop at scale 1 is a window of the native pair"
+        found.add(hits[0])
+    assert len(found) > 5  # the window moves from draw to draw
+    cfg = AugmentConfig(crop=(24, 36))
+    placed = []
+    for i in range(80):
+        ref_rng, rng = np.random.default_rng([5, i]), np.random.default_rng([5, i])
+        img, lab = augment_pair(image, label, (40, 60), cfg, ref_rng)
+        p = place_pair(image, label, (40, 60), cfg, rng)
+        assert ref_rng.random() == rng.random() and lab.shape == (24, 36)
+        np.testing.assert_array_equal(p.label, lab)
+        np.testing.assert_array_equal(_finish([p])[0].numpy(), normalize(img))
+        placed.append(p)
+    assert any(p.rows < 24 for p in placed)  # below scale 0.6 the pair has fewer rows than the crop: padded
+    assert _finish(placed).shape == (80, 3, 24, 36)
+
+
+def test_training_with_a_crop_records_it_and_refuses_what_cannot_be(dataset, tmp_path, capsys):
+    ds = open_dataset(dataset)
+    items = training_items(ds.split("train"))
+    batch = TrainSet(items, (32, 48), ds.classes, AugmentConfig(crop=(16, 24)), finish_here=True).__getitems__(
+        [0, 1, 2])
+    assert batch["image"].shape == (3, 3, 16, 24) and batch["label"].shape == (3, 16, 24)
+    res = train(dataset, tmp_path / "run", config=TrainConfig(epochs=1, crop=(16, 24), **FAST))
+    meta = read_json(res.out_dir / "train.json", "train")
+    assert meta["config"]["crop"] == [16, 24] and meta["size"] == [32, 48]
+    for crop, words in (("64x48", "larger than the training size"), ("16x24 --no-augment", "needs augment")):
+        code = main(["train", str(dataset), str(tmp_path / "bad"), "--size", "32x48", "--epochs", "1",
+                     "--crop", *crop.split()])
+        err = capsys.readouterr().err
+        assert code == 1 and err.count("error:") == 1 and "crop" in err and words in err and "Traceback" not in err
+    assert not (tmp_path / "bad").exists()
+
 def test_memory_split_gives_what_disk_gives(dataset):
     ds = open_dataset(dataset)
     items = training_items(ds.split("train"))

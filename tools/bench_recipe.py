@@ -3,7 +3,7 @@ build-splits dataset) with the base recipe and with each single change, every re
 same number of epochs; a table of the mean test mIoU, its spread and the per-class IoU.
 
     python tools/bench_recipe.py DATASET --results DIR [--epochs 10] [--seeds 0,1,2]
-        [--recipes base,no-augment,paper-weights,384] [--table-only]
+        [--recipes base,no-augment,paper-weights,384,crop] [--table-only]
 
 Each (recipe, seed) is one ``ctem studies`` run (``run_studies``: Table V of DABNet-Lite alone, the real-terrain
 goals, no long headline run) into ``DIR/<recipe>-s<seed>``; a finished one is kept, so an interrupted bench goes
@@ -29,9 +29,11 @@ RECIPES: dict[str, dict] = {
     "no-augment": {"size": (256, 256), "class_weight_c": 10.0, "augment": False},
     "paper-weights": {"size": (256, 256), "class_weight_c": 1.1, "augment": True},
     "384": {"size": (384, 384), "class_weight_c": 10.0, "augment": True},
+    "crop": {"size": (512, 512), "crop": (256, 256), "class_weight_c": 10.0, "augment": True},
 }
 LABELS = {"base": "256x256, c = 10, augmentation (the base)", "no-augment": "no augmentation",
-          "paper-weights": "c = 1.1 (the paper's class weights)", "384": "384x384 input"}
+          "paper-weights": "c = 1.1 (the paper's class weights)", "384": "384x384 input",
+          "crop": "512x512 (the tiles' own scale), 256x256 random crops"}
 
 
 def run(dataset: Path, results: Path, recipes: list[str], seeds: list[int], epochs: int) -> None:
@@ -50,7 +52,8 @@ def run(dataset: Path, results: Path, recipes: list[str], seeds: list[int], epoc
 def recipe_of(spec: dict) -> str | None:
     """The recipe a run record's spec was trained with (None: none of RECIPES)."""
     for name, r in RECIPES.items():
-        if (tuple(spec["size"]) == r["size"] and spec["augment"] == r["augment"]
+        crop = tuple(spec["crop"]) if spec.get("crop") else None
+        if (tuple(spec["size"]) == r["size"] and spec["augment"] == r["augment"] and crop == r.get("crop")
                 and float(spec.get("class_weight_c", 1.1)) == r["class_weight_c"]):
             return name
     return None

@@ -93,6 +93,7 @@ def train_cmd(
     epochs: int = option(TrainConfig, "epochs"),
     batch_size: int = option(TrainConfig, "batch_size"),
     size: str | None = option(TrainConfig, "size", default=None, help="Training size HxW (default: the images' own)."),
+    crop: str | None = option(TrainConfig, "crop", default=None, help="HxW. " + TrainConfig.doc("crop")),
     device: str = option(TrainConfig, "device"),
     workers: int | None = option(TrainConfig, "workers"),
     threads: int | None = option(TrainConfig, "threads"),
@@ -110,8 +111,9 @@ def train_cmd(
 
     options = {"modules": list(_ints(modules, "modules"))} if modules else {}
     config = TrainConfig(
-        model=model, options=options, epochs=epochs, batch_size=batch_size, size=parse_size(size), device=device,
-        workers=workers, threads=threads, seed=seed, augment=not no_augment, validate=not no_validate,
+        model=model, options=options, epochs=epochs, batch_size=batch_size, size=parse_size(size),
+        crop=parse_size(crop, "crop"), device=device, workers=workers, threads=threads, seed=seed,
+        augment=not no_augment, validate=not no_validate,
         memory_budget=memory_budget, amp=amp, class_weight_c=class_weight_c,
     )
     train(dataset, out, config=config, resume=resume, overwrite=overwrite)
@@ -151,6 +153,7 @@ def benchmark_cmd(
     epochs: int = option(BenchmarkConfig, "epochs"),
     size: str | None = option(BenchmarkConfig, "size", default=None,
                               help="Training/evaluation size HxW (default: the images' own)."),
+    crop: str | None = option(BenchmarkConfig, "crop", default=None, help="HxW. " + BenchmarkConfig.doc("crop")),
     device: str = option(BenchmarkConfig, "device"),
     study: str = option(BenchmarkConfig, "study"),
     batch_size: int = option(BenchmarkConfig, "batch_size"),
@@ -172,7 +175,8 @@ def benchmark_cmd(
 
     config = BenchmarkConfig(
         models=tuple(m.strip() for m in models.split(",") if m.strip()) if models else None,
-        study=study, epochs=epochs, size=parse_size(size), device=device, batch_size=batch_size, seed=seed,
+        study=study, epochs=epochs, size=parse_size(size), crop=parse_size(crop, "crop"),
+        device=device, batch_size=batch_size, seed=seed,
         workers=workers, threads=threads, augment=not no_augment, ratio_images=ratio_images,
         ratios=parse_floats(ratios, "ratios"),
         profile_size=parse_size(profile_size, "profile_size"),  # type: ignore[arg-type]

@@ -96,6 +96,7 @@ def studies_cmd(
     headline_share: float = option(P, "headline_share", show_default="1/3"),
     max_epochs: int = option(P, "max_epochs"),
     size: str | None = option(P, "size", default=None),
+    crop: str | None = option(P, "crop", default=None, help="HxW. " + P.doc("crop")),
     device: str = option(P, "device"),
     models: str | None = option(P, "models", help="Comma-separated. " + P.doc("models")),
     studies: str = option(P, "studies", default=",".join(P.default("studies")),
@@ -130,7 +131,7 @@ def studies_cmd(
         raise CtemError("DATASET is needed (or --report-only)")
     params = StudiesParams(
         goals=goals_, budget_minutes=budget_minutes, headline_share=headline_share, max_epochs=max_epochs,
-        size=parse_size(size),
+        size=parse_size(size), crop=parse_size(crop, "crop"),
         device=device, models=_names(models) or None, studies=_names(studies), ratios=_ratios(ratios),
         ratio_images=ratio_images, batch_size=batch_size, seeds=_seeds(seeds),
         peer=None if peer is not None and peer.strip().lower() == "none" else (peer or P.default("peer")),

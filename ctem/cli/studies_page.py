@@ -17,7 +17,7 @@ import numpy as np
 
 from ctem.io.atomic import write_bytes
 from ctem.seg.benchmark_plan import RunPlan
-from ctem.seg.benchmark_table import fmt
+from ctem.seg.benchmark_table import crop_words, fmt
 from ctem.seg.config import BLOCKS_GRID
 from ctem.seg.studies import (
     HEADLINE,
@@ -437,12 +437,15 @@ def _budget_text(meta: dict[str, Any], plans: Sequence[RunPlan]) -> str:
         budget += (f", at most {prm['max_epochs']} epochs per run. A run stops before an epoch that would end past its "
                    "limit at its mean pace so far (at least one epoch, so a run whose first epoch is longer than its "
                    "limit overshoots it: the runs table shows limit and use)")
+    c = prm.get("class_weight_c", 1.1)  # a record made before c was a setting has the paper's
+    weights = "" if c == 1.1 else f", class weights with c = {c:g}"
     seeds = prm.get("seeds") or [prm["seed"]]  # a record made before seeds were planned has one
     seed_text = (f"seed {seeds[0]}" if len(seeds) == 1 else
                  f"seeds {', '.join(map(str, seeds))} for DABNet-Lite, {prm.get('peer') or 'no peer'} and every "
                  f"Fig. 11 share (seed {seeds[0]} for the other runs)")
     return (budget + f". Training at {size}, batch {prm['batch_size']} (Table IV: its grid's), {seed_text}, "
-            f"augmentation {'on' if prm['augment'] else 'off'}, the paper's recipe otherwise (weighted cross-entropy, "
+            f"augmentation {'on' if prm['augment'] else 'off'}{crop_words(prm.get('crop'))}{weights}"
+            ", the paper's recipe otherwise (weighted cross-entropy, "
             "Adam lr 1e-3, weight decay 5e-4, lr x0.96 per epoch); validation mIoU after every epoch; test scores in "
             "the mmsegmentation convention at the labels' own resolution. Times on a shared machine are noisy, and a "
             "time budget makes the epoch counts (so the scores) depend on the machine's speed.")

@@ -7,7 +7,9 @@ the seed it was drawn with (not on the number of loader workers).
 * resize to the training size (image bilinear or area, label nearest: labels are never interpolated);
 * random scale by s in [0.5, 2]: when the scaled pair is larger than the training size a random crop of it,
   when smaller the pair is padded (image with ``fill``, label with the ignore index); per axis, so a pair
-  larger in one axis and smaller in the other is both cropped and padded;
+  larger in one axis and smaller in the other is both cropped and padded. With ``crop`` set the crop (or pad)
+  is to that size instead: the network then sees the pair at the training size's scale at the cost of a
+  ``crop``-sized one (mmsegmentation's resize-then-random-crop);
 * horizontal flip with probability 0.5;
 * brightness: the image multiplied by b in [0.9, 1.1] and clipped to 0..255.
 
@@ -42,6 +44,12 @@ class AugmentConfig:
     brightness: tuple[float, float] = (0.9, 1.1)
     fill: tuple[float, float, float] = MEAN_RGB
     ignore_index: int = 255
+    #: (h, w) the scaled pair is cropped or padded to; None: the training size
+    crop: tuple[int, int] | None = None
+
+    def out_size(self, size: tuple[int, int]) -> tuple[int, int]:
+        """(h, w) of a pair augmented for the training size ``size``."""
+        return (int(self.crop[0]), int(self.crop[1])) if self.crop is not None else (int(size[0]), int(size[1]))
 
 
 def resize_image(image: np.ndarray, height: int, width: int) -> np.ndarray:
@@ -100,13 +108,14 @@ def augment_pair(
     rng: np.random.Generator,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The training pipeline: (H, W, 3) uint8 image and (H, W) uint8 label -> (h, w, 3) float32 image and
-    (h, w) uint8 label at ``size = (h, w)`` (random scale with crop/pad, flip, brightness)."""
+    (h, w) uint8 label at ``size = (h, w)``, or at ``config.crop`` where set (random scale with crop/pad, flip,
+    brightness)."""
     height, width = size
     s = float(rng.uniform(*config.scale))
     sh, sw = max(1, round(height * s)), max(1, round(width * s))
     image = resize_image(image, sh, sw)
     label = resize_label(label, sh, sw)
-    image, label = crop_or_pad(image, label, height, width, rng, config.fill, config.ignore_index)
+    image, label = crop_or_pad(image, label, *config.out_size(size), rng, config.fill, config.ignore_index)
     if rng.random() < config.hflip_probability:
         image = image[:, ::-1]
         label = label[:, ::-1]
@@ -146,8 +155,9 @@ def place_pair(
 ) -> Placed:
     """The geometry of :func:`augment_pair` on (H, W, 3) uint8 and (H, W) uint8, drawing from ``rng`` exactly
     what it draws, in the same order; with ``config`` None only the resize to ``size`` (no draw). ``out``:
-    (h, w, 3) and (h, w) uint8 arrays to write the pair into (a slot of a batch), else new ones."""
-    height, width = size
+    (h, w, 3) and (h, w) uint8 arrays to write the pair into (a slot of a batch), else new ones; (h, w) is
+    ``config.out_size(size)``."""
+    height, width = size if config is None else config.out_size(size)
     out_img, out_lab = out if out is not None else (np.empty((height, width, 3), np.uint8),
                                                     np.empty((height, width), np.uint8))
     if config is None:
@@ -156,7 +166,7 @@ def place_pair(
         return Placed(out_img, out_lab, height, width, False, 1.0)
     assert rng is not None, "augmentation needs a random generator"
     s = float(rng.uniform(*config.scale))
-    sh, sw = max(1, round(height * s)), max(1, round(width * s))
+    sh, sw = max(1, round(size[0] * s)), max(1, round(size[1] * s))
     image = resize_image(image, sh, sw)
     label = resize_label(label, sh, sw)
     y0 = x0 = 0

@@ -236,6 +236,7 @@ def benchmark_models(
                 "batch_size": config.batch_size,
                 "seed": config.seed,
                 "augment": config.augment,
+                "crop": list(config.crop) if config.crop is not None else None,
                 "note": config.note,
             },
             profile={

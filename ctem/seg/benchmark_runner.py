@@ -139,7 +139,7 @@ class Runner:
     def train_config(self, plan: RunPlan, epochs: int, time_limit_s: float | None = None) -> TrainConfig:
         s = self.settings
         return TrainConfig(model=plan.model, options=plan.options_dict, epochs=epochs, batch_size=plan.batch_size,
-                           size=self.size, augment=s.augment,
+                           size=self.size, augment=s.augment, crop=s.crop,
                            seed=s.seed if plan.seed is None else plan.seed, device=s.device, workers=self.workers,
                            threads=s.threads, validate=self.validate, time_limit_s=time_limit_s,
                            class_weight_c=s.class_weight_c)

@@ -54,13 +54,19 @@ def columns(report: dict[str, Any]) -> tuple[list[str], list[list[str]]]:
     return head, body
 
 
+def crop_words(crop: list[int] | None) -> str:
+    """`` with HxW random crops`` for a training crop, else nothing."""
+    return f" with {crop[0]}x{crop[1]} random crops" if crop else ""
+
+
 def legend(report: dict[str, Any]) -> list[str]:
     """Lines under the table: the budget (and its note), the conventions of FLOPs and FPS."""
     b, p = report["budget"], report["profile"]
     ph, pw = p["size"]
     lines = [
         f"Dataset {report['dataset']}; trained {b['epochs']} epoch(s) at {b['size'][0]}x{b['size'][1]} on "
-        f"{b['device']}, batch {b['batch_size']}, seed {b['seed']}, augmentation {'on' if b['augment'] else 'off'}; "
+        f"{b['device']}, batch {b['batch_size']}, seed {b['seed']}, augmentation {'on' if b['augment'] else 'off'}"
+        f"{crop_words(b.get('crop'))}; "
         "evaluated on the test split (mIoU and IoU in the mmsegmentation convention).",
         f"FLOPs (G): ptflops multiply-adds at {ph}x{pw} (the paper's convention); torch GFLOPs: FlopCounterMode "
         f"(2 per multiply-add). FPS: batch 1 at {ph}x{pw}, median of {p['repeats']} after {p['warmup']} warm-up, "

@@ -42,6 +42,11 @@ class TrainConfig(Params):
     size: tuple[int, int] | None = param(None, "Training and evaluation size (H, W); default: the images' own.",
                                          ge=1, optional=True)
     augment: bool = param(True, "Scale, flip and brightness augmentation.")
+    crop: tuple[int, int] | None = param(None, "Train on random (H, W) crops of the pairs augmented at the training "
+                                         "size: a step costs what a crop does while the network sees the images at "
+                                         "the training size's scale, which evaluation keeps; default: no crop (the "
+                                         "whole pair). Needs augment; at most the training size.", ge=1,
+                                         optional=True)
     seed: int = param(0, "Seed of the weights, the shuffling and the augmentation.", ge=0)
     device: str = param("cpu", "cpu or cuda (or cuda:N).")
     workers: int | None = param(None, "Data-loader worker processes; default: 0 on CPU when the train split is "
@@ -64,19 +69,25 @@ class TrainConfig(Params):
                                        gt=0, optional=True)
 
     def cross_check(self) -> None:
-        if self.size is not None and (not isinstance(self.size, tuple) or len(self.size) != 2):
-            raise ParamError("size", f"must be two numbers (H, W), got {self.size}")
+        check_sizes(self)
         if self.amp != "off" and not str(self.device).startswith("cuda"):
             raise ParamError("amp", f"{self.amp} needs a CUDA device (device is {self.device!r}); training on CPU "
                                     "is float32 only: leave amp off")
 
 
 def check_sizes(params: Params) -> None:
-    """``size`` and ``profile_size`` of ``params`` are (H, W) pairs where given."""
-    for name in ("size", "profile_size"):
-        v = getattr(params, name)
+    """``size``, ``crop`` and ``profile_size`` of ``params`` are (H, W) pairs where given, and a crop needs
+    augmentation and fits the training size."""
+    for name in ("size", "crop", "profile_size"):
+        v = getattr(params, name, None)
         if v is not None and (not isinstance(v, tuple) or len(v) != 2):
             raise ParamError(name, f"must be two numbers (H, W), got {v}")
+    crop, size = getattr(params, "crop", None), getattr(params, "size", None)
+    if crop is not None:
+        if not getattr(params, "augment", True):
+            raise ParamError("crop", "a random crop is part of the augmentation: it needs augment on")
+        if size is not None and (crop[0] > size[0] or crop[1] > size[1]):
+            raise ParamError("crop", f"{crop[0]}x{crop[1]} is larger than the training size {size[0]}x{size[1]}")
 
 
 @dataclass(frozen=True)
@@ -94,6 +105,7 @@ class RunSettings(Params):
     threads: int | None = same_as(TrainConfig, "threads", doc="Torch CPU threads for training; default: every core "
                                   "this process may use.")
     augment: bool = same_as(TrainConfig, "augment")
+    crop: tuple[int, int] | None = same_as(TrainConfig, "crop")
     class_weight_c: float = same_as(TrainConfig, "class_weight_c")
     ratio_images: int = param(500, "Training images of the partial-ratio study.", ge=1)
     ratios: tuple[float, ...] = param(RATIOS, "Fully labelled shares (%) of the partial-ratio study.", ge=0, le=100)
@@ -130,6 +142,7 @@ class BenchmarkConfig(Params):
     workers: int | None = same_as(RunSettings, "workers")
     threads: int | None = same_as(RunSettings, "threads")
     augment: bool = same_as(RunSettings, "augment")
+    crop: tuple[int, int] | None = same_as(RunSettings, "crop")
     ratio_images: int = same_as(RunSettings, "ratio_images")
     ratios: tuple[float, ...] = same_as(RunSettings, "ratios")
     profile_size: tuple[int, int] = same_as(RunSettings, "profile_size")

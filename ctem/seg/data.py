@@ -162,7 +162,8 @@ def _item_rng(seed: int, epoch: int, index: int) -> np.random.Generator:
 
 
 class TrainSet(Dataset):
-    """Training pairs ``(image path, label path)`` at ``size = (h, w)``, augmented unless ``augment`` is None,
+    """Training pairs ``(image path, label path)`` at ``size = (h, w)`` (cropped to ``augment.crop`` where set),
+    augmented unless ``augment`` is None,
     read from ``memory`` (a :class:`ctem.seg.memory_split.MemorySplit` of the same items) when given, else from
     disk. Items are keyed by ``index`` (at the epoch of :meth:`set_epoch`) or by ``(epoch, index)``
     (:class:`EpochSampler`, which lets loader workers live across epochs).
@@ -187,6 +188,8 @@ class TrainSet(Dataset):
     ) -> None:
         self.items = list(items)
         self.size = (int(size[0]), int(size[1]))
+        #: (h, w) of a pair out: ``augment.crop`` where set, else the training size
+        self.out_size = augment.out_size(self.size) if augment is not None else self.size
         self.classes = classes
         self.augment = augment
         self.seed = int(seed)
@@ -238,7 +241,7 @@ class TrainSet(Dataset):
         }
 
     def __getitems__(self, keys: list) -> dict[str, Any]:
-        h, w = self.size
+        h, w = self.out_size
         n = len(keys)
         images = np.empty((n, h, w, 3), np.uint8)
         labels = np.empty((n, h, w), np.uint8)

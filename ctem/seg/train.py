@@ -290,7 +290,7 @@ class _Run:
         if setup.world > 1:
             net = nn.parallel.DistributedDataParallel(
                 self.model, device_ids=[setup.device.index] if setup.device.type == "cuda" else None)
-        augment = AugmentConfig(ignore_index=classes.ignore_index) if config.augment else None
+        augment = AugmentConfig(ignore_index=classes.ignore_index, crop=config.crop) if config.augment else None
         plan = setup.plan
         t0 = time.perf_counter()
         memory = None

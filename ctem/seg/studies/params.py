@@ -47,6 +47,7 @@ class StudiesParams(Params):
     peer: str | None = param("dabnet", "The best peer, run with every seed beside DABNet-Lite (DABNet: the "
                                        "paper's strongest peer in Table V); none: no peer repeated.", optional=True)
     augment: bool = same_as(RunSettings, "augment")
+    crop: tuple[int, int] | None = same_as(RunSettings, "crop")
     class_weight_c: float = same_as(RunSettings, "class_weight_c", doc="Constant c of the class weights 1 / ln(p_k + "
                                     "c) (eq. 3; the paper's 1.1; larger: flatter weights).")
     profile_size: tuple[int, int] = same_as(RunSettings, "profile_size")

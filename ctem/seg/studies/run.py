@@ -76,7 +76,8 @@ def _spec(ctx: _Context, plan: RunPlan) -> dict[str, Any]:
                         "repeats": p.fps_repeats},
             # the class weights' c only where it is not the paper's: the records made before it was a setting hold
             **({"class_weight_c": p.class_weight_c}
-               if p.class_weight_c != StudiesParams.default("class_weight_c") else {})}
+               if p.class_weight_c != StudiesParams.default("class_weight_c") else {}),
+            **({"crop": list(p.crop)} if p.crop is not None else {})}
 
 
 def _train_key(spec: dict[str, Any]) -> dict[str, Any]:
