@@ -1,7 +1,8 @@
 """Annotation effort, end to end: how many frames a person draws for every frame of a trial to be labelled well.
 
     python tools/bench_effort.py [--trials 6] [--frames 200] [--size 270x480] [--seed 0] [--per-round 2]
-        [--plan-coverage C] [--window W] [--loop-only]
+        [--plan-coverage C] [--window W] [--max-keys K] [--flag-doubt D] [--calibrate]
+        [--loop-only]
 
 On realistic-sensor yards (``synth --sensor realistic``: depth holes, pose and calibration errors; the trials'
 speeds and turn rates differ, drawn by the yard), the annotator is the ground truth: a hand-drawn frame is that
@@ -13,7 +14,9 @@ improve further:
 
 * **ctem's loop**: ``plan-keyframes`` chooses the first frames to draw, ``propagate-labels``, then rounds of
   ``review-queue`` (its flagged frames, ``--per-round`` per trial and round, in queue order), the person draws
-  them, ``propagate-labels`` again, until the queue flags nothing;
+  them, ``propagate-labels`` again, until the queue flags nothing; with ``--calibrate`` every trial first goes
+  through ``ctem calibrate --store`` (each alone; on a copy of the yard, kept beside it), whose time counts in
+  ctem's share and whose recordings every policy then uses;
 * **every N-th frame**: N as large as still meets the target in every frame (found by trying N from large to
   small: the best a person could guess in hindsight), propagated by ctem;
 * **every N-th frame, 2D**: the same frames, each other frame labelled by DIS optical flow chained from its
@@ -28,6 +31,7 @@ worst-frame accuracy. Cost: propagation of every frame once per round or per N t
 from __future__ import annotations
 
 import argparse
+import json
 import shutil
 import sys
 import tempfile
@@ -80,27 +84,51 @@ def summary(name: str, drawn: int, frames: int, q: dict, acc: float, cov: float,
             "seconds": seconds}
 
 
-def propagate(collection: Path, workers: int, window: int, trials: list[str] | None = None) -> float:
+def calibrated_yard(work: Path, yard: Path) -> tuple[Path, float]:
+    """A copy of ``yard`` whose trials went through ``ctem calibrate --store`` (each trial alone: every synthetic
+    trial draws its own calibration error), kept in ``work`` while the yard is the same; and the seconds the
+    calibration took (measured when the copy was made)."""
+    from ctem.labels.calibrate import run_calibrate
+
+    root, marker = work / f"{yard.name}_calibrated", work / f"{yard.name}_calibrated.json"
+    want = json.loads((work / f"{yard.name}.json").read_text())
+    if root.is_dir() and marker.is_file() and json.loads(marker.read_text())["yard"] == want:
+        return root, float(json.loads(marker.read_text())["seconds"])
+    shutil.rmtree(root, ignore_errors=True)
+    shutil.copytree(yard, root, ignore=shutil.ignore_patterns("annotations", "labels", "*.json.tmp"))
     t0 = time.perf_counter()
-    propagate_collection(collection, params=PropagationParams(workers=workers, window=window), trials=trials,
-                         overwrite=True)
+    for t in Collection.open(root).trial_ids():
+        run_calibrate(root, trials=[t], store=True, overwrite=True)
+    seconds = time.perf_counter() - t0
+    marker.write_text(json.dumps({"yard": want, "seconds": seconds}))
+    return root, seconds
+
+
+def propagate(collection: Path, workers: int, window: int, trials: list[str] | None = None,
+              max_keys: int = PropagationParams().max_keys) -> float:
+    t0 = time.perf_counter()
+    propagate_collection(collection, params=PropagationParams(workers=workers, window=window, max_keys=max_keys),
+                         trials=trials, overwrite=True)
     return time.perf_counter() - t0
 
 
 def ctem_loop(yard: Path, work: Path, per_round: int, acc: float, cov: float, workers: int,
               max_rounds: int, plan_cov: float | None = None,
-              window: int = PropagationParams().window) -> tuple[dict, dict]:
-    """ctem's loop (its first frames planned for ``plan_cov``, default the target coverage); returns its summary
-    and the flag statistics."""
+              window: int = PropagationParams().window,
+              max_keys: int = PropagationParams().max_keys,
+              flag_doubt: float = ReviewParams().flag_doubt) -> tuple[dict, dict]:
+    """ctem's loop (its first frames planned for ``plan_cov``, default the target coverage; ``window`` and
+    ``max_keys`` for the plan and the propagation alike); returns its summary and the flag statistics."""
     coll_ids = Collection.open(yard).trial_ids()
     t0 = time.perf_counter()
-    plan = plan_keyframes(yard, params=KeyframePlanParams(coverage=plan_cov or cov, window=window), write=False)
+    plan = plan_keyframes(yard, params=KeyframePlanParams(coverage=plan_cov or cov, window=window,
+                                                                max_keys=max_keys), write=False)
     plan_s = time.perf_counter() - t0
     keys = {p.trial: list(p.key_frames) for p in plan.plans}
     coll = linked_collection(yard, work / "loop", {t: [] for t in coll_ids})
     for t in coll_ids:  # the first frames drawn: the plan's
         correct_from_ground_truth(coll, t, keys[t], work / "tasks" / f"{t}-plan")
-    seconds = plan_s + propagate(coll, workers, window)
+    seconds = plan_s + propagate(coll, workers, window, max_keys=max_keys)
     below_total = flagged_below = flagged_total = 0
     pairs: list[tuple[float, bool]] = []  # (doubt, below target) of every queued frame of every round
     rounds = 0
@@ -108,7 +136,7 @@ def ctem_loop(yard: Path, work: Path, per_round: int, acc: float, cov: float, wo
     while True:
         q = quality(coll)
         frames = len(q)
-        report = run_review(coll, params=ReviewParams(coverage=cov), overwrite=True)
+        report = run_review(coll, params=ReviewParams(coverage=cov, flag_doubt=flag_doubt), overwrite=True)
         todo: dict[str, list[int]] = {}
         for tr in report.trials:
             flagged = set(tr.flagged)  # what review-queue tells a person
@@ -127,7 +155,7 @@ def ctem_loop(yard: Path, work: Path, per_round: int, acc: float, cov: float, wo
         for t, fr in todo.items():
             correct_from_ground_truth(coll, t, fr, work / "tasks" / f"{t}-round{rounds}")
             keys[t] = sorted(set(keys[t]) | set(fr))
-        seconds += time.perf_counter() - t0 + propagate(coll, workers, window, sorted(todo))
+        seconds += time.perf_counter() - t0 + propagate(coll, workers, window, sorted(todo), max_keys)
     drawn = sum(len(v) for v in keys.values())
     planned = sum(len(p.key_frames) for p in plan.plans)
     out = summary(f"ctem loop ({planned} planned, {rounds} rounds)", drawn, frames, q, acc, cov, seconds)
@@ -169,7 +197,8 @@ CANDIDATES = (100, 67, 50, 40, 33, 25, 20, 15, 12, 10, 8, 6, 5, 4, 3, 2)
 
 
 def best_every_nth(yard: Path, work: Path, acc: float, cov: float, workers: int, num_frames: int,
-                   flow: bool, window: int = PropagationParams().window) -> tuple[int, dict]:
+                   flow: bool, window: int = PropagationParams().window,
+                   max_keys: int = PropagationParams().max_keys) -> tuple[int, dict]:
     """The largest N whose every-N-th frames meet the target in every frame (ctem's propagation, or DIS flow)."""
     ids = Collection.open(yard).trial_ids()
     best = None
@@ -183,7 +212,7 @@ def best_every_nth(yard: Path, work: Path, acc: float, cov: float, workers: int,
             seconds = time.perf_counter() - t0
         else:
             coll = linked_collection(yard, work / f"every{n}", keys)
-            seconds = propagate(coll, workers, window)
+            seconds = propagate(coll, workers, window, max_keys=max_keys)
             q = quality(coll)
             shutil.rmtree(coll)
         s = summary(f"every {n}th{' (DIS flow)' if flow else ''}", sum(map(len, keys.values())), len(q), q, acc,
@@ -211,6 +240,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--window", type=int, default=PropagationParams().window,
                     help="propagation window of ctem's policies (planned and propagated alike; default: "
                     "propagate-labels' default)")
+    ap.add_argument("--max-keys", type=int, default=PropagationParams().max_keys,
+                    help="key frames fused per frame by ctem's policies (planned and propagated alike)")
+    ap.add_argument("--flag-doubt", type=float, default=ReviewParams().flag_doubt,
+                    help="label doubt from which review-queue flags a frame (default: review-queue's)")
+    ap.add_argument("--calibrate", action="store_true",
+                    help="run ctem calibrate --store on every trial first (a copy of the yard); its seconds count "
+                    "in ctem's share of the loop")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--work", type=Path, help="keep the yard here (reused when it matches)")
     ap.add_argument("--plot", type=Path, help="draw effort against mean and worst-frame accuracy to this PNG")
@@ -220,14 +256,20 @@ def main(argv: list[str] | None = None) -> int:
         work = args.work or Path(tmp)
         work.mkdir(parents=True, exist_ok=True)
         yard = make_yard(work, args.trials, args.frames, h, w, args.seed, "realistic")
+        calibration_s = 0.0
+        if args.calibrate:
+            yard, calibration_s = calibrated_yard(work, yard)
         for d in ("loop", "tasks"):
             shutil.rmtree(work / d, ignore_errors=True)
         loop, flags = ctem_loop(yard, work, args.per_round, args.accuracy, args.coverage, args.workers,
-                                args.max_rounds, args.plan_coverage, args.window)
+                                args.max_rounds, args.plan_coverage, args.window, args.max_keys, args.flag_doubt)
+        if args.calibrate:
+            loop["policy"] = loop["policy"].replace("ctem loop (", "ctem loop (calibrated, ")
+            loop["seconds"] += calibration_s
         rows, nth = [loop], None
         if not args.loop_only:
             n_best, nth = best_every_nth(yard, work, args.accuracy, args.coverage, args.workers, args.frames, False,
-                                         args.window)
+                                         args.window, args.max_keys)
             ids = Collection.open(yard).trial_ids()
             same = {t: every_nth(args.frames, n_best) for t in ids}
             fq = flow_quality(yard, same)
@@ -235,7 +277,8 @@ def main(argv: list[str] | None = None) -> int:
                                 args.accuracy, args.coverage, None)
             flow_best = best_every_nth(yard, work, args.accuracy, args.coverage, args.workers, args.frames, True)[1]
             rows += [nth, flow_same, flow_best]
-    print(f"\n{args.trials} realistic trials x {args.frames} frames at {w}x{h}, window {args.window}; target: "
+    print(f"\n{args.trials} realistic trials x {args.frames} frames at {w}x{h}, window {args.window}, "
+          f"{args.max_keys} keys per frame; target: "
           f"accuracy >= {args.accuracy:.0%} and whole-frame coverage >= {args.coverage:.0%} in every frame\n")
     print("| policy | drawn / 100 frames | frames meeting | worst accuracy | worst coverage | mean accuracy | "
           "ctem wall s |\n|---|---|---|---|---|---|---|")
