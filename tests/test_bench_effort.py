@@ -36,3 +36,25 @@ def test_the_loops_row_counts_the_frames_drawn_and_the_frames_right(tmp_path, ca
     assert cells[2] == f"{np.mean(meeting):.1%}"
     flagged, below = (int(v) for v in out.split("flags: ")[1].split(" below-target")[0].split(" of "))
     assert flagged <= below
+
+
+def test_calibrate_stores_the_estimate_in_a_copy_and_leaves_the_yard_alone(tmp_path, capsys):
+    import h5py
+
+    tool = _tool()
+    args = ["--trials", "1", "--frames", "40", "--size", "68x120", "--workers", "1", "--loop-only", "--max-rounds",
+            "1", "--work", str(tmp_path)]
+    assert tool.main(args) == 0
+    yard = tmp_path / "yard_realistic" / "trials" / "trial_000" / "recording.h5"
+    with h5py.File(yard) as f:
+        before = np.asarray(f["camera"].attrs["T_body_camera"])
+    assert tool.main([*args, "--calibrate"]) == 0
+    out = capsys.readouterr().out
+    assert "| ctem loop (calibrated, " in out
+    copy = tmp_path / "yard_realistic_calibrated" / "trials" / "trial_000"
+    with h5py.File(yard) as f, h5py.File(copy / "recording.h5") as g:
+        assert np.array_equal(np.asarray(f["camera"].attrs["T_body_camera"]), before)  # the yard is not touched
+        stored = np.asarray(g["camera"].attrs["T_body_camera"])
+    assert (copy / "calibrate.json").is_file() and not np.array_equal(stored, before)
+    # the loop ran on the calibrated copy: its recordings are the copy's
+    assert (tmp_path / "loop" / "trials" / "trial_000" / "recording.h5").resolve() == (copy / "recording.h5")
