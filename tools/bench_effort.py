@@ -92,8 +92,9 @@ def calibrated_yard(work: Path, yard: Path) -> tuple[Path, float]:
 
     root, marker = work / f"{yard.name}_calibrated", work / f"{yard.name}_calibrated.json"
     want = json.loads((work / f"{yard.name}.json").read_text())
-    if root.is_dir() and marker.is_file() and json.loads(marker.read_text())["yard"] == want:
-        return root, float(json.loads(marker.read_text())["seconds"])
+    kept = json.loads(marker.read_text()) if root.is_dir() and marker.is_file() else None
+    if kept is not None and kept["yard"] == want:
+        return root, float(kept["seconds"])
     shutil.rmtree(root, ignore_errors=True)
     shutil.copytree(yard, root, ignore=shutil.ignore_patterns("annotations", "labels", "*.json.tmp"))
     t0 = time.perf_counter()
@@ -121,8 +122,8 @@ def ctem_loop(yard: Path, work: Path, per_round: int, acc: float, cov: float, wo
     ``max_keys`` for the plan and the propagation alike); returns its summary and the flag statistics."""
     coll_ids = Collection.open(yard).trial_ids()
     t0 = time.perf_counter()
-    plan = plan_keyframes(yard, params=KeyframePlanParams(coverage=plan_cov or cov, window=window,
-                                                                max_keys=max_keys), write=False)
+    plan_params = KeyframePlanParams(coverage=plan_cov or cov, window=window, max_keys=max_keys)
+    plan = plan_keyframes(yard, params=plan_params, write=False)
     plan_s = time.perf_counter() - t0
     keys = {p.trial: list(p.key_frames) for p in plan.plans}
     coll = linked_collection(yard, work / "loop", {t: [] for t in coll_ids})
