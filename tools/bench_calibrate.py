@@ -72,6 +72,23 @@ def true_rig(path: Path) -> np.ndarray:
         return np.asarray(json.loads(rec.attrs["root"]["source"])["true_T_body_camera"])
 
 
+def true_registration(path: Path) -> np.ndarray:
+    """The realistic sensor's depth registration error (deg about the colour camera's x and y)."""
+    import json
+
+    with Recording(path) as rec:
+        return np.asarray(json.loads(rec.attrs["root"]["source"])["true_depth_registration_deg"])
+
+
+def registration_error(cal, truth: np.ndarray) -> float:
+    """Largest error (deg) of the estimated registration about the camera's x or y (nan when not estimated or
+    not observable)."""
+    rows = cal.parameters[7:]
+    if not all(p["estimated"] and p["observable"] for p in rows):
+        return float("nan")
+    return float(np.max(np.abs([p["estimate_rel"] for p in rows] - truth)))
+
+
 def arc_collection(root: Path, frames: int, h: int, w: int, seed: int) -> Path:
     """One trial on a steady arc (constant speed and turn rate) over level poses: the realistic sensor."""
     synth_collection(root, params=SynthParams(1, 2, h, w, seed=seed, key_every=1000, clock_offset=OFFSET))
@@ -211,7 +228,7 @@ def main(argv: list[str] | None = None) -> int:
             table = Table(title=f"yard, realistic sensor ({w}x{h}, {args.frames} frames, {args.points} points a "
                                 "frame): errors in the observable directions")
             for col in ("trial", "planted", "prior deg", "prior mm", "rot err deg", "trans err mm", "offset err ms",
-                        "clock-offset err ms", "unobservable", "s"):
+                        "clock-offset err ms", "registration err deg", "unobservable", "s"):
                 table.add_column(col, justify="right")
             rows: dict[str, list[tuple[float, float, float]]] = {}
             base: list[float] = []
@@ -219,6 +236,7 @@ def main(argv: list[str] | None = None) -> int:
                 tid = f"trial_{k:03d}"
                 src = yard / "trials" / tid / "recording.h5"
                 T_true = true_rig(src)
+                reg_true = true_registration(src)
                 with Recording(src) as rec:
                     clk = estimate_clock_offset(rec, params=ClockOffsetParams(points=args.points))
                 base.append((clk.offset - OFFSET) * 1e3)
@@ -234,7 +252,8 @@ def main(argv: list[str] | None = None) -> int:
                     rows.setdefault(label, []).append((rot, trans, off))
                     unobs = sum(not p["observable"] for p in cal.parameters)
                     table.add_row(tid, label, f"{r0:.3f}", f"{m0:.1f}", f"{rot:.3f}", f"{trans:.2f}", f"{off:+.2f}",
-                                  f"{base[-1]:+.2f}", str(unobs), f"{sec:.0f}")
+                                  f"{base[-1]:+.2f}", f"{registration_error(cal, reg_true):.3f}", str(unobs),
+                                  f"{sec:.0f}")
                     shutil.rmtree(coll)
             console.print(table)
             summary = Table(title="summary over trials (goal: 0.05 deg, 1 mm, 2 ms)")

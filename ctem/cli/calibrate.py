@@ -50,6 +50,7 @@ def calibrate(
     rows = list(first.parameters[:6])
     for t in report.trials:
         rows.append(t.parameters[6])
+    rows += first.parameters[7:]
     for p in rows:
         if not p["estimated"]:
             table.add_row(p["name"], f"{p['prior']:.3f} {p['unit']}", "not estimated", "", "")

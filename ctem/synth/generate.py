@@ -169,7 +169,8 @@ def write_trial(trial: SynthTrial, trial_dir: Path, seed: int, index: int, key_e
     if trial.sensor is not None:  # the ideal sensor's recordings stay as they were
         s = trial.sensor
         meta.update(sensor="realistic", depth_baseline=round(float(s.T_color_depth[0, 3]), 6),
-                    exposure_skew=round(s.exposure_skew, 6), true_T_body_camera=trial.T_body_camera.tolist())
+                    exposure_skew=round(s.exposure_skew, 6), true_T_body_camera=trial.T_body_camera.tolist(),
+                    true_depth_registration_deg=s.registration_deg())
     source = json.dumps(meta)
     with RecordingWriter(trial_dir / "recording.h5", trial.trial_id, info, source=source, yard_seed=seed) as w:
         w.set_mocap(m_stamps, m_poses)

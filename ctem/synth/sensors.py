@@ -146,6 +146,14 @@ class RealisticSensor:
         E[:3, 3] = d
         return cls(T_cd, T_bel, skew, E)
 
+    def registration_deg(self) -> list[float]:
+        """The registration error as ``ctem calibrate`` estimates it: the rotation Q (about the colour camera's x
+        and y, deg; rounded to 1e-6) with colour-frame point = Q @ point of the registered depth map. The sensor
+        registers p' = R (p - t) + t for a true colour-frame point p, R the believed rotation, t the baseline:
+        Q = R^T (the (I - R^T) t left over is below 0.1 mm)."""
+        rv = np.degrees(Rotation.from_matrix(self.T_color_depth_believed[:3, :3].T).as_rotvec())
+        return [round(float(rv[0]), 6), round(float(rv[1]), 6)]
+
 
 def depth_view(yard, camera, T_world_camera: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Geometry only (no shading): (z-depth (H, W) float32 m, inf where nothing; incidence (H, W) radians)."""

@@ -3,22 +3,26 @@
 A wrong ``T_body_camera`` moves every camera pose by a pose-dependent amount (``T_world_camera =
 T_world_body(t + offset) @ T_body_camera``), so nearby frames disagree about the scene just as they do for a
 wrong clock offset. For a candidate correction ``x`` (three rotation angles about the body axes, deg; the
-camera's position change in the body frame, mm; one clock-offset change per trial, ms) sampled depth pixels of
-frame *i* are moved into frame *j* of every pair up to ``max_dt`` apart and compared with frame *j*:
+camera's position change in the body frame, mm; one clock-offset change per trial, ms; the depth stream's
+registration error, two angles about the colour camera's x and y, deg) sampled depth pixels of frame *i* are moved
+into frame *j* of every pair up to ``max_dt`` apart and compared with frame *j*:
 
 * depth term: ``r = (z_moved - D_j(u, v)) / z_moved``, D_j bilinear on a lightly blurred depth map, only where
   all four neighbours are valid; holes and occluding-edge (mixed) pixels (3x3 range above 5 % of the depth)
   are dropped from both the samples and the maps;
 * photometric term (``photometric`` > 0): bright-edged pixels with depth, ``r = G_j(u, v) - G_i``, grey levels of
   blurred images (the colour camera's own timing and mount: the depth stream of a realistic sensor is exposed a
-  few ms later and registered with an error, the colour is not).
+  few ms later and registered with an error, the colour is not). With ``registration`` (the default, where the
+  photometric term is on) the depth term's points move with the registration ``Q`` (``Q^-1 T_rel Q``), so that
+  the depth's misregistration is estimated beside the extrinsic instead of biasing it; it is reported, not
+  stored (no later stage reads it).
 
 Both are scaled by their robust scale (1.4826 x median |r|) and weighed by Cauchy's loss ``0.5 log(1 + s^2)``;
 a point that leaves the view or lands on a hole costs the loss of 10 scales (a fixed support per step, so that
 no candidate wins by losing points). The solve (:mod:`.solve`): a coarse grid over the offset (41 steps over
 ``+- search_s``), then Levenberg-Marquardt on the IRLS normal equations (central-difference Jacobian), in two
 rounds (scales at the start, then at the first estimate), with a weak pull to the prior. Several trials of one
-rig are pooled: one extrinsic, one offset per trial.
+rig are pooled: one extrinsic, one registration, one offset per trial.
 
 Confidence (:mod:`.observe`): a linearised delete-a-block jackknife (``jackknife`` blocks of frames per trial)
 gives the standard errors; the data Hessian's eigen-decomposition in goal units (1 mm, 0.05 deg, 2 ms), scaled

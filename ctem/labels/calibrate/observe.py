@@ -35,12 +35,17 @@ class Observability:
 
 
 def parameter_names(trials: list[str]) -> list[str]:
-    """Names of the pooled parameters: six of the extrinsic, then one clock offset per trial."""
-    return list(NAMES[:6]) + [f"clock offset of {t}" for t in trials]
+    """Names of the pooled parameters: six of the extrinsic, one clock offset per trial, two of the registration."""
+    return list(NAMES[:6]) + [f"clock offset of {t}" for t in trials] + list(NAMES[7:])
 
 
 def _goal(n_trials: int) -> np.ndarray:
-    return np.r_[GOAL[:6], [GOAL[6]] * n_trials]
+    return np.r_[GOAL[:6], [GOAL[6]] * n_trials, GOAL[7:]]
+
+
+def _unit(i: int, n_trials: int) -> str:
+    """The unit of pooled parameter ``i``."""
+    return UNITS[i] if i < 6 else "ms" if i < 6 + n_trials else UNITS[7]
 
 
 ARC_SPREAD = 0.1
@@ -153,7 +158,7 @@ def observe(sol: Solution, probs: list[TrialProblem], weak: float) -> Observabil
             raise CtemError(f"trial(s) {', '.join(trials)}: too little motion for anything to be observable; record "
                             "the rig turning about the vertical, tilting over bumps (roll and pitch) and changing "
                             "speed")
-        loose_words = [f"{names[f[k]]} (standard error {jk[k]:.2f} {UNITS[min(f[k], 6)]}, above {weak:g} times its "
+        loose_words = [f"{names[f[k]]} (standard error {jk[k]:.2f} {_unit(f[k], len(probs))}, above {weak:g} times its "
                        "goal: kept at the prior)" for k in loose]
         jk = jackknife(Vo)
     else:

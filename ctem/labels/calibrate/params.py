@@ -24,6 +24,9 @@ class CalibrateParams(Params):
     points: int = param(2000, "Depth pixels sampled per frame (and as many for the photometric term).", ge=50)
     max_pairs: int = param(150, "Frame pairs used at most per trial (evenly spread).", ge=1)
     max_frames: int = param(60, "Frames used at most per trial (evenly spread).", ge=3)
+    registration: bool = param(True, "Estimate the depth stream's registration error (a rotation about the colour "
+                               "camera's x and y; needs the photometric term): it keeps the sensor's misregistration "
+                               "out of the extrinsic. Reported, never stored.")
     photometric: float = param(1.0, "Weight of the photometric (colour) term against the depth term; 0: depth "
                                "only.", ge=0)
     iterations: int = param(30, "Levenberg-Marquardt iterations at most.", ge=1)

@@ -3,11 +3,20 @@ term) of frame pairs, moved between the frames under a candidate (T_body_camera,
 the other frame's depth and colour.
 
 The candidate is a correction ``x`` of the prior: ``x[:3]`` a rotation vector in degrees about the **body** axes,
-``x[3:6]`` a translation in millimetres along the body axes, ``x[6]`` a clock-offset change in milliseconds::
+``x[3:6]`` a translation in millimetres along the body axes, ``x[6]`` a clock-offset change in milliseconds and
+``x[7:9]`` the depth stream's registration error, a rotation in degrees about the colour camera's x and y axes::
 
-    T_body_camera(x) = [Rot(x[:3]) R0 | t0 + x[3:6] / 1000],   offset(x) = offset0 + x[6] / 1000
+    T_body_camera(x) = [Rot(x[:3]) R0 | t0 + x[3:6] / 1000],   offset(x) = offset0 + x[6] / 1000,
+    p_colour = Q(x) p_depth,   Q(x) = Rot((x[7], x[8], 0))
 
 so that the translation is the camera's position in the body frame and a direction of ``x`` reads in words.
+
+The registration: an RGB-D sensor registers its depth into the colour frame with its factory extrinsics, which are
+reported to leave about a pixel of misregistration; a point back-projected from the registered depth map then lies
+where the colour camera would see it turned by ``Q``. Depth compared with depth sees the camera ``X Q``, colour
+compared with colour the camera ``X``; without ``Q`` one extrinsic splits the difference, with millimetres of
+translation (docs/calibration.md). A depth point of a pair moves with ``Q^-1 T_rel Q`` (depth-map coordinates in
+both frames); a photometric point with ``T_rel``.
 """
 
 from __future__ import annotations
@@ -49,6 +58,17 @@ def correction(T0: np.ndarray, T: np.ndarray) -> np.ndarray:
     return np.concatenate([np.degrees(rv), (T[:3, 3] - T0[:3, 3]) * 1000.0])
 
 
+NX = 9
+"""Length of one trial's correction ``x``: 6 extrinsic, 1 clock offset, 2 registration."""
+REGISTRATION = slice(7, 9)
+"""Where the registration rotation sits in ``x``."""
+
+
+def registration(x: np.ndarray) -> np.ndarray:
+    """(3, 3) Q of correction ``x``: colour-frame point = Q @ depth-map point."""
+    return Rotation.from_rotvec(np.radians([x[7], x[8], 0.0])).as_matrix()
+
+
 @dataclass
 class Term:
     """Points of one term: (K, 3) float32 in their first frame, (K,) pair index, (K,) source value (photometric)."""
@@ -58,6 +78,7 @@ class Term:
     value: np.ndarray | None = None
     slices: list[tuple[int, int]] | None = None  # per pair, its points' range (points are sorted by pair)
     base: np.ndarray | None = None  # (K,) int64 start of the second frame's map in the flat maps
+    source: np.ndarray | None = None  # (K,) int64 start of the first frame's map (the photometric source)
 
 
 def _clean_depth(d: np.ndarray) -> np.ndarray:
@@ -95,7 +116,7 @@ def _reduce(a: np.ndarray, f: int, depth: bool) -> np.ndarray:
 
 
 class TrialProblem:
-    """Frames, pairs and sampled points of one recording, scored for any correction ``x`` (7,)."""
+    """Frames, pairs and sampled points of one recording, scored for any correction ``x`` (NX,)."""
 
     def __init__(self, rec: Recording, *, search_s: float, max_dt: float, points: int, max_pairs: int,
                  max_frames: int, photometric: bool, smooth: bool, seed: int, trial: str = "") -> None:
@@ -188,7 +209,8 @@ class TrialProblem:
         pair = np.repeat(np.arange(len(self.pairs)), counts)
         H, W = self.depth.shape[1:]
         base = self.pairs[pair, 1].astype(np.int64) * (H * W)
-        return Term(P, pair, V, list(zip((ends - counts).tolist(), ends.tolist(), strict=True)), base)
+        source = self.pairs[pair, 0].astype(np.int64) * (H * W)
+        return Term(P, pair, V, list(zip((ends - counts).tolist(), ends.tolist(), strict=True)), base, source)
 
     # --- evaluation ---------------------------------------------------------------------------------
     def relative(self, x: np.ndarray) -> np.ndarray:
@@ -197,18 +219,32 @@ class TrialProblem:
         T_wc = self.traj.interpolate(self.stamps + self.offset0 + x[6] / 1000.0) @ X
         return (invert(T_wc[self.pairs[:, 1]]) @ T_wc[self.pairs[:, 0]]).astype(np.float32)
 
-    def _move(self, term: Term, T: np.ndarray) -> np.ndarray:
-        """(K, 3) the term's points moved with their pairs' transforms T (P, 4, 4) (rotation + translation, or
-        only the linear part of a derivative when it is what T holds)."""
-        p = np.empty_like(term.points)
+    def transforms(self, x: np.ndarray, T: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(the pairs' relative transforms (P, 4, 4), the depth term's (P, 4, 4), Q (4, 4)) float32 under ``x``:
+        a photometric point (colour frame, see :meth:`_photo_points`) moves with ``T_rel``, a depth point
+        (depth-map coordinates) with ``Q^-1 T_rel Q`` (``T``: :meth:`relative` at ``x`` when already computed)."""
+        T = self.relative(x) if T is None else T
+        Q = np.eye(4)
+        Q[:3, :3] = registration(x)
+        return T, (invert(Q) @ T.astype(np.float64) @ Q).astype(np.float32), Q.astype(np.float32)
+
+    def _move(self, term: Term, T: np.ndarray, points: np.ndarray | None = None,
+              translate: bool = True) -> np.ndarray:
+        """(K, 3) the term's points (or ``points``, in the same order) moved with their pairs' transforms T
+        (P, 4, 4) (rotation + translation, or only the linear part of a derivative when it is what T holds;
+        ``translate=False``: the rotation alone)."""
+        pts = term.points if points is None else points
+        p = np.empty_like(pts)
         for k, (a, b) in enumerate(term.slices):
-            np.matmul(term.points[a:b], T[k, :3, :3].T, out=p[a:b])
-            p[a:b] += T[k, :3, 3]
+            np.matmul(pts[a:b], T[k, :3, :3].T, out=p[a:b])
+            if translate:
+                p[a:b] += T[k, :3, 3]
         return p
 
-    def _lookup(self, maps: np.ndarray, term: Term, p: np.ndarray, need_valid: bool, grad: bool = False):
-        """Sample the second frames' maps where the moved points ``p`` project: (value, ok) and with ``grad``
-        also the bilinear gradients (du, dv) and the projection (u, v) derivatives' inputs."""
+    def _lookup(self, maps: np.ndarray, term: Term, p: np.ndarray, need_valid: bool, grad: bool = False,
+                base: np.ndarray | None = None):
+        """Sample the second frames' maps (``base``: other frames' starts) where the moved points ``p`` project:
+        (value, ok) and with ``grad`` also the bilinear gradients along u and v."""
         px, py, z = p[:, 0], p[:, 1], p[:, 2]
         n, H, W = maps.shape
         K = self.K
@@ -222,7 +258,7 @@ class TrialProblem:
         u0 = np.minimum(u.astype(np.int64), W - 2)
         v0 = np.minimum(v.astype(np.int64), H - 2)
         a, b = u - u0, v - v0
-        idx = term.base + v0 * W + u0
+        idx = (term.base if base is None else base) + v0 * W + u0
         D = maps.reshape(-1)
         d00, d01, d10, d11 = D[idx], D[idx + 1], D[idx + W], D[idx + W + 1]
         if need_valid:
@@ -235,47 +271,87 @@ class TrialProblem:
         gv = (1 - a) * (d10 - d00) + a * (d11 - d01)
         return val, ok, gu, gv
 
+    def _photo_points(self, Q: np.ndarray, dQ: dict | None = None):
+        """The photometric points in their own colour frame under the registration ``Q`` (4, 4): each stays on
+        its pixel's ray, at the depth that the registered depth map holds where ``Q^-1`` puts that ray (the grey
+        value stays the sampled one: no interpolation of the colour that a shift could smooth). Returns (points
+        (K, 3), ok (K,), {column: d points}) for the derivatives ``dQ`` ({column: dQ (4, 4)})."""
+        term = self.photo_term
+        rays = term.points / term.points[:, 2:3]
+        Qi = Q[:3, :3].T
+        r = rays @ Qi.T
+        z, ok, gu, gv = self._lookup(self.depth, term, r, True, grad=True, base=term.source)
+        inv = np.float32(1) / np.where(ok, r[:, 2], np.float32(1))
+        P = rays * (z * inv)[:, None]
+        dP = {}
+        for c, dq in (dQ or {}).items():
+            dQi = dq[:3, :3].T  # d(Q^-1) = d(Q^T) for a rotation
+            dr = rays @ dQi.T
+            du, dv = self._projection_derivative(r, dr, inv)
+            dz = gu * du + gv * dv
+            dP[c] = rays * (dz * inv - z * dr[:, 2] * inv * inv)[:, None]
+        return P, ok, dP
+
     def residuals(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
         """Relative depth residuals (K_d,), their validity, photometric residuals (K_p,) in grey levels and
         their validity (None without the photometric term), under correction ``x``."""
-        T = self.relative(x)
-        p = self._move(self.depth_term, T)
+        T, Td, Q = self.transforms(x)
+        p = self._move(self.depth_term, Td)
         z = p[:, 2]
         zj, ok = self._lookup(self.depth, self.depth_term, p, True)
         with np.errstate(divide="ignore", invalid="ignore"):
             rd = np.where(ok, (z - zj) / np.where(ok, z, np.float32(1)), np.float32(0))
         if self.photo_term is None:
             return rd, ok, None, None
-        gj, okp = self._lookup(self.gray, self.photo_term, self._move(self.photo_term, T), False)
+        P, oks, _ = self._photo_points(Q)
+        gj, okp = self._lookup(self.gray, self.photo_term, self._move(self.photo_term, T, P), False)
+        okp &= oks
         rp = np.where(okp, gj - self.photo_term.value, np.float32(0))
         return rd, ok, rp, okp
 
+    def _projection_derivative(self, p: np.ndarray, dp: np.ndarray, inv: np.ndarray) -> tuple[np.ndarray, ...]:
+        """(du, dv) of the projection of points ``p`` (K, 3) moving by ``dp`` (``inv``: 1 / depth)."""
+        fx, fy = np.float32(self.K[0, 0]), np.float32(self.K[1, 1])
+        du = fx * (dp[:, 0] - p[:, 0] * inv * dp[:, 2]) * inv
+        dv = fy * (dp[:, 1] - p[:, 1] * inv * dp[:, 2]) * inv
+        return du, dv
+
     def jacobian(self, x: np.ndarray, cols: np.ndarray, steps: np.ndarray) -> list[tuple[np.ndarray, ...]]:
-        """Per term (depth, then photometric): residuals (K,), ok (K,) and the Jacobian (K, 7) (zero columns
-        outside ``cols``) at ``x``: the chain rule through the projection and the bilinear lookup, the pair
+        """Per term (depth, then photometric): residuals (K,), ok (K,) and the Jacobian (K, NX) (zero columns
+        outside ``cols``) at ``x``: the chain rule through the projection and the bilinear lookups, the
         transforms' derivatives by central differences of ``steps``."""
-        T = self.relative(x)
-        dT = {}
+        T_rel, Td, Q = self.transforms(x)
+        dTd, dTp, dQ = {}, {}, {}
         for c in cols:
-            e = np.zeros(7)
+            e = np.zeros(NX)
             e[c] = steps[c]
-            dT[c] = (self.relative(x + e) - self.relative(x - e)) / np.float32(2 * steps[c])
-        K = self.K
-        fx, fy = np.float32(K[0, 0]), np.float32(K[1, 1])
+            reg = REGISTRATION.start <= c < REGISTRATION.stop  # the colour camera's motion does not change
+            plus = self.transforms(x + e, T_rel if reg else None)
+            minus = self.transforms(x - e, T_rel if reg else None)
+            h = np.float32(2 * steps[c])
+            dTd[c] = (plus[1] - minus[1]) / h
+            if reg:
+                dQ[c] = (plus[2] - minus[2]) / h
+            else:
+                dTp[c] = (plus[0] - minus[0]) / h
         out = []
-        for kind, term in (("depth", self.depth_term), ("photo", self.photo_term)):
+        for kind, term, T, dT in (("depth", self.depth_term, Td, dTd), ("photo", self.photo_term, T_rel, dTp)):
             if term is None:
                 continue
-            p = self._move(term, T)
+            P, oks, dP = (None, True, {}) if kind == "depth" else self._photo_points(Q, dQ)
+            p = self._move(term, T, P)
             maps = self.depth if kind == "depth" else self.gray
             val, ok, gu, gv = self._lookup(maps, term, p, kind == "depth", grad=True)
+            ok &= oks
             z = np.where(ok, p[:, 2], np.float32(1))
             inv = np.float32(1) / z
-            J = np.zeros((len(p), 7), np.float32)
+            J = np.zeros((len(p), NX), np.float32)
             for c in cols:
-                dp = self._move(term, dT[c])  # the derivative's translation is dT[:3, 3]: _move adds it
-                du = fx * (dp[:, 0] - p[:, 0] * inv * dp[:, 2]) * inv
-                dv = fy * (dp[:, 1] - p[:, 1] * inv * dp[:, 2]) * inv
+                if c in dP:  # the photometric point moves in its own frame: carried by the pair's rotation
+                    dp = self._move(term, T, dP[c], translate=False)
+                else:  # the derivative's translation is dT[:3, 3]: _move adds it
+                    dp = self._move(term, dT[c], P)
+                du, dv = self._projection_derivative(p, dp, inv)
                 if kind == "depth":
                     J[:, c] = val * dp[:, 2] * inv * inv - (gu * du + gv * dv) * inv
                 else:
@@ -302,4 +378,5 @@ class TrialProblem:
         return np.degrees(Rotation.from_matrix(rel[:, :3, :3]).as_rotvec())
 
 
-__all__ = ["BLUR_PX", "EDGE_JUMP", "MAX_WIDTH", "PENALTY", "Term", "TrialProblem", "correction", "extrinsic"]
+__all__ = ["BLUR_PX", "EDGE_JUMP", "MAX_WIDTH", "NX", "PENALTY", "REGISTRATION", "Term", "TrialProblem", "correction",
+           "extrinsic", "registration"]

@@ -21,8 +21,8 @@ from ctem.io.recording import Recording, rewrite_recording
 from ctem.io.schema import write_json
 from ctem.labels.calibrate.observe import Observability, estimate, parameter_names
 from ctem.labels.calibrate.params import CalibrateParams
-from ctem.labels.calibrate.problem import TrialProblem, extrinsic
-from ctem.labels.calibrate.solve import GOAL, UNITS, Scales, Solution, consistency, cost, self_support
+from ctem.labels.calibrate.problem import NX, TrialProblem, extrinsic
+from ctem.labels.calibrate.solve import GOAL, UNITS, Scales, Solution, consistency, cost, self_support, trial_index
 from ctem.stage import Report, not_in_json
 
 log = logging.getLogger(__name__)
@@ -92,22 +92,21 @@ class CalibrateReport(Report):
     written: list[Path] = not_in_json(default_factory=list)
 
 
-def _curves(prob: TrialProblem, k: int, sol: Solution, obs: Observability, x7: np.ndarray, sc: Scales,
-            names: list[str]) -> list[dict[str, Any]]:
+def _curves(prob: TrialProblem, k: int, sol: Solution, obs: Observability, xk: np.ndarray, sc: Scales,
+            names: list[str], n_trials: int) -> list[dict[str, Any]]:
     """The trial's mean robust cost along each free parameter of its own around the estimate."""
-    support = self_support(prob, x7)
+    support = self_support(prob, xk)
     n = len(support[0]) + (len(support[1]) if support[1] is not None else 0)
     out = []
-    for i in range(7):
-        gi = i if i < 6 else 6 + k
+    for i, gi in enumerate(trial_index(k, n_trials)):
         if not sol.free[gi]:
             continue
         se = obs.stderr[gi]
         span = max(4 * GOAL[i], 3 * se if se is not None else 0.0)
-        xs = x7[i] + np.linspace(-span, span, CURVE_STEPS)
+        xs = xk[i] + np.linspace(-span, span, CURVE_STEPS)
         vals = []
         for v in xs:
-            y = x7.copy()
+            y = xk.copy()
             y[i] = v
             vals.append(cost(prob, y, sc, support) / n)
         out.append({"parameter": names[gi], "unit": UNITS[i], "values": [float(v) for v in xs],
@@ -146,13 +145,14 @@ def plot_calibration(cal: TrialCalibration, path: Path | str) -> None:
     write_bytes(path, buf.getvalue())
 
 
-def _parameters(k: int, prob: TrialProblem, obs: Observability, sol: Solution, names: list[str]) -> list[dict]:
-    """Table rows: name, unit, prior (absolute), estimate (absolute), change, standard error, observable."""
+def _parameters(k: int, prob: TrialProblem, obs: Observability, sol: Solution, names: list[str],
+                n_trials: int) -> list[dict]:
+    """Table rows (the trial's NX parameters, in :func:`trial_index` order): name, unit, prior (absolute), estimate
+    (absolute), change, standard error, observable."""
     T0 = prob.T0
     rows = []
-    for i in range(7):
-        gi = i if i < 6 else 6 + k
-        if i < 3:
+    for i, gi in enumerate(trial_index(k, n_trials)):
+        if i < 3 or i >= 7:
             prior, unit = 0.0, "deg"  # a rotation has no absolute value per axis: the change is what is reported
         elif i < 6:
             prior, unit = float(T0[i - 3, 3] * 1000.0), "mm"
@@ -184,18 +184,19 @@ def calibrate_trials(recordings: list[Path], trials: list[str], params: Calibrat
     out = []
     lim = np.array([params.search_deg, params.search_mm])
     rot, trans = np.linalg.norm(obs.x[:3]), np.linalg.norm(obs.x[3:6])
-    edge = bool(rot > lim[0] or trans > lim[1] or np.any(np.abs(obs.x[6:]) > params.search_s * 1000.0))
+    n = len(probs)
+    edge = bool(rot > lim[0] or trans > lim[1] or np.any(np.abs(obs.x[6 : 6 + n]) > params.search_s * 1000.0))
     for k, (p, fp) in enumerate(zip(probs, prints, strict=True)):
-        x7 = np.concatenate([obs.x[:6], obs.x[6 + k : 7 + k]])
-        T = extrinsic(p.T0, x7)
-        off = p.offset0 + x7[6] / 1000.0
+        xk = obs.x[trial_index(k, n)]
+        T = extrinsic(p.T0, xk)
+        off = p.offset0 + xk[6] / 1000.0
         se = obs.stderr[6 + k]
         cal = TrialCalibration(
             trial=p.trial, recording=str(recordings[k]), recording_fingerprint=fp, pooled_with=list(trials),
-            parameters=_parameters(k, p, obs, sol, names), T_body_camera_prior=p.T0, T_body_camera=T,
+            parameters=_parameters(k, p, obs, sol, names, n), T_body_camera_prior=p.T0, T_body_camera=T,
             clock_offset_prior=p.offset0, clock_offset=off, clock_offset_stderr=None if se is None else se / 1000.0,
-            unobservable=list(obs.directions), consistency_before=consistency(p, np.zeros(7)),
-            consistency_after=consistency(p, x7), curves=_curves(p, k, sol, obs, x7, sol.scales[k], names),
+            unobservable=list(obs.directions), consistency_before=consistency(p, np.zeros(NX)),
+            consistency_after=consistency(p, xk), curves=_curves(p, k, sol, obs, xk, sol.scales[k], names, n),
             iterations=sol.iterations, converged=sol.converged, at_edge=edge, params=params.to_json(),
         )
         out.append(cal)

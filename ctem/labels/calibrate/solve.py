@@ -1,6 +1,6 @@
-"""The solve: a robust (Cauchy) Levenberg-Marquardt over one extrinsic correction shared by the trials and one clock
-offset per trial, its standard errors (a linearised delete-a-block jackknife) and its observability (the
-eigen-decomposition of the data's Hessian in goal units)."""
+"""The solve: a robust (Cauchy) Levenberg-Marquardt over one extrinsic correction shared by the trials, one clock
+offset per trial and one depth registration shared by the trials (one rig), its standard errors (a linearised
+delete-a-block jackknife) and its observability (the eigen-decomposition of the data's Hessian in goal units)."""
 
 from __future__ import annotations
 
@@ -10,15 +10,18 @@ import numpy as np
 
 from ctem.errors import CtemError
 from ctem.labels.calibrate.params import CalibrateParams
-from ctem.labels.calibrate.problem import PENALTY, TrialProblem
+from ctem.labels.calibrate.problem import NX, PENALTY, TrialProblem
 
-GOAL = np.array([0.05, 0.05, 0.05, 1.0, 1.0, 1.0, 2.0])
-"""The goal per parameter (deg, deg, deg, mm, mm, mm, ms): directions are weighed in these units."""
-STEP = np.array([0.05, 0.05, 0.05, 0.5, 0.5, 0.5, 0.5])
+GOAL = np.array([0.05, 0.05, 0.05, 1.0, 1.0, 1.0, 2.0, 0.05, 0.05])
+"""The goal per parameter (deg, deg, deg, mm, mm, mm, ms, deg, deg): directions are weighed in these units."""
+STEP = np.array([0.05, 0.05, 0.05, 0.5, 0.5, 0.5, 0.5, 0.05, 0.05])
 """Central-difference steps of the Jacobian (deg, mm, ms)."""
 NAMES = ("rotation about body x", "rotation about body y", "rotation about body z", "translation along body x",
-         "translation along body y", "translation along body z", "clock offset")
-UNITS = ("deg", "deg", "deg", "mm", "mm", "mm", "ms")
+         "translation along body y", "translation along body z", "clock offset",
+         "depth registration about camera x", "depth registration about camera y")
+UNITS = ("deg", "deg", "deg", "mm", "mm", "mm", "ms", "deg", "deg")
+REGISTRATION_SIGMA = 1.0
+"""deg: the prior's pull on the depth registration (a misregistration of several pixels would show at a glance)."""
 SCALE_D = (0.002, 0.05)
 """Bounds of the depth term's robust scale (relative depth)."""
 SCALE_P = (2.0, 40.0)
@@ -29,7 +32,7 @@ MIN_MOTION = (0.5, 0.005)
 
 @dataclass
 class Linear:
-    """One trial's robust linearisation at x: H (7, 7), g (7,), and per jackknife block the parts of both
+    """One trial's robust linearisation at x: H (NX, NX), g (NX,), and per jackknife block the parts of both
     that pairs touching the block contribute."""
 
     H: np.ndarray
@@ -105,10 +108,10 @@ def linearise(prob: TrialProblem, x: np.ndarray, sc: Scales, free: np.ndarray, b
     okJ = [t[1] for t in terms]
     n = len(prob.frames)
     block_of_frame = np.minimum((np.arange(n) * blocks) // n, blocks - 1)
-    H = np.zeros((7, 7))
-    g = np.zeros(7)
-    Hb = [np.zeros((7, 7)) for _ in range(blocks)]
-    gb = [np.zeros(7) for _ in range(blocks)]
+    H = np.zeros((NX, NX))
+    g = np.zeros(NX)
+    Hb = [np.zeros((NX, NX)) for _ in range(blocks)]
+    gb = [np.zeros(NX) for _ in range(blocks)]
     total = 0.0
     for (r, ok, scale, weight, pair), Jk, okk in zip(terms, J, okJ, strict=True):
         s = r / scale
@@ -129,9 +132,9 @@ def linearise(prob: TrialProblem, x: np.ndarray, sc: Scales, free: np.ndarray, b
 
 @dataclass
 class Solution:
-    """The pooled estimate: ``x`` (6 + T,) in deg / mm / ms, the mask of estimated parameters, the data Hessian
-    (6 + T, 6 + T) in those units, the jackknife replicas (B, 6 + T), the robust scales per trial, the
-    Levenberg-Marquardt iterations, whether it converged, and where it started."""
+    """The pooled estimate: ``x`` (8 + T,) in deg / mm / ms (see :func:`trial_index`), the mask of estimated
+    parameters, the data Hessian (8 + T, 8 + T) in those units, the jackknife replicas (B, 8 + T), the robust scales
+    per trial, the Levenberg-Marquardt iterations, whether it converged, and where it started."""
 
     x: np.ndarray
     free: np.ndarray
@@ -140,21 +143,27 @@ class Solution:
     scales: list[Scales]
     iterations: int
     converged: bool
-    start: np.ndarray  # (6 + T,) where the solve started
+    start: np.ndarray  # (8 + T,) where the solve started
 
 
-def _unpack(x: np.ndarray, k: int) -> np.ndarray:
-    """Trial k's (7,) correction from the pooled vector (6 shared + one offset per trial)."""
-    return np.concatenate([x[:6], x[6 + k : 7 + k]])
+def trial_index(k: int, T: int) -> np.ndarray:
+    """(NX,) where trial k's correction lies in the pooled vector of T trials: the 6 shared extrinsic parameters,
+    then one clock offset per trial, then the 2 shared registration parameters."""
+    return np.r_[0:6, 6 + k, 6 + T, 7 + T]
+
+
+def _unpack(x: np.ndarray, k: int, T: int) -> np.ndarray:
+    """Trial k's (NX,) correction from the pooled vector."""
+    return x[trial_index(k, T)]
 
 
 def _assemble(lins: list[Linear], T: int) -> tuple[np.ndarray, np.ndarray, float]:
-    N = 6 + T
+    N = 8 + T
     H = np.zeros((N, N))
     g = np.zeros(N)
     c = 0.0
     for k, lin in enumerate(lins):
-        idx = np.r_[0:6, 6 + k]
+        idx = trial_index(k, T)
         H[np.ix_(idx, idx)] += lin.H
         g[idx] += lin.g
         c += lin.cost
@@ -167,8 +176,8 @@ def coarse_offsets(probs: list[TrialProblem], search_s: float) -> np.ndarray:
     out = []
     grid = np.linspace(-search_s, search_s, 41) * 1000.0
     for p in probs:
-        sc = Scales.at(p, np.zeros(7), 0.0)
-        res = [p.residuals(np.r_[np.zeros(6), d])[:2] for d in grid]
+        sc = Scales.at(p, np.zeros(NX), 0.0)
+        res = [p.residuals(np.r_[np.zeros(6), d, 0.0, 0.0])[:2] for d in grid]
         support = np.logical_and.reduce([ok for _, ok in res])  # points in view at every offset (a fixed support)
         if support.sum() < 100:
             support = np.ones_like(support)
@@ -194,19 +203,21 @@ def solve(probs: list[TrialProblem], params: CalibrateParams, basis: np.ndarray 
     parameter; the start: the prior with each trial's coarse offset), in two rounds (robust scales at the start,
     then at the first round's estimate); then the data Hessian and the jackknife replicas at the estimate."""
     T = len(probs)
-    N = 6 + T
+    N = 8 + T
     free = np.zeros(N, bool)
     free[:6] = params.extrinsic
-    free[6:] = params.clock
+    free[6 : 6 + T] = params.clock
+    free[6 + T :] = params.registration and params.photometric > 0  # depth alone cannot tell it from the mount
     if basis is None:
         basis = np.eye(N)[:, free]
     if start is None:
         start = np.zeros(N)
         if params.clock:
-            start[6:] = coarse_offsets(probs, params.search_s)
+            start[6 : 6 + T] = coarse_offsets(probs, params.search_s)
     x = start.copy()
-    goal = np.r_[GOAL[:6], [GOAL[6]] * T]
-    sigma = np.r_[[params.search_deg] * 3, [params.search_mm] * 3, [params.search_s * 1000.0] * T]
+    goal = np.r_[GOAL[:6], [GOAL[6]] * T, GOAL[7:]]
+    sigma = np.r_[[params.search_deg] * 3, [params.search_mm] * 3, [params.search_s * 1000.0] * T,
+                  [REGISTRATION_SIGMA] * 2]
     P = np.diag(1.0 / sigma**2)  # a pull to the prior: what the data leave unobservable stays there
     B = basis
     PB = B.T @ P @ B
@@ -216,11 +227,11 @@ def solve(probs: list[TrialProblem], params: CalibrateParams, basis: np.ndarray 
     scales: list[Scales] = []
 
     def lin_all(x: np.ndarray) -> list[Linear]:
-        return [linearise(p, _unpack(x, k), scales[k], np.r_[free[:6], free[6 + k]], blocks)
+        return [linearise(p, _unpack(x, k, T), scales[k], free[trial_index(k, T)], blocks)
                 for k, p in enumerate(probs)]
 
     for _round in range(2):
-        scales = [Scales.at(p, _unpack(x, k), params.photometric) for k, p in enumerate(probs)]
+        scales = [Scales.at(p, _unpack(x, k, T), params.photometric) for k, p in enumerate(probs)]
         mu = 1e-3
         lins = lin_all(x)
         converged = False
@@ -230,11 +241,11 @@ def solve(probs: list[TrialProblem], params: CalibrateParams, basis: np.ndarray 
             Hy = B.T @ H @ B + PB
             gy = B.T @ (g + P @ x)
             accepted = False
-            bases = [p.residuals(_unpack(x, k)) for k, p in enumerate(probs)]
+            bases = [p.residuals(_unpack(x, k, T)) for k, p in enumerate(probs)]
             for _try in range(8):
                 delta = B @ -np.linalg.solve(Hy + mu * np.diag(np.diag(Hy)), gy)
                 xn = x + delta
-                both = [step_costs(p, bases[k], _unpack(xn, k), scales[k]) for k, p in enumerate(probs)]
+                both = [step_costs(p, bases[k], _unpack(xn, k, T), scales[k]) for k, p in enumerate(probs)]
                 c_old = sum(b[0] for b in both) + 0.5 * x @ P @ x
                 c_new = sum(b[1] for b in both) + 0.5 * xn @ P @ xn
                 if c_new <= c_old:
@@ -254,7 +265,7 @@ def solve(probs: list[TrialProblem], params: CalibrateParams, basis: np.ndarray 
     # linearised delete-a-block jackknife: x_-b = x - B (B'(H - H_b + P)B)^-1 B'(g - g_b + P x)
     reps = []
     for k, lin in enumerate(lins):
-        idx = np.r_[0:6, 6 + k]
+        idx = trial_index(k, T)
         for b in range(blocks):
             Hd = np.zeros((N, N))
             gd = np.zeros(N)
@@ -271,5 +282,6 @@ def self_support(prob: TrialProblem, x: np.ndarray) -> tuple[np.ndarray, np.ndar
     return ok, okp
 
 
-__all__ = ["GOAL", "MIN_MOTION", "NAMES", "STEP", "UNITS", "Linear", "Scales", "Solution", "coarse_offsets",
-           "check_motion", "consistency", "cost", "linearise", "self_support", "solve", "step_costs"]
+__all__ = ["GOAL", "MIN_MOTION", "NAMES", "REGISTRATION_SIGMA", "STEP", "UNITS", "Linear", "Scales", "Solution",
+           "coarse_offsets", "check_motion", "consistency", "cost", "linearise", "self_support", "solve", "step_costs",
+           "trial_index"]
