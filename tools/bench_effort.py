@@ -86,14 +86,20 @@ def summary(name: str, drawn: int, frames: int, q: dict, acc: float, cov: float,
 
 def calibrated_yard(work: Path, yard: Path) -> tuple[Path, float]:
     """A copy of ``yard`` whose trials went through ``ctem calibrate --store`` (each trial alone: every synthetic
-    trial draws its own calibration error), kept in ``work`` while the yard is the same; and the seconds the
-    calibration took (measured when the copy was made)."""
+    trial draws its own calibration error), kept in ``work`` while the yard and the calibration's code are the
+    same; and the seconds the calibration took (measured when the copy was made)."""
+    import hashlib
+
+    import ctem.labels.calibrate as calibrate_package
     from ctem.labels.calibrate import run_calibrate
 
     root, marker = work / f"{yard.name}_calibrated", work / f"{yard.name}_calibrated.json"
     want = json.loads((work / f"{yard.name}.json").read_text())
+    code = hashlib.sha256()
+    for f in sorted(Path(calibrate_package.__file__).parent.glob("*.py")):
+        code.update(f.name.encode() + f.read_bytes())
     kept = json.loads(marker.read_text()) if root.is_dir() and marker.is_file() else None
-    if kept is not None and kept["yard"] == want:
+    if kept is not None and kept["yard"] == want and kept.get("code") == code.hexdigest():
         return root, float(kept["seconds"])
     shutil.rmtree(root, ignore_errors=True)
     shutil.copytree(yard, root, ignore=shutil.ignore_patterns("annotations", "labels", "*.json.tmp"))
@@ -101,7 +107,7 @@ def calibrated_yard(work: Path, yard: Path) -> tuple[Path, float]:
     for t in Collection.open(root).trial_ids():
         run_calibrate(root, trials=[t], store=True, overwrite=True)
     seconds = time.perf_counter() - t0
-    marker.write_text(json.dumps({"yard": want, "seconds": seconds}))
+    marker.write_text(json.dumps({"yard": want, "code": code.hexdigest(), "seconds": seconds}))
     return root, seconds
 
 
