@@ -9,6 +9,7 @@ then the ratio. Goals (issue 29): 1 mm, 0.05 degree, 2 ms on the yard; 3 mm, 0.3
 100-frame 960x540 trial. The machine is shared: seconds are noisy.
 
     python tools/bench_calibrate.py [--quick] [--trials 8] [--frames 100] [--size 540x960] [--points 2000]
+                                    [--max-frames 60] [--max-pairs 150]
 
 ``--quick``: 2 trials of 40 frames at 135x240 with 600 points a frame (a few minutes on a shared 2-core machine).
 """
@@ -205,6 +206,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=100)
     ap.add_argument("--size", default="540x960")
     ap.add_argument("--points", type=int, default=CalibrateParams.default("points"))
+    ap.add_argument("--max-frames", type=int, default=CalibrateParams.default("max_frames"))
+    ap.add_argument("--max-pairs", type=int, default=CalibrateParams.default("max_pairs"))
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--real", type=Path, default=ROOT.parent / "shared" / "data" / "7scenes-redkitchen")
     ap.add_argument("--dttd", type=Path, default=ROOT.parent / "shared" / "data" / "dttd-scene002")
@@ -213,7 +216,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.quick:
         args.trials, args.frames, args.size, args.points = 2, 40, "135x240", 600
     h, w = (int(v) for v in args.size.split("x"))
-    params = CalibrateParams(points=args.points)
+    params = CalibrateParams(points=args.points, max_frames=args.max_frames, max_pairs=args.max_pairs)
     set_quiet(True)
     console = Console(width=160)
     work = Path(tempfile.mkdtemp(prefix="bench_calibrate_"))
