@@ -12,7 +12,10 @@ import pytest
 
 from ctem.io.layout import Collection
 from ctem.io.recording import Recording
+from ctem.io.schema import write_json
 from ctem.labels.calibrate import CalibrateParams, calibrate_trials, correction
+from ctem.labels.calibrate.run import REPORT_NAME
+from ctem.report.calibration import calibration_section
 from ctem.synth.generate import SynthParams, synth_collection
 
 FRAMES, H, W = 60, 270, 480
@@ -39,11 +42,19 @@ def _worst(cal, T_true: np.ndarray) -> tuple[float, float]:
 
 def test_the_registration_is_estimated_and_keeps_the_extrinsic_unbiased(realistic):
     path, T_true, q_true = realistic
-    assert np.degrees(1 / 345.0) * 0.9 < np.linalg.norm(q_true) < np.degrees(1 / 345.0) * 1.1  # one pixel
+    with Recording(path) as rec:
+        pixel = np.degrees(1.0 / float(rec.camera.K[0][0]))
+    assert 0.9 * pixel < np.linalg.norm(q_true) < 1.1 * pixel  # the sensor's one-pixel misregistration
     with_reg = calibrate_trials([path], ["trial_000"], CalibrateParams())[0]
     rows = with_reg.parameters[7:]
     assert [r["name"] for r in rows] == ["depth registration about camera x", "depth registration about camera y"]
     assert all(r["estimated"] and r["observable"] and r["stderr"] is not None and r["unit"] == "deg" for r in rows)
+    # the report's section says it is the sensor's and not stored
+    write_json(path.parent / REPORT_NAME, with_reg.to_json(), "calibrate")
+    problems: list[str] = []
+    html = calibration_section(path.parent, problems)
+    assert problems == [] and "depth registration about camera y" in html and "never stored" in html
+    (path.parent / REPORT_NAME).unlink()
     q = np.array([r["estimate_rel"] for r in rows])
     assert np.max(np.abs(q - q_true)) < 0.12, (q, q_true)
     rot, trans = _worst(with_reg, T_true)

@@ -62,6 +62,8 @@ def calibration_section(trial_dir: Path, problems: list[str], *, picture: str | 
     facts = [f"consistency {cal['consistency']['before']:.4f} before, {cal['consistency']['after']:.4f} after",
              "stored in the recording" if cal["stored"] else "not stored",
              f"{cal['iterations']} iterations" + ("" if cal["converged"] else " (not converged)")]
+    if any(p["estimated"] and p["name"].startswith("depth registration") for p in cal["parameters"]):
+        facts.append("the depth registration is the sensor's, reported and never stored")
     if pooled:
         facts.append("one extrinsic with " + ", ".join(pooled))
     if cal["at_edge"]:
