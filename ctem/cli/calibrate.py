@@ -24,6 +24,8 @@ def calibrate(
     search_s: float = option(CalibrateParams, "search_s"),
     max_dt: float = option(CalibrateParams, "max_dt"),
     points: int = option(CalibrateParams, "points"),
+    max_frames: int = option(CalibrateParams, "max_frames"),
+    max_pairs: int = option(CalibrateParams, "max_pairs"),
     photometric: float = option(CalibrateParams, "photometric"),
     weak: float = option(CalibrateParams, "weak"),
     store: bool = typer.Option(False, "--store", help="Write the estimate into the recordings (atomically; "
@@ -38,8 +40,8 @@ def calibrate(
 
     both = not (extrinsic or clock)
     params = build(CalibrateParams, extrinsic=extrinsic or both, clock=clock or both, search_mm=search_mm,
-                   search_deg=search_deg, search_s=search_s, max_dt=max_dt, points=points, photometric=photometric,
-                   weak=weak)
+                   search_deg=search_deg, search_s=search_s, max_dt=max_dt, points=points, max_frames=max_frames,
+                   max_pairs=max_pairs, photometric=photometric, weak=weak)
     report = run_calibrate(collection, params=params, trials=trial or None, store=store, overwrite=overwrite)
     if is_quiet():
         return
