@@ -16,7 +16,8 @@ reported to leave about a pixel of misregistration; a point back-projected from 
 where the colour camera would see it turned by ``Q``. Depth compared with depth sees the camera ``X Q``, colour
 compared with colour the camera ``X``; without ``Q`` one extrinsic splits the difference, with millimetres of
 translation (docs/calibration.md). A depth point of a pair moves with ``Q^-1 T_rel Q`` (depth-map coordinates in
-both frames); a photometric point with ``T_rel``.
+both frames); a photometric point stays on its colour pixel's ray, at the depth the map holds where ``Q^-1`` puts
+that ray, and moves with ``T_rel``.
 """
 
 from __future__ import annotations
@@ -78,7 +79,8 @@ class Term:
     value: np.ndarray | None = None
     slices: list[tuple[int, int]] | None = None  # per pair, its points' range (points are sorted by pair)
     base: np.ndarray | None = None  # (K,) int64 start of the second frame's map in the flat maps
-    source: np.ndarray | None = None  # (K,) int64 start of the first frame's map (the photometric source)
+    source: np.ndarray | None = None  # (K,) int64 start of the first frame's map (where a photometric point's
+    # depth is read)
 
 
 def _clean_depth(d: np.ndarray) -> np.ndarray:
