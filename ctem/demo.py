@@ -25,6 +25,7 @@ from ctem.seg.plots import plot_learning_curve
 from ctem.stage import Params, param
 
 DEMO_PARTIAL_TRIAL = "trial_003"  #: the partially labelled trial (train only); the others give train, val, test
+DEMO_CALIBRATED_TRIAL = "trial_000"  #: the trial whose extrinsic and clock offset ``ctem calibrate`` estimates
 TRAIN_SIZE = (135, 240)  #: (H, W) the toy training's images are resized to, whatever the yard's size
 
 
@@ -46,7 +47,8 @@ class DemoParams(Params):
 class DemoStage:
     """One finished stage of the demo."""
 
-    key: str  #: which stage: synth, propagate, review, partial, splits, benchmark, properties, map, report, picture
+    #: which stage: synth, calibrate, propagate, review, partial, splits, benchmark, properties, map, report, picture
+    key: str
     name: str  #: what it did, in words
     seconds: float
     where: Path  #: its output (in the final demo folder)
@@ -158,6 +160,14 @@ def run_demo(out: Path | str = "ctem-demo", *, params: DemoParams | None = None,
                lambda: synth_collection(col, params=SynthParams(p.trials, p.frames, h, w, seed)), "synth")
         _stage("overview picture (colour, depth, labels)", "overview.png",
                lambda: overview_picture(col, tmp / "overview.png"))
+
+        def calibrate_stage():  # the realistic sensor's planted extrinsic bias, estimated and stored
+            from ctem.labels.calibrate import run_calibrate  # as the stages above: when the demo runs
+
+            return run_calibrate(col, trials=[DEMO_CALIBRATED_TRIAL], store=True)
+
+        _stage(f"calibrate {DEMO_CALIBRATED_TRIAL}: camera-to-body extrinsic and clock offset from the recording, "
+               "stored", f"collection/trials/{DEMO_CALIBRATED_TRIAL}/calibrate.json", calibrate_stage, "calibrate")
         _stage("propagate-labels from the key frames (every 10th)", "collection/trials/*/labels",
                lambda: propagate_collection(col, params=PropagationParams(workers=2)), "propagate")
 

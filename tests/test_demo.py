@@ -9,6 +9,7 @@ import pytest
 from PIL import Image
 
 from ctem.cli import main
+from ctem.io.recording import Recording
 from ctem.io.schema import read_json
 from ctem.splits import validate_dataset
 
@@ -72,6 +73,12 @@ def test_demo_runs_every_stage(tmp_path, capsys, options, epochs):
     assert "route metrics" in err and "terrain properties per class" in err
     assert any((out / "properties" / "routes").iterdir())
     assert "everything is in" in err
+    # calibrate: the realistic sensor's extrinsic estimated and stored for trial_000, shown in its report page
+    cal = read_json(out / "collection" / "trials" / "trial_000" / "calibrate.json", "calibrate")
+    assert cal["stored"] is True and "calibration of trial_000" in err and "; stored" in err
+    with Recording(out / "collection" / "trials" / "trial_000" / "recording.h5") as rec:
+        assert np.allclose(rec.info.T_body_camera, cal["T_body_camera"]["estimate"])
+    assert "calibration of trial trial_000" in (out / "report" / "collection-collection" / "trial_000.html").read_text()
     # the toy training's learning curve: a PNG with the loss (red) and validation mIoU (blue) lines of its epochs
     curve = out / "learning_curve.png"
     assert curve.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and f"learning curve of the toy training: {curve}" in err

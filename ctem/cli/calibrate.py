@@ -33,9 +33,6 @@ def calibrate(
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an earlier calibrate.json / calibrate.png."),
 ) -> None:
     """Estimate T_body_camera and the clock offset from depth and colour agreement between nearby frames."""
-    from rich.table import Table
-
-    from ctem.console import console, is_quiet
     from ctem.labels.calibrate import run_calibrate
 
     both = not (extrinsic or clock)
@@ -43,6 +40,16 @@ def calibrate(
                    search_deg=search_deg, search_s=search_s, max_dt=max_dt, points=points, max_frames=max_frames,
                    max_pairs=max_pairs, photometric=photometric, weak=weak)
     report = run_calibrate(collection, params=params, trials=trial or None, store=store, overwrite=overwrite)
+    show_calibration(report)
+
+
+def show_calibration(report) -> None:
+    """Render a :class:`ctem.labels.calibrate.CalibrateReport`: the parameters' table, the consistency before and
+    after, the unobservable directions, the files written (nothing under ``-q``)."""
+    from rich.table import Table
+
+    from ctem.console import console, is_quiet
+
     if is_quiet():
         return
     first = report.trials[0]

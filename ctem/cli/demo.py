@@ -22,7 +22,11 @@ def show_stage(stage) -> None:
     from ctem.cli.splits import show_splits_report
 
     r = stage.result
-    if stage.key == "propagate":
+    if stage.key == "calibrate":
+        from ctem.cli.calibrate import show_calibration
+
+        show_calibration(r)
+    elif stage.key == "propagate":
         show_propagation(r)
     elif stage.key == "review":
         info(f"review round: corrected {sum(len(f) for f in r.corrected.values())} frames of the review queue, "
