@@ -72,7 +72,9 @@ def registration(x: np.ndarray) -> np.ndarray:
 
 @dataclass
 class Term:
-    """Points of one term: (K, 3) float32 in their first frame, (K,) pair index, (K,) source value (photometric)."""
+    """Points of one term: (K, 3) float32 in their first frame (the photometric term: their pixels' rays, z = 1,
+    the depth read under the registration, see :meth:`TrialProblem._photo_points`), (K,) pair index, (K,) source
+    value (photometric)."""
 
     points: np.ndarray
     pair: np.ndarray
@@ -175,7 +177,7 @@ class TrialProblem:
                 mag = np.hypot(gx, gy)[v, u]
                 strong = np.flatnonzero(mag >= np.quantile(mag, 0.6))
                 ps = rng.choice(strong, min(points, len(strong)), replace=False)
-                photo_pts.append(self._backproject(u[ps], v[ps], d[v[ps], u[ps]]))
+                photo_pts.append(self._backproject(u[ps], v[ps], np.ones(len(ps), np.float32)))
                 photo_val.append(g[v[ps], u[ps]].astype(np.float32))
             else:
                 photo_pts.append(np.zeros((0, 3), np.float32))
@@ -279,7 +281,7 @@ class TrialProblem:
         value stays the sampled one: no interpolation of the colour that a shift could smooth). Returns (points
         (K, 3), ok (K,), {column: d points}) for the derivatives ``dQ`` ({column: dQ (4, 4)})."""
         term = self.photo_term
-        rays = term.points / term.points[:, 2:3]
+        rays = term.points
         Qi = Q[:3, :3].T
         r = rays @ Qi.T
         z, ok, gu, gv = self._lookup(self.depth, term, r, True, grad=True, base=term.source)
