@@ -5,15 +5,20 @@ comes out closer to the truth with it than without it, and the registration itse
 from __future__ import annotations
 
 import json
+import logging
+import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from ctem.cli import main
 from ctem.io.layout import Collection
 from ctem.io.recording import Recording
 from ctem.io.schema import write_json
-from ctem.labels.calibrate import CalibrateParams, calibrate_trials, correction
+from ctem.labels.calibrate import CalibrateParams, calibrate_trials, correction, run_calibrate
+from ctem.labels.calibrate import run as cal_run
 from ctem.labels.calibrate.run import REPORT_NAME
 from ctem.report.calibration import calibration_section
 from ctem.synth.generate import SynthParams, synth_collection
@@ -74,3 +79,33 @@ def test_depth_alone_does_not_estimate_the_registration(realistic):
                                                                    jackknife=4))[0]
     assert not any(r["estimated"] for r in cal.parameters[7:])
     assert not any("registration" in d for d in cal.unobservable)
+
+
+def test_an_implausible_registration_is_not_stored(realistic, tmp_path, monkeypatch, capsys, caplog):
+    """Where colour and depth disagree in a way a small rotation cannot model (a real excerpt measured 8.7 deg),
+    the extrinsic estimated beside it is not believable: --store is refused in one line, nothing is written;
+    without --store a warning says what to do."""
+    path, _, _ = realistic
+    root = tmp_path / "coll"
+    shutil.copytree(path.parents[2], root)
+    rec = root / "trials" / "trial_000" / "recording.h5"
+    before = rec.read_bytes()
+    real = cal_run.calibrate_trials
+
+    def off(recordings, trials, params):
+        cals = real(recordings, trials, replace(params, points=300, max_pairs=30, jackknife=3))
+        for c in cals:
+            c.parameters[8]["estimate_rel"] = -8.7
+        return cals
+
+    monkeypatch.setattr(cal_run, "calibrate_trials", off)
+    assert main(["calibrate", str(root), "--store"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    errors = [line for line in err if line.startswith("error: ")]
+    assert errors == err[-1:] and "Traceback" not in "\n".join(err)  # warnings first, then one error line
+    assert "8.70 deg" in err[-1] and "nothing stored" in err[-1] and "photometric weight of 0" in err[-1]
+    assert rec.read_bytes() == before and not (rec.parent / "calibrate.json").exists()
+    with caplog.at_level(logging.WARNING, logger="ctem.labels.calibrate.run"):
+        report = run_calibrate(root)
+    assert not report.trials[0].stored and rec.read_bytes() == before
+    assert any("8.70 deg" in r.getMessage() for r in caplog.records)

@@ -32,6 +32,22 @@ REPORT_NAME = "calibrate.json"
 PLOT_NAME = "calibrate.png"
 CURVE_STEPS = 9
 """Points of the cost curve along each parameter (the picture)."""
+REGISTRATION_PLAUSIBLE = 1.0
+"""deg: a depth registration error beyond this (several pixels; sensors are reported to leave about one) says the
+photometric term misleads (colour not registered to depth, or exposed at another time): the extrinsic estimated
+beside it is not stored."""
+
+
+def implausible_registration(cal: TrialCalibration) -> str | None:
+    """Why the trial's estimated registration is not believable (None when it is, or was not estimated)."""
+    rows = [p for p in cal.parameters if p["name"].startswith("depth registration") and p["estimated"]]
+    worst = max((abs(p["estimate_rel"]) for p in rows), default=0.0)
+    if worst <= REGISTRATION_PLAUSIBLE:
+        return None
+    return (f"trial {cal.trial}: the depth registration came out at {worst:.2f} deg, beyond the "
+            f"{REGISTRATION_PLAUSIBLE:g} deg a sensor's misregistration could be: colour and depth disagree here "
+            "in a way the photometric term cannot model (colour not registered to depth, or exposed at another "
+            "time); calibrate with a photometric weight of 0 (depth only)")
 
 
 def fingerprint(path: Path) -> dict[str, Any]:
@@ -240,6 +256,11 @@ def run_calibrate(collection: Path | str, *, params: CalibrateParams | None = No
         if c.at_edge:
             log.warning(f"trial {c.trial}: the estimate lies beyond the search range (--search-mm, --search-deg, "
                         "--search-s); the true value may lie outside it")
+        why = implausible_registration(c)
+        if why and store:
+            raise CtemError(f"{c.recording}: {why}; nothing stored")
+        if why:
+            log.warning(why)
     if store:
         for c in cals:
             if fingerprint(Path(c.recording)) != c.recording_fingerprint:
@@ -255,5 +276,6 @@ def run_calibrate(collection: Path | str, *, params: CalibrateParams | None = No
     return report
 
 
-__all__ = ["CURVE_STEPS", "PLOT_NAME", "REPORT_NAME", "REPORT_SCHEMA", "CalibrateReport", "TrialCalibration",
-           "calibrate_trials", "fingerprint", "plot_calibration", "run_calibrate", "store_calibration"]
+__all__ = ["CURVE_STEPS", "PLOT_NAME", "REGISTRATION_PLAUSIBLE", "REPORT_NAME", "REPORT_SCHEMA", "CalibrateReport",
+           "TrialCalibration", "calibrate_trials", "fingerprint", "implausible_registration", "plot_calibration",
+           "run_calibrate", "store_calibration"]
