@@ -32,20 +32,22 @@ REPORT_NAME = "calibrate.json"
 PLOT_NAME = "calibrate.png"
 CURVE_STEPS = 9
 """Points of the cost curve along each parameter (the picture)."""
-REGISTRATION_PLAUSIBLE = 1.0
-"""deg: a depth registration error beyond this (several pixels; sensors are reported to leave about one) says the
-photometric term misleads (colour not registered to depth, or exposed at another time): the extrinsic estimated
-beside it is not stored."""
+REGISTRATION_PLAUSIBLE_PX = 5.0
+"""Pixels (of the recording's focal length): a depth registration error beyond this (sensors are reported to leave
+about one) says the photometric term misleads (colour not registered to depth, or exposed at another time): the
+extrinsic estimated beside it is not stored."""
 
 
 def implausible_registration(cal: TrialCalibration) -> str | None:
     """Why the trial's estimated registration is not believable (None when it is, or was not estimated)."""
     rows = [p for p in cal.parameters if p["name"].startswith("depth registration") and p["estimated"]]
     worst = max((abs(p["estimate_rel"]) for p in rows), default=0.0)
-    if worst <= REGISTRATION_PLAUSIBLE:
+    limit = float(np.degrees(REGISTRATION_PLAUSIBLE_PX / cal.focal_px)) if cal.focal_px > 0 else np.inf
+    if worst <= limit:
         return None
-    return (f"trial {cal.trial}: the depth registration came out at {worst:.2f} deg, beyond the "
-            f"{REGISTRATION_PLAUSIBLE:g} deg a sensor's misregistration could be: colour and depth disagree here "
+    px = worst / limit * REGISTRATION_PLAUSIBLE_PX
+    return (f"trial {cal.trial}: the depth registration came out at {worst:.2f} deg ({px:.0f} px), beyond the "
+            f"{REGISTRATION_PLAUSIBLE_PX:g} px a sensor's misregistration could be: colour and depth disagree here "
             "in a way the photometric term cannot model (colour not registered to depth, or exposed at another "
             "time); calibrate with a photometric weight of 0 (depth only)")
 
@@ -83,6 +85,7 @@ class TrialCalibration(Report):
     at_edge: bool
     stored: bool = False
     params: dict[str, Any] = field(default_factory=dict)
+    focal_px: float = not_in_json(default=0.0)  # the recording's own focal length (what a pixel is in degrees)
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -214,6 +217,7 @@ def calibrate_trials(recordings: list[Path], trials: list[str], params: Calibrat
             unobservable=list(obs.directions), consistency_before=consistency(p, np.zeros(NX)),
             consistency_after=consistency(p, xk), curves=_curves(p, k, sol, obs, xk, sol.scales[k], names, n),
             iterations=sol.iterations, converged=sol.converged, at_edge=edge, params=params.to_json(),
+            focal_px=float(p.K[0, 0] * p.factor),
         )
         out.append(cal)
     return out
@@ -276,6 +280,6 @@ def run_calibrate(collection: Path | str, *, params: CalibrateParams | None = No
     return report
 
 
-__all__ = ["CURVE_STEPS", "PLOT_NAME", "REGISTRATION_PLAUSIBLE", "REPORT_NAME", "REPORT_SCHEMA", "CalibrateReport",
+__all__ = ["CURVE_STEPS", "PLOT_NAME", "REGISTRATION_PLAUSIBLE_PX", "REPORT_NAME", "REPORT_SCHEMA", "CalibrateReport",
            "TrialCalibration", "calibrate_trials", "fingerprint", "implausible_registration", "plot_calibration",
            "run_calibrate", "store_calibration"]
