@@ -21,7 +21,7 @@ from ctem.io.recording import Recording, rewrite_recording
 from ctem.io.schema import write_json
 from ctem.labels.calibrate.observe import Observability, estimate, parameter_names
 from ctem.labels.calibrate.params import CalibrateParams
-from ctem.labels.calibrate.problem import NX, TrialProblem, extrinsic
+from ctem.labels.calibrate.problem import NX, REGISTRATION, TrialProblem, extrinsic
 from ctem.labels.calibrate.solve import GOAL, UNITS, Scales, Solution, consistency, cost, self_support, trial_index
 from ctem.stage import Report, not_in_json
 
@@ -40,7 +40,7 @@ extrinsic estimated beside it is not stored."""
 
 def implausible_registration(cal: TrialCalibration) -> str | None:
     """Why the trial's estimated registration is not believable (None when it is, or was not estimated)."""
-    rows = [p for p in cal.parameters if p["name"].startswith("depth registration") and p["estimated"]]
+    rows = [p for p in cal.parameters[REGISTRATION] if p["estimated"]]  # the rows are in a trial's x order
     worst = max((abs(p["estimate_rel"]) for p in rows), default=0.0)
     limit = float(np.degrees(REGISTRATION_PLAUSIBLE_PX / cal.focal_px)) if cal.focal_px > 0 else np.inf
     if worst <= limit:
