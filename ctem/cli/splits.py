@@ -50,7 +50,7 @@ def show_splits_report(report: SplitsReport) -> None:
     for i, s in enumerate(SPLITS):
         st = report.stats["splits"][s]
         table.add_row(s, str(len(report.trials[s])), str(st["images"]), f"{report.achieved[s]:.3f}",
-                      f"{ratios[i]:.3f}", f"{st['labelled_pixels']:,}")
+                      "-" if report.assignment.method == "fixed" else f"{ratios[i]:.3f}", f"{st['labelled_pixels']:,}")
         props.add_row(s, *(f"{p:.3f}" for p in st["class_proportions"]))
     console.print(table)
     console.print(props)
@@ -66,10 +66,12 @@ def show_splits_report(report: SplitsReport) -> None:
                      f"for --label-source {label_source})")
         console.print(line, soft_wrap=True)
     a = report.assignment
+    how = ("assignment fixed (--val-trials and --test-trials)" if a.method == "fixed" else
+           f"assignment by {a.method}, ratio error {a.ratio_error:.3f} (best {a.best_ratio_error:.3f})")
     console.print(
         f"frames dropped: {dropped['dropped_still']} still, {dropped['dropped_similar']} similar, "
-        f"{dropped['dropped_cross_trial']} near-duplicates of other trials; assignment by {a.method}, ratio error "
-        f"{a.ratio_error:.3f} (best {a.best_ratio_error:.3f}), class distance {a.class_distance:.3f}; "
+        f"{dropped['dropped_cross_trial']} near-duplicates of other trials; {how}, class distance "
+        f"{a.class_distance:.3f}; "
         f"chart {report.chart}", soft_wrap=True)
 
 
@@ -83,6 +85,12 @@ def build_splits_cmd(
     max_similarity: float = option(SplitParams, "max_similarity"),
     partial_trials: str = option(SplitParams, "partial_trials", default="",
                                  help="Comma-separated trials trained on their partial/ masks (train only)."),
+    val_trials: str = option(SplitParams, "val_trials", default="",
+                             help="Comma-separated trials fixed to val (with --test-trials too, every other trial "
+                                  "goes to train: a chosen fold)."),
+    test_trials: str = option(SplitParams, "test_trials", default="",
+                              help="Comma-separated trials fixed to test (with --val-trials too, every other "
+                                   "trial goes to train)."),
     label_source: str = option(SplitParams, "label_source"),
     seed: int = option(SplitParams, "seed", "-s"),
     pack: str = option(SplitParams, "pack", default="",
@@ -94,6 +102,7 @@ def build_splits_cmd(
 
     params = SplitParams(ratios=parse_ratios(ratios), min_translation=min_translation, min_rotation=min_rotation,
                          max_similarity=max_similarity, partial_trials=tuple(_ids(partial_trials)),
+                         val_trials=tuple(_ids(val_trials)), test_trials=tuple(_ids(test_trials)),
                          label_source=label_source, seed=seed, pack=tuple(_ids(pack)))
     report = build_splits(collection, out, params=params, overwrite=overwrite)
     if not is_quiet():

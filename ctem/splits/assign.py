@@ -1,7 +1,8 @@
 """Assignment of whole trials to the train / val / test splits.
 
 Each trial brings ``images`` kept frames and ``class_pixels`` (K,) labelled pixels per class; some trials are
-fixed to train (the partially labelled ones). Every split gets at least one trial. Two costs:
+fixed to a split (the partially labelled ones to train, and any the caller names, a cross-validation's fold say);
+when every trial is fixed there is one assignment (method ``fixed``). Every split gets at least one trial. Two costs:
 
 * ratio error ``E = sum_s |n_s / N - r_s|`` (n_s images in split s, N all images, r_s the target ratios);
 * class distance ``D = sum_s TV(q_s, q)``: the total-variation distance ``0.5 * ||q_s - q||_1`` of each
@@ -43,7 +44,7 @@ class Assignment:
     ratio_error: float  #: E of the chosen assignment
     best_ratio_error: float  #: smallest E found
     class_distance: float  #: D of the chosen assignment
-    method: str  #: "exhaustive" or "local search"
+    method: str  #: "exhaustive", "local search", or "fixed" (every trial's split given)
     achieved: dict[str, float]  #: split -> share of the images
 
 
@@ -74,7 +75,7 @@ def assign_trials(
             raise CtemError(f"trial {u.id}: unknown split {u.fixed!r}")
     need = sum(1 for s in SPLITS if not any(u.fixed == s for u in fixed))
     if len(free) < need:
-        raise CtemError(f"{len(units)} trial(s) ({len(fixed)} fixed to train) cannot fill the {len(SPLITS)} splits: "
+        raise CtemError(f"{len(units)} trial(s) ({len(fixed)} fixed to a split) cannot fill the {len(SPLITS)} splits: "
                         f"every split needs at least one whole trial")
     k = len(units[0].class_pixels)
     base_n = np.zeros(3)
@@ -89,7 +90,9 @@ def assign_trials(
     q = total_c / total_c.sum() if total_c.sum() > 0 else total_c
     rng = np.random.default_rng(seed)
     m = len(free)
-    if m <= exhaustive_max:
+    if m == 0:
+        codes, method = (np.zeros(0, int), None), "fixed"
+    elif m <= exhaustive_max:
         codes, method = _exhaustive(n, c, base_n, base_c, ratios_a, q, slack, rng), "exhaustive"
     else:
         codes, method = _local_search(n, c, base_n, base_c, ratios_a, q, slack, rng, restarts), "local search"
@@ -98,6 +101,7 @@ def assign_trials(
     counts = base_n + onehot.T @ n
     cls = base_c + onehot.T @ c
     e, d = _costs(counts[None], cls[None], ratios_a, q)
+    e_best = e[0] if e_best is None else e_best  # fixed: the one assignment there is
     splits = {u.id: u.fixed for u in fixed}
     splits.update({u.id: SPLITS[int(s)] for u, s in zip(free, code, strict=True)})
     achieved = {s: float(counts[i] / counts.sum()) for i, s in enumerate(SPLITS)}

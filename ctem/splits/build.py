@@ -80,7 +80,7 @@ def _open(collection: Path, out: Path, params: SplitParams, overwrite: bool) -> 
         raise CtemError(f"{coll.classes_path}: a dataset needs class ids 0..K-1, got {classes.ids}")
     trials = coll.trials()
     partial = sorted(set(params.partial_trials))
-    for t in partial:
+    for t in (*partial, *params.val_trials, *params.test_trials):
         coll.trial(t)  # a clear error for an unknown id
     n_free = len(trials) - len(partial)
     if len(trials) < len(SPLITS) or n_free < len(SPLITS) - (1 if partial else 0):
@@ -93,7 +93,11 @@ def _open(collection: Path, out: Path, params: SplitParams, overwrite: bool) -> 
 def _assign(collection: Path, plans: list[TrialPlan], params: SplitParams) -> Assignment:
     """Assign the trials with frames left to splits (sets each plan's ``split``)."""
     empty = [p.trial.id for p in plans if not p.final]
-    units = [Unit(p.trial.id, len(p.final), p.class_pixels, "train" if p.kind == "partial" else None)
+    for p in plans:
+        fixed = params.fixed_split(p.trial.id, p.kind)
+        if not p.final and fixed in ("val", "test"):
+            raise CtemError(f"{collection}: trial {p.trial.id} is fixed to {fixed} but has no frames left to give it")
+    units = [Unit(p.trial.id, len(p.final), p.class_pixels, params.fixed_split(p.trial.id, p.kind))
              for p in plans if p.final]
     try:
         assignment = assign_trials(units, params.ratios, seed=params.seed, slack=RATIO_SLACK)
@@ -114,6 +118,8 @@ def _parameters(params: SplitParams, assignment: Assignment, achieved: dict[str,
         "max_similarity": float(params.max_similarity),
         "similarity": DESCRIPTION,
         "partial_trials": sorted(set(params.partial_trials)),
+        "val_trials": sorted(set(params.val_trials)),
+        "test_trials": sorted(set(params.test_trials)),
         "label_source": params.label_source,
         "seed": int(params.seed),
         "ratio_slack": RATIO_SLACK,
