@@ -248,7 +248,7 @@ def test_default_workers_and_amp_round_trip(dataset, tmp_path):
     assert meta["config"]["amp"] == "off" and meta["config"]["memory_budget"] == 4096.0
     assert TrainConfig.from_json(meta["config"]) == TrainConfig(epochs=1, **{**FAST, "workers": 0})
     plan_only = TrainConfig(epochs=1, **FAST, memory_budget=0)
-    from ctem.seg.train import plan_data
+    from ctem.seg.memory_split import plan_data
 
     plan, workers = plan_data(plan_only, training_items(open_dataset(dataset).split("train")), torch.device("cpu"))
     assert not plan.in_memory and workers == 2

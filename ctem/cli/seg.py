@@ -101,6 +101,7 @@ def train_cmd(
     memory_budget: float = option(TrainConfig, "memory_budget"),
     amp: str = option(TrainConfig, "amp"),
     class_weight_c: float = option(TrainConfig, "class_weight_c"),
+    init: Path | None = option(TrainConfig, "init"),
     no_augment: bool = typer.Option(False, "--no-augment", help="No scale/flip/brightness augmentation."),
     no_validate: bool = typer.Option(False, "--no-validate", help="Do not evaluate the val split each epoch."),
     resume: bool = typer.Option(False, "--resume", help="Continue from OUT/checkpoint.pt."),
@@ -114,7 +115,7 @@ def train_cmd(
         model=model, options=options, epochs=epochs, batch_size=batch_size, size=parse_size(size),
         crop=parse_size(crop, "crop"), device=device, workers=workers, threads=threads, seed=seed,
         augment=not no_augment, validate=not no_validate,
-        memory_budget=memory_budget, amp=amp, class_weight_c=class_weight_c,
+        memory_budget=memory_budget, amp=amp, class_weight_c=class_weight_c, init=None if init is None else str(init),
     )
     train(dataset, out, config=config, resume=resume, overwrite=overwrite)
 

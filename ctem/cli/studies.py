@@ -109,6 +109,7 @@ def studies_cmd(
     peer: str | None = option(P, "peer"),
     no_augment: bool = typer.Option(False, "--no-augment", help="Train without augmentation."),
     class_weight_c: float = option(P, "class_weight_c"),
+    init: Path | None = option(P, "init"),
     profile_size: str = option(P, "profile_size", default=hxw(P.default("profile_size"))),
     profile_threads: int = option(P, "profile_threads"),
     fps_warmup: int = option(P, "fps_warmup"),
@@ -135,7 +136,7 @@ def studies_cmd(
         device=device, models=_names(models) or None, studies=_names(studies), ratios=_ratios(ratios),
         ratio_images=ratio_images, batch_size=batch_size, seeds=_seeds(seeds),
         peer=None if peer is not None and peer.strip().lower() == "none" else (peer or P.default("peer")),
-        augment=not no_augment, class_weight_c=class_weight_c,
+        augment=not no_augment, class_weight_c=class_weight_c, init=None if init is None else str(init),
         profile_size=parse_size(profile_size, "profile_size"), profile_threads=profile_threads,
         fps_warmup=fps_warmup, fps_repeats=fps_repeats, overlays=overlays, workers=workers, threads=threads,
         fresh_process=not in_process_profile)

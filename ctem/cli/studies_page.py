@@ -41,6 +41,12 @@ from ctem.seg.studies.spread import headline_row
 from ctem.seg.studies.terrain_goals import marsscapes_goals
 
 
+def code(text: str) -> str:
+    """``text`` as a Markdown code span on one line: a path from elsewhere cannot close the span or start a line of
+    its own markup."""
+    return "`" + " ".join(str(text).replace("`", "'").split()) + "`"
+
+
 def _rel(path: Path, doc: Path) -> str:
     return Path(os.path.relpath(path, doc.parent)).as_posix()
 
@@ -149,7 +155,7 @@ def results_markdown(meta: dict[str, Any], plans: Sequence[RunPlan], records: di
     add("")
     ds, mach, prm = meta["dataset"], meta["machine"], meta["params"]
     im = ds["images"]
-    add(f"Dataset: `{ds['path']}` (fingerprint `{ds['fingerprint']}`): {im['train']} train / {im['val']} val / "
+    add(f"Dataset: {code(ds['path'])} (fingerprint {code(ds['fingerprint'])}): {im['train']} train / {im['val']} val / "
         f"{im['test']} test images at {ds['native_size'][0]}x{ds['native_size'][1]}, "
         f"{ds['partial_train_images']} train images with both a full label and a partial mask; classes "
         f"{', '.join(classes)}.")
@@ -439,6 +445,8 @@ def _budget_text(meta: dict[str, Any], plans: Sequence[RunPlan]) -> str:
                    "limit overshoots it: the runs table shows limit and use)")
     c = prm.get("class_weight_c", 1.1)  # a record made before c was a setting has the paper's
     weights = "" if c == 1.1 else f", class weights with c = {c:g}"
+    if prm.get("init"):
+        weights += f", every run started from the weights of {code(prm['init'])} (classes matched by name)"
     seeds = prm.get("seeds") or [prm["seed"]]  # a record made before seeds were planned has one
     seed_text = (f"seed {seeds[0]}" if len(seeds) == 1 else
                  f"seeds {', '.join(map(str, seeds))} for DABNet-Lite, {prm.get('peer') or 'no peer'} and every "

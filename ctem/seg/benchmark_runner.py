@@ -142,7 +142,7 @@ class Runner:
                            size=self.size, augment=s.augment, crop=s.crop,
                            seed=s.seed if plan.seed is None else plan.seed, device=s.device, workers=self.workers,
                            threads=s.threads, validate=self.validate, time_limit_s=time_limit_s,
-                           class_weight_c=s.class_weight_c)
+                           class_weight_c=s.class_weight_c, init=s.init)
 
     def train(self, plan: RunPlan, run_dir: Path, *, epochs: int, items: list[tuple[Path, Path]] | None = None,
               time_limit_s: float | None = None, resume_key: dict[str, Any] | None = None) -> Trained:

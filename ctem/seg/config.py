@@ -48,6 +48,10 @@ class TrainConfig(Params):
                                          "whole pair). Needs augment; at most the training size.", ge=1,
                                          optional=True)
     seed: int = param(0, "Seed of the weights, the shuffling and the augmentation.", ge=0)
+    init: str | None = param(None, "A checkpoint (checkpoint.pt of ctem train, e.g. trained on the yard) whose "
+                             "weights start the training: the same model and options; its classes are matched by "
+                             "name and one it lacks starts from the seeded random weights; optimiser and epochs start "
+                             "afresh. Default: random weights.", optional=True)
     device: str = param("cpu", "cpu or cuda (or cuda:N).")
     workers: int | None = param(None, "Data-loader worker processes; default: 0 on CPU when the train split is "
                                 "held in memory (see memory_budget), 2 when it is read from disk, up to 4 on CUDA.",
@@ -107,6 +111,7 @@ class RunSettings(Params):
     augment: bool = same_as(TrainConfig, "augment")
     crop: tuple[int, int] | None = same_as(TrainConfig, "crop")
     class_weight_c: float = same_as(TrainConfig, "class_weight_c")
+    init: str | None = same_as(TrainConfig, "init")
     ratio_images: int = param(500, "Training images of the partial-ratio study.", ge=1)
     ratios: tuple[float, ...] = param(RATIOS, "Fully labelled shares (%) of the partial-ratio study.", ge=0, le=100)
     profile_size: tuple[int, int] = param(PROFILE_SIZE, "Size (H, W) for FLOPs and FPS.", ge=1)

@@ -3,7 +3,8 @@
 :func:`split_bytes` says from the image headers alone what the decoded split would take (3 bytes a pixel for
 the RGB image, 1 for the label); :func:`plan_memory` compares it with the budget (``TrainConfig.memory_budget``,
 MiB) and, when loader worker processes will share it, with the free shared memory (``/dev/shm``): the split is
-held in memory when it fits both, and read from disk every epoch otherwise. :meth:`MemorySplit.load` decodes
+held in memory when it fits both, and read from disk every epoch otherwise; :func:`plan_data` makes that choice
+for a training configuration, with its loader workers. :meth:`MemorySplit.load` decodes
 each distinct (image, label) pair once, in threads (PNG decoding releases the GIL), checking every label as
 reading it from disk would.
 
@@ -30,6 +31,7 @@ from ctem.console import track
 from ctem.io.classes import ClassMap
 from ctem.io.labels import read_label, read_rgb
 from ctem.seg.augment import resize_image, resize_label
+from ctem.seg.config import TrainConfig
 from ctem.seg.data import native_size
 
 MIB = 1 << 20
@@ -156,4 +158,22 @@ class MemorySplit:
         return image, label
 
 
-__all__ = ["MIB", "MemoryPlan", "MemorySplit", "plan_memory", "shared_memory_free", "split_bytes"]
+
+
+def plan_data(config: TrainConfig, items: list[tuple[Path, Path]], device: torch.device) -> tuple[MemoryPlan, int]:
+    """Whether the train split is held in memory, and the loader workers (``config.workers``, or the default:
+    0 on CPU with the split in memory, 2 reading from disk, min(4, cores - 1) on CUDA)."""
+    assert config.size is not None
+    if config.workers is not None:
+        workers = config.workers
+        plan = plan_memory(items, config.size, config.augment, config.memory_budget, workers)
+    elif device.type == "cuda":
+        workers = max(0, min(4, available_cpus() - 1))
+        plan = plan_memory(items, config.size, config.augment, config.memory_budget, workers)
+    else:
+        plan = plan_memory(items, config.size, config.augment, config.memory_budget, 0)
+        workers = 0 if plan.in_memory else 2
+    return plan, workers
+
+
+__all__ = ["MIB", "MemoryPlan", "MemorySplit", "plan_data", "plan_memory", "shared_memory_free", "split_bytes"]

@@ -65,11 +65,12 @@ from ctem.seg.data import (
     training_items,
 )
 from ctem.seg.losses import WeightedCrossEntropy, class_weights
-from ctem.seg.memory_split import MIB, MemoryPlan, MemorySplit, plan_memory
+from ctem.seg.memory_split import MIB, MemoryPlan, MemorySplit, plan_data
 from ctem.seg.metrics import evaluate, scores
 from ctem.seg.models import build, check_names
 from ctem.seg.precision import autocast_context, grad_scaler, optimizer_step
 from ctem.seg.profile import resolve_device
+from ctem.seg.warm_start import warm_start
 from ctem.stage import ParamError
 
 log = logging.getLogger(__name__)
@@ -209,22 +210,6 @@ def train(
             dist.destroy_process_group()
 
 
-def plan_data(config: TrainConfig, items: list[tuple[Path, Path]], device: torch.device) -> tuple[MemoryPlan, int]:
-    """Whether the train split is held in memory, and the loader workers (``config.workers``, or the default:
-    0 on CPU with the split in memory, 2 reading from disk, min(4, cores - 1) on CUDA)."""
-    assert config.size is not None
-    if config.workers is not None:
-        workers = config.workers
-        plan = plan_memory(items, config.size, config.augment, config.memory_budget, workers)
-    elif device.type == "cuda":
-        workers = max(0, min(4, available_cpus() - 1))
-        plan = plan_memory(items, config.size, config.augment, config.memory_budget, workers)
-    else:
-        plan = plan_memory(items, config.size, config.augment, config.memory_budget, 0)
-        workers = 0 if plan.in_memory else 2
-    return plan, workers
-
-
 @dataclass(frozen=True)
 class _Setup:
     """Where and how one training run works: its dataset, output folder, configuration and processes."""
@@ -257,19 +242,26 @@ class _Run:
     history: list[dict[str, Any]] = field(default_factory=list)
     start_epoch: int = 0
     loading: dict[str, Any] = field(default_factory=dict)  #: train.json's field loader
+    init: dict[str, Any] | None = None  #: the weights it started from (config.init), as train.json records them
 
     @classmethod
     def start(cls, setup: _Setup, ckpt: dict[str, Any] | None) -> _Run:
         """A fresh network (seeded), or the one of ``ckpt`` with its optimiser, scheduler and history."""
         config, classes = setup.config, setup.ds.classes
         torch.manual_seed(config.seed)
-        model = _build_model(config, classes.num_classes).to(setup.device)
+        model = _build_model(config, classes.num_classes)
+        if config.init and ckpt is None:
+            with torch.random.fork_rng():  # building the probes of the class axes draws no weights of this run
+                init = warm_start(model, config.init, classes.names, config.model, config.options,
+                                  lambda n: _build_model(config, n))
+        model = model.to(setup.device)
         weights = class_weights(setup.ds.proportions, config.class_weight_c)
         criterion = WeightedCrossEntropy(weights, classes.ignore_index).to(setup.device)
         optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
         scheduler = torch.optim.lr_scheduler.ExponentialLR(optimizer, gamma=config.lr_decay)
         scaler = grad_scaler() if config.amp == "fp16" else None
-        run = cls(setup, model, criterion, optimizer, scheduler, weights, scaler)
+        run = cls(setup, model, criterion, optimizer, scheduler, weights, scaler,
+                  init=init if config.init and ckpt is None else (ckpt or {}).get("init"))
         if ckpt is not None:
             check_resumable(ckpt, setup.out_dir / CHECKPOINT)
             model.load_state_dict(ckpt["model_state"])
@@ -467,6 +459,7 @@ class _Run:
             "optimizer_state": self.optimizer.state_dict(),
             "scheduler_state": self.scheduler.state_dict(),
             "history": self.history,
+            **({"init": self.init} if self.init else {}),
         }
         if self.scaler is not None:
             ckpt["scaler_state"] = self.scaler.state_dict()
@@ -488,9 +481,10 @@ class _Run:
             "history": self.history,
             "checkpoint": CHECKPOINT,
             "loader": self.loading,
+            **({"init": self.init} if self.init else {}),
         }
         write_json(setup.out_dir / METADATA, meta, "train")
 
 
 __all__ = ["CHECKPOINT", "CHECKPOINT_FORMAT", "METADATA", "TrainConfig", "TrainResult", "autocast_context",
-           "grad_scaler", "history_seconds", "load_checkpoint", "optimizer_step", "plan_data", "train"]
+           "grad_scaler", "history_seconds", "load_checkpoint", "optimizer_step", "train"]

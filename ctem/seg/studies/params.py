@@ -50,6 +50,9 @@ class StudiesParams(Params):
     crop: tuple[int, int] | None = same_as(RunSettings, "crop")
     class_weight_c: float = same_as(RunSettings, "class_weight_c", doc="Constant c of the class weights 1 / ln(p_k + "
                                     "c) (eq. 3; the paper's 1.1; larger: flatter weights).")
+    init: str | None = same_as(RunSettings, "init", doc="A checkpoint (checkpoint.pt of ctem train, e.g. "
+                               "DABNet-Lite trained on the yard) whose weights start every run, classes matched by "
+                               "name; every run must then be of its network and options. Default: random weights.")
     profile_size: tuple[int, int] = same_as(RunSettings, "profile_size")
     profile_threads: int = same_as(RunSettings, "profile_threads")
     fps_warmup: int = same_as(RunSettings, "fps_warmup")

@@ -25,7 +25,7 @@ from ctem.seg.studies.params import StudiesParams
 from ctem.seg.studies.pictures import draw_pictures
 from ctem.seg.studies.plan import plan_runs
 from ctem.seg.studies.store import dataset_fingerprint, git_commit, normalise, now, read_records, record_path
-from ctem.stage import Report, not_in_json
+from ctem.stage import ParamError, Report, not_in_json
 
 log = logging.getLogger(__name__)
 
@@ -60,6 +60,7 @@ class _Context:
     work: Path
     fingerprint: str
     commit: str | None
+    init_digest: str | None = None  #: of params.init's file: which weights the runs started from
 
 
 def _spec(ctx: _Context, plan: RunPlan) -> dict[str, Any]:
@@ -77,7 +78,27 @@ def _spec(ctx: _Context, plan: RunPlan) -> dict[str, Any]:
             # the class weights' c only where it is not the paper's: the records made before it was a setting hold
             **({"class_weight_c": p.class_weight_c}
                if p.class_weight_c != StudiesParams.default("class_weight_c") else {}),
-            **({"crop": list(p.crop)} if p.crop is not None else {})}
+            **({"crop": list(p.crop)} if p.crop is not None else {}),
+            **({"init": ctx.init_digest} if ctx.init_digest else {})}
+
+
+def _check_init(params: StudiesParams, plans: list[Any]) -> str | None:
+    """The digest of ``params.init``'s checkpoint, after checking that every planned run is of its network."""
+    if not params.init:
+        return None
+    # torch-heavy: this module is read by the command line for its parameters alone
+    from ctem.seg.checkpoint import read_checkpoint
+    from ctem.seg.train import CHECKPOINT_FORMAT
+    from ctem.seg.warm_start import file_digest
+
+    cfg = read_checkpoint(params.init, CHECKPOINT_FORMAT)["config"]
+    model, options = cfg.get("model"), cfg.get("options") or {}
+    other = next((p for p in plans if p.model != model or jsonable_options(p.options_dict) != options), None)
+    if other is not None:
+        raise ParamError("init", f"{params.init} is a checkpoint of {model!r} with options {options}; run "
+                                 f"{other.name} is of {other.model!r} with {jsonable_options(other.options_dict)}: "
+                                 "start only runs of its network from it (--models and --studies)")
+    return file_digest(params.init)
 
 
 def _train_key(spec: dict[str, Any]) -> dict[str, Any]:
@@ -123,8 +144,8 @@ def run_studies(
     fingerprint = dataset_fingerprint(ds.root)
     work = Path(work) if work is not None else Path.home() / ".cache" / "ctem" / "studies" / fingerprint
     size = params.training_size(native)
-    ctx = _Context(ds, params, size, results, work, fingerprint, git_commit())
     plans = plan_runs(params)
+    ctx = _Context(ds, params, size, results, work, fingerprint, git_commit(), _check_init(params, plans))
     selections: dict[int, Any] = {}  #: by seed: Fig. 11's training sets
     if any(p.ratio is not None for p in plans):
         try:
