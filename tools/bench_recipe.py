@@ -3,7 +3,7 @@ build-splits dataset) with the base recipe and with each single change, every re
 same number of epochs; a table of the mean test mIoU, its spread and the per-class IoU.
 
     python tools/bench_recipe.py DATASET --results DIR [--epochs 10] [--seeds 0,1,2]
-        [--recipes base,no-augment,paper-weights,384,crop] [--table-only]
+        [--recipes base,no-augment,paper-weights,384,crop,init] [--init CHECKPOINT] [--table-only]
 
 Each (recipe, seed) is one ``ctem studies`` run (``run_studies``: Table V of DABNet-Lite alone, the real-terrain
 goals, no long headline run) into ``DIR/<recipe>-s<seed>``; a finished one is kept, so an interrupted bench goes
@@ -30,20 +30,34 @@ RECIPES: dict[str, dict] = {
     "paper-weights": {"size": (256, 256), "class_weight_c": 1.1, "augment": True},
     "384": {"size": (384, 384), "class_weight_c": 10.0, "augment": True},
     "crop": {"size": (512, 512), "crop": (256, 256), "class_weight_c": 10.0, "augment": True},
+    # the base, started from the weights of --init (e.g. DABNet-Lite trained on the yard), classes matched by name
+    "init": {"size": (256, 256), "class_weight_c": 10.0, "augment": True, "init": True},
 }
 LABELS = {"base": "256x256, c = 10, augmentation (the base)", "no-augment": "no augmentation",
           "paper-weights": "c = 1.1 (the paper's class weights)", "384": "384x384 input",
-          "crop": "512x512 (the tiles' own scale), 256x256 random crops"}
+          "crop": "512x512 (the tiles' own scale), 256x256 random crops",
+          "init": "the base, started from --init's weights"}
 
 
-def run(dataset: Path, results: Path, recipes: list[str], seeds: list[int], epochs: int) -> None:
+def settings(name: str, init: Path | None) -> dict:
+    """The StudiesParams fields of recipe ``name`` (``init``: the checkpoint of the init recipe)."""
+    r = dict(RECIPES[name])
+    if r.pop("init", False):
+        if init is None:
+            raise SystemExit(f"error: --init: recipe {name} needs a checkpoint (checkpoint.pt of ctem train)")
+        r["init"] = str(init)
+    return r
+
+
+def run(dataset: Path, results: Path, recipes: list[str], seeds: list[int], epochs: int,
+        init: Path | None = None) -> None:
     from ctem.seg.studies import StudiesParams, run_studies
 
     for name in recipes:
         for seed in seeds:
             params = StudiesParams(goals="marsscapes", budget_minutes=1000.0, headline_share=0.0, max_epochs=epochs,
                                    models=("dabnet-lite",), studies=("table5",), ratios=(), seeds=(seed,),
-                                   peer=None, **RECIPES[name])
+                                   peer=None, **settings(name, init))
             out = results / f"{name}-s{seed}"
             print(f"{name}, seed {seed}: {out}", flush=True)
             run_studies(dataset, out, params=params, work=results / "work" / f"{name}-s{seed}")
@@ -54,7 +68,8 @@ def recipe_of(spec: dict) -> str | None:
     for name, r in RECIPES.items():
         crop = tuple(spec["crop"]) if spec.get("crop") else None
         if (tuple(spec["size"]) == r["size"] and spec["augment"] == r["augment"] and crop == r.get("crop")
-                and float(spec.get("class_weight_c", 1.1)) == r["class_weight_c"]):
+                and float(spec.get("class_weight_c", 1.1)) == r["class_weight_c"]
+                and bool(spec.get("init")) == bool(r.get("init"))):
             return name
     return None
 
@@ -96,7 +111,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--results", type=Path, required=True)
     ap.add_argument("--epochs", type=int, default=10)
     ap.add_argument("--seeds", default="0,1,2")
-    ap.add_argument("--recipes", default=",".join(RECIPES))
+    ap.add_argument("--recipes", default=",".join(r for r in RECIPES if "init" not in RECIPES[r]))
+    ap.add_argument("--init", type=Path, help="checkpoint the init recipe starts from")
     ap.add_argument("--table-only", action="store_true")
     args = ap.parse_args(argv)
     recipes = [r.strip() for r in args.recipes.split(",") if r.strip()]
@@ -112,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
         from ctem.console import set_quiet
 
         set_quiet(True)
-        run(args.dataset, args.results, recipes, [int(s) for s in args.seeds.split(",")], args.epochs)
+        run(args.dataset, args.results, recipes, [int(s) for s in args.seeds.split(",")], args.epochs, args.init)
     print("\n".join(table(args.results)))
     return 0
 
