@@ -1,7 +1,8 @@
 """DABNet-Lite on real terrain, cross-validated by trial: every trial of a collection is the test split once.
 
     python tools/bench_folds.py COLLECTION --results DIR [--val sols_351_369,sols_370_378] [--epochs 10]
-        [--seeds 0] [--recipe base] [--init CHECKPOINT] [--label-source annotations] [--table-only]
+        [--seeds 0] [--recipe base] [--init CHECKPOINT] [--label-source annotations] [--folds T,...]
+        [--table-only]
 
 One split of seven sol groups tests on two of them, 54 tiles: its test mIoU says how the recipe does on those
 sols, not on Mars terrain it has not seen. Here every trial (a group of nearby sols, data/marsscapes/manifest.csv)
@@ -44,13 +45,18 @@ def folds(trials: list[str], val: tuple[str, ...]) -> list[tuple[str, str]]:
 
 
 def run(collection: Path, results: Path, recipe: str, seeds: list[int], epochs: int, val: tuple[str, ...],
-        label_source: str, init: Path | None = None) -> None:
+        label_source: str, init: Path | None = None, only: tuple[str, ...] = ()) -> None:
     from ctem.io.layout import Collection
     from ctem.seg.studies import StudiesParams, run_studies
     from ctem.splits.build import SplitParams, build_splits
 
     trials = [t.id for t in Collection.open(collection).trials()]
+    unknown = [t for t in only if t not in trials]
+    if unknown:
+        raise SystemExit(f"error: --folds: no trial {unknown[0]} in {collection} (has {', '.join(trials)})")
     for test, v in folds(trials, val):
+        if only and test not in only:
+            continue
         ds = results / "datasets" / test
         if not (ds / "splits.json").exists():
             print(f"fold {test}: dataset {ds} (val {v})", flush=True)
@@ -123,6 +129,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--recipe", default="base", choices=list(RECIPES))
     ap.add_argument("--label-source", default="annotations")
     ap.add_argument("--init", type=Path, help="checkpoint the init recipe starts from")
+    ap.add_argument("--folds", default="", help="only these test trials (comma-separated; e.g. one process per core)")
     ap.add_argument("--table-only", action="store_true")
     args = ap.parse_args(argv)
     if not args.table_only:
@@ -133,7 +140,8 @@ def main(argv: list[str] | None = None) -> int:
 
         set_quiet(True)
         run(args.collection, args.results, args.recipe, [int(s) for s in args.seeds.split(",")], args.epochs,
-            tuple(v.strip() for v in args.val.split(",") if v.strip()), args.label_source, args.init)
+            tuple(v.strip() for v in args.val.split(",") if v.strip()), args.label_source, args.init,
+            tuple(t.strip() for t in args.folds.split(",") if t.strip()))
     print("\n".join(table(args.results)))
     return 0
 
