@@ -1,21 +1,16 @@
 """tools/bench_folds.py: each trial the test split of one fold, and the pooled score from the folds' summed
 confusions, checked against the IoU computed by hand."""
 
-import importlib.util
 import json
 from pathlib import Path
 
 import numpy as np
 import pytest
-
-ROOT = Path(__file__).resolve().parents[1]
+from tools_fixtures import load_tool
 
 
 def _tool():
-    spec = importlib.util.spec_from_file_location("bench_folds", ROOT / "tools" / "bench_folds.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_tool("bench_folds")
 
 
 def _fold(results: Path, trial: str, confusion, colour, test_images: int) -> None:

@@ -1,18 +1,14 @@
 """tools/bench_recipe.py's table: run records below a folder grouped by their recipe, each recipe's seeds with
 their mean, spread and per-class mean IoU."""
 
-import importlib.util
 import json
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from tools_fixtures import load_tool
 
 
 def _tool():
-    spec = importlib.util.spec_from_file_location("bench_recipe", ROOT / "tools" / "bench_recipe.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_tool("bench_recipe")
 
 
 def _record(folder: Path, name: str, seed: int, miou: float, iou: list, *, size=(256, 256), c=10.0, augment=True,

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_recipe import LABELS, RECIPES, recipe_of, settings  # noqa: E402
+from bench_recipe import LABELS, RECIPES, recipe_of, study_params  # noqa: E402
 
 DEFAULT_VAL = ("sols_351_369", "sols_370_378")
 
@@ -47,7 +47,7 @@ def folds(trials: list[str], val: tuple[str, ...]) -> list[tuple[str, str]]:
 def run(collection: Path, results: Path, recipe: str, seeds: list[int], epochs: int, val: tuple[str, ...],
         label_source: str, init: Path | None = None, only: tuple[str, ...] = ()) -> None:
     from ctem.io.layout import Collection
-    from ctem.seg.studies import StudiesParams, run_studies
+    from ctem.seg.studies import run_studies
     from ctem.splits.build import SplitParams, build_splits
 
     trials = [t.id for t in Collection.open(collection).trials()]
@@ -63,9 +63,7 @@ def run(collection: Path, results: Path, recipe: str, seeds: list[int], epochs: 
             build_splits(collection, ds, params=SplitParams(val_trials=(v,), test_trials=(test,),
                                                             label_source=label_source))
         for seed in seeds:
-            params = StudiesParams(goals="marsscapes", budget_minutes=1000.0, headline_share=0.0, max_epochs=epochs,
-                                   models=("dabnet-lite",), studies=("table5",), ratios=(), seeds=(seed,),
-                                   peer=None, **settings(recipe, init))
+            params = study_params(recipe, seed, epochs, init)
             out = results / f"{test}-s{seed}"
             print(f"fold {test}, seed {seed}: {out}", flush=True)
             run_studies(ds, out, params=params, work=results / "work" / f"{test}-s{seed}")

@@ -49,15 +49,23 @@ def settings(name: str, init: Path | None) -> dict:
     return r
 
 
+def study_params(name: str, seed: int, epochs: int, init: Path | None = None):
+    """The ``ctem studies`` parameters of one run of recipe ``name``: DABNet-Lite alone, Table V, the real-terrain
+    goals, no long headline run, ``epochs`` epochs whatever the time."""
+    from ctem.seg.studies import StudiesParams
+
+    return StudiesParams(goals="marsscapes", budget_minutes=1000.0, headline_share=0.0, max_epochs=epochs,
+                         models=("dabnet-lite",), studies=("table5",), ratios=(), seeds=(seed,), peer=None,
+                         **settings(name, init))
+
+
 def run(dataset: Path, results: Path, recipes: list[str], seeds: list[int], epochs: int,
         init: Path | None = None) -> None:
-    from ctem.seg.studies import StudiesParams, run_studies
+    from ctem.seg.studies import run_studies
 
     for name in recipes:
         for seed in seeds:
-            params = StudiesParams(goals="marsscapes", budget_minutes=1000.0, headline_share=0.0, max_epochs=epochs,
-                                   models=("dabnet-lite",), studies=("table5",), ratios=(), seeds=(seed,),
-                                   peer=None, **settings(name, init))
+            params = study_params(name, seed, epochs, init)
             out = results / f"{name}-s{seed}"
             print(f"{name}, seed {seed}: {out}", flush=True)
             run_studies(dataset, out, params=params, work=results / "work" / f"{name}-s{seed}")
