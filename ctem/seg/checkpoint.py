@@ -45,7 +45,7 @@ def read_checkpoint(path: Path | str, fmt: str) -> dict[str, Any]:
         raise CtemError(f"{path}: field config is not an object")
     n = ckpt["num_classes"]
     if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 255:
-        raise CtemError(f"{path}: field num_classes must be an integer 1..255, got {_short(n)}")
+        raise CtemError(f"{path}: field num_classes must be an integer 1..255, got {short_repr(n)}")
     state = ckpt["model_state"]
     if not isinstance(state, dict) or not all(isinstance(k, str) and isinstance(v, torch.Tensor)
                                               for k, v in state.items()):
@@ -53,7 +53,8 @@ def read_checkpoint(path: Path | str, fmt: str) -> dict[str, Any]:
     return ckpt
 
 
-def _short(v: Any) -> str:
+def short_repr(v: Any) -> str:
+    """``repr(v)`` cut to 60 characters: a value from a file from elsewhere, fit for a one-line message."""
     text = repr(v)
     return text if len(text) <= 60 else text[:57] + "..."
 
@@ -101,4 +102,4 @@ def check_resumable(ckpt: dict[str, Any], path: Path | str) -> None:
                         "train has them; train afresh with --overwrite)")
 
 
-__all__ = ["RESUME", "check_resumable", "REQUIRED", "load_state", "read_checkpoint"]
+__all__ = ["RESUME", "check_resumable", "REQUIRED", "load_state", "read_checkpoint", "short_repr"]

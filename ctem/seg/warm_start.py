@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from ctem.errors import CtemError
-from ctem.seg.checkpoint import load_state, read_checkpoint
+from ctem.seg.checkpoint import load_state, read_checkpoint, short_repr
 
 MAX_NAME = 200  # longest class name read from a checkpoint
 
@@ -70,8 +70,9 @@ def warm_start(model: Any, path: Path | str, class_names: list[str], model_name:
     theirs = _class_names(ckpt, path)
     cfg = ckpt["config"]
     if cfg.get("model") != model_name or (cfg.get("options") or {}) != (options or {}):
-        raise CtemError(f"{path}: a checkpoint of {cfg.get('model')!r} with options {cfg.get('options') or {}}, "
-                        f"not of {model_name!r} with {options or {}}: init needs the same network and options")
+        raise CtemError(f"{path}: a checkpoint of {short_repr(cfg.get('model'))} with options "
+                        f"{short_repr(cfg.get('options') or {})}, not of {model_name!r} with {options or {}}: init "
+                        "needs the same network and options")
     own, given = model.state_dict(), ckpt["model_state"]
     k = len(class_names)
     source = [theirs.index(n) if n in theirs else None for n in class_names]

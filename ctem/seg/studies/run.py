@@ -87,7 +87,7 @@ def _check_init(params: StudiesParams, plans: list[Any]) -> str | None:
     if not params.init:
         return None
     # torch-heavy: this module is read by the command line for its parameters alone
-    from ctem.seg.checkpoint import read_checkpoint
+    from ctem.seg.checkpoint import read_checkpoint, short_repr
     from ctem.seg.train import CHECKPOINT_FORMAT
     from ctem.seg.warm_start import file_digest
 
@@ -95,7 +95,8 @@ def _check_init(params: StudiesParams, plans: list[Any]) -> str | None:
     model, options = cfg.get("model"), cfg.get("options") or {}
     other = next((p for p in plans if p.model != model or jsonable_options(p.options_dict) != options), None)
     if other is not None:
-        raise ParamError("init", f"{params.init} is a checkpoint of {model!r} with options {options}; run "
+        raise ParamError("init", f"{params.init} is a checkpoint of {short_repr(model)} with options "
+                                 f"{short_repr(options)}; run "
                                  f"{other.name} is of {other.model!r} with {jsonable_options(other.options_dict)}: "
                                  "start only runs of its network from it (--models and --studies)")
     return file_digest(params.init)
