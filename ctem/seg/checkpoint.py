@@ -15,6 +15,8 @@ from typing import Any
 from ctem.errors import CtemError
 from ctem.io.inputs import regular_file
 
+CHECKPOINT_FORMAT = "ctem-seg-checkpoint"
+"""The ``format`` field of a checkpoint of ``ctem train``."""
 REQUIRED = ("config", "num_classes", "model_state")
 """Fields without which a checkpoint cannot rebuild its network."""
 SHOWN = 3  # keys named in a message; the rest are counted
@@ -102,4 +104,4 @@ def check_resumable(ckpt: dict[str, Any], path: Path | str) -> None:
                         "train has them; train afresh with --overwrite)")
 
 
-__all__ = ["RESUME", "check_resumable", "REQUIRED", "load_state", "read_checkpoint", "short_repr"]
+__all__ = ["CHECKPOINT_FORMAT", "RESUME", "check_resumable", "REQUIRED", "load_state", "read_checkpoint", "short_repr"]

@@ -49,7 +49,7 @@ from ctem.errors import CtemError
 from ctem.io.atomic import atomic_file, check_overwrite, prepare_parent
 from ctem.io.schema import write_json
 from ctem.seg.augment import AugmentConfig
-from ctem.seg.checkpoint import check_resumable, load_state, read_checkpoint
+from ctem.seg.checkpoint import CHECKPOINT_FORMAT, check_resumable, load_state, read_checkpoint
 from ctem.seg.config import EPOCH_SEED_STRIDE, TrainConfig
 from ctem.seg.data import (
     EpochSampler,
@@ -77,7 +77,6 @@ log = logging.getLogger(__name__)
 
 CHECKPOINT = "checkpoint.pt"
 METADATA = "train.json"
-CHECKPOINT_FORMAT = "ctem-seg-checkpoint"
 
 
 @dataclass

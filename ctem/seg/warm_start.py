@@ -3,9 +3,10 @@ synthetic yard, say) as the start of training on another (real terrain, whose cl
 
 The checkpoint is read as every checkpoint from elsewhere is (:func:`ctem.seg.checkpoint.read_checkpoint`:
 ``weights_only``, its fields checked, one line naming the file), and must be of the same network with the same
-options. Its classes need not be the network's: a tensor whose first dimension is the checkpoint's class count
-where the network's is its own (the classifier's rows) is matched row by row by class name. A class the
-checkpoint lacks keeps the seeded random start; a class of the checkpoint's that this dataset lacks is dropped.
+options. Its classes need not be the network's: along the axes whose length is the class count (found by
+building the network for two class counts, :func:`class_axes`: the classifier's rows, or the second axis of a
+transposed convolution), entries are matched by class name. A class the checkpoint lacks keeps the seeded random
+start; a class of the checkpoint's that this dataset lacks is dropped.
 Every other tensor is copied and must have the network's shape. The optimiser, its schedule and the epochs start
 afresh: a start, not a resume (``train(resume=True)`` is that).
 """
@@ -18,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from ctem.errors import CtemError
-from ctem.seg.checkpoint import load_state, read_checkpoint, short_repr
+from ctem.seg.checkpoint import CHECKPOINT_FORMAT, load_state, read_checkpoint, short_repr
 
 MAX_NAME = 200  # longest class name read from a checkpoint
 
@@ -66,7 +67,7 @@ def warm_start(model: Any, path: Path | str, class_names: list[str], model_name:
     import torch
 
     path = Path(path)
-    ckpt = read_checkpoint(path, "ctem-seg-checkpoint")
+    ckpt = read_checkpoint(path, CHECKPOINT_FORMAT)
     theirs = _class_names(ckpt, path)
     cfg = ckpt["config"]
     if cfg.get("model") != model_name or (cfg.get("options") or {}) != (options or {}):

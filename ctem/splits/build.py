@@ -93,12 +93,13 @@ def _open(collection: Path, out: Path, params: SplitParams, overwrite: bool) -> 
 def _assign(collection: Path, plans: list[TrialPlan], params: SplitParams) -> Assignment:
     """Assign the trials with frames left to splits (sets each plan's ``split``)."""
     empty = [p.trial.id for p in plans if not p.final]
+    units = []
     for p in plans:
         fixed = params.fixed_split(p.trial.id, p.kind)
-        if not p.final and fixed in ("val", "test"):
+        if p.final:
+            units.append(Unit(p.trial.id, len(p.final), p.class_pixels, fixed))
+        elif fixed in ("val", "test"):
             raise CtemError(f"{collection}: trial {p.trial.id} is fixed to {fixed} but has no frames left to give it")
-    units = [Unit(p.trial.id, len(p.final), p.class_pixels, params.fixed_split(p.trial.id, p.kind))
-             for p in plans if p.final]
     try:
         assignment = assign_trials(units, params.ratios, seed=params.seed, slack=RATIO_SLACK)
     except CtemError as e:

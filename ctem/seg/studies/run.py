@@ -87,8 +87,7 @@ def _check_init(params: StudiesParams, plans: list[Any]) -> str | None:
     if not params.init:
         return None
     # torch-heavy: this module is read by the command line for its parameters alone
-    from ctem.seg.checkpoint import read_checkpoint, short_repr
-    from ctem.seg.train import CHECKPOINT_FORMAT
+    from ctem.seg.checkpoint import CHECKPOINT_FORMAT, read_checkpoint, short_repr
     from ctem.seg.warm_start import file_digest
 
     cfg = read_checkpoint(params.init, CHECKPOINT_FORMAT)["config"]
