@@ -13,17 +13,23 @@ def _tool():
     return load_tool("bench_folds")
 
 
+def _iou(cm: np.ndarray) -> np.ndarray:
+    """Per-class IoU by hand (NaN for a class in neither truth nor prediction), independent of the tool."""
+    tp = np.diag(cm)
+    union = cm.sum(0) + cm.sum(1) - tp
+    return np.array([t / u if u > 0 else np.nan for t, u in zip(tp, union, strict=True)])
+
+
 def _fold(results: Path, trial: str, confusion, colour, test_images: int) -> None:
     folder = results / f"{trial}-s0"
     (folder / "runs").mkdir(parents=True)
     (folder / "studies.json").write_text(json.dumps({"dataset": {"classes": ["soil", "rock"],
                                                                  "images": {"test": test_images}}}))
-    cm = np.asarray(confusion, float)
-    iou = _tool().iou_of(cm)
+    iou = _iou(np.asarray(confusion, float))
     rec = {"spec": {"model": "dabnet-lite", "size": [256, 256], "augment": True, "seed": 0, "class_weight_c": 10.0},
            "seed": 0, "epochs": 10, "confusion": confusion, "miou": float(np.nanmean(iou)),
            "iou": [None if np.isnan(v) else float(v) for v in iou],
-           "colour": {"miou": float(np.nanmean(_tool().iou_of(np.asarray(colour, float)))), "confusion": colour}}
+           "colour": {"miou": float(np.nanmean(_iou(np.asarray(colour, float)))), "confusion": colour}}
     (folder / "runs" / "dabnet-lite.json").write_text(json.dumps(rec))
 
 

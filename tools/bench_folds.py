@@ -69,15 +69,10 @@ def run(collection: Path, results: Path, recipe: str, seeds: list[int], epochs: 
             run_studies(ds, out, params=params, work=results / "work" / f"{test}-s{seed}")
 
 
-def iou_of(confusion: np.ndarray) -> np.ndarray:
-    """Per-class IoU of a (K, K) confusion (rows truth, columns prediction); NaN where a class is in neither."""
-    tp = np.diag(confusion).astype(float)
-    union = confusion.sum(0) + confusion.sum(1) - tp
-    return np.divide(tp, union, out=np.full(len(tp), np.nan), where=union > 0)
-
-
 def table(results: Path) -> list[str]:
     """The table's Markdown lines, from the DABNet-Lite fold records below ``results``."""
+    from ctem.seg.metrics import scores
+
     recs = []
     classes: list[str] = []
     for path in sorted(results.glob("*-s*/runs/*.json")):
@@ -111,9 +106,9 @@ def table(results: Path) -> list[str]:
     per = np.array([[np.nan if v is None else v for v in r["iou"]] for r in recs], float) * 100
     lines.append(f"| mean of {len(recs)} folds (min-max) | | | {m.mean():.1f} ({m.min():.1f}-{m.max():.1f}) | "
                  + " | ".join(f"{v:.1f}" for v in np.nanmean(per, 0)) + f" | {c.mean():.1f} |")
-    pooled, pooled_c = iou_of(total) * 100, iou_of(total_colour) * 100
-    lines.append(f"| **pooled** (confusions summed, every tile once) | | | **{np.nanmean(pooled):.1f}** | "
-                 + " | ".join(f"{v:.1f}" for v in pooled) + f" | {np.nanmean(pooled_c):.1f} |")
+    pooled, pooled_c = scores(total), scores(total_colour)
+    lines.append(f"| **pooled** (confusions summed, every tile once) | | | **{100 * pooled['miou']:.1f}** | "
+                 + " | ".join(f"{100 * v:.1f}" for v in pooled["iou"]) + f" | {100 * pooled_c['miou']:.1f} |")
     return lines
 
 
