@@ -2,7 +2,7 @@
 
     python tools/bench_effort.py [--trials 6] [--frames 200] [--size 270x480] [--seed 0] [--per-round 2]
         [--plan-coverage C] [--window W] [--max-keys K] [--flag-doubt D] [--calibrate]
-        [--loop-only]
+        [--complete PX] [--loop-only]
 
 On realistic-sensor yards (``synth --sensor realistic``: depth holes, pose and calibration errors; the trials'
 speeds and turn rates differ, drawn by the yard), the annotator is the ground truth: a hand-drawn frame is that
@@ -112,10 +112,10 @@ def calibrated_yard(work: Path, yard: Path) -> tuple[Path, float]:
 
 
 def propagate(collection: Path, workers: int, window: int, trials: list[str] | None = None,
-              max_keys: int = PropagationParams().max_keys) -> float:
+              max_keys: int = PropagationParams().max_keys, complete: int = 0) -> float:
     t0 = time.perf_counter()
-    propagate_collection(collection, params=PropagationParams(workers=workers, window=window, max_keys=max_keys),
-                         trials=trials, overwrite=True)
+    params = PropagationParams(workers=workers, window=window, max_keys=max_keys, complete=complete)
+    propagate_collection(collection, params=params, trials=trials, overwrite=True)
     return time.perf_counter() - t0
 
 
@@ -123,9 +123,10 @@ def ctem_loop(yard: Path, work: Path, per_round: int, acc: float, cov: float, wo
               max_rounds: int, plan_cov: float | None = None,
               window: int = PropagationParams().window,
               max_keys: int = PropagationParams().max_keys,
-              flag_doubt: float = ReviewParams().flag_doubt) -> tuple[dict, dict]:
+              flag_doubt: float = ReviewParams().flag_doubt, complete: int = 0) -> tuple[dict, dict]:
     """ctem's loop (its first frames planned for ``plan_cov``, default the target coverage; ``window`` and
-    ``max_keys`` for the plan and the propagation alike); returns its summary and the flag statistics."""
+    ``max_keys`` for the plan and the propagation alike, ``complete`` propagate-labels' own); returns its summary
+    and the flag statistics."""
     coll_ids = Collection.open(yard).trial_ids()
     t0 = time.perf_counter()
     plan_params = KeyframePlanParams(coverage=plan_cov or cov, window=window, max_keys=max_keys)
@@ -135,7 +136,7 @@ def ctem_loop(yard: Path, work: Path, per_round: int, acc: float, cov: float, wo
     coll = linked_collection(yard, work / "loop", {t: [] for t in coll_ids})
     for t in coll_ids:  # the first frames drawn: the plan's
         correct_from_ground_truth(coll, t, keys[t], work / "tasks" / f"{t}-plan")
-    seconds = plan_s + propagate(coll, workers, window, max_keys=max_keys)
+    seconds = plan_s + propagate(coll, workers, window, max_keys=max_keys, complete=complete)
     below_total = flagged_below = flagged_total = 0
     pairs: list[tuple[float, bool]] = []  # (doubt, below target) of every queued frame of every round
     rounds = 0
@@ -162,7 +163,7 @@ def ctem_loop(yard: Path, work: Path, per_round: int, acc: float, cov: float, wo
         for t, fr in todo.items():
             correct_from_ground_truth(coll, t, fr, work / "tasks" / f"{t}-round{rounds}")
             keys[t] = sorted(set(keys[t]) | set(fr))
-        seconds += time.perf_counter() - t0 + propagate(coll, workers, window, sorted(todo), max_keys)
+        seconds += time.perf_counter() - t0 + propagate(coll, workers, window, sorted(todo), max_keys, complete)
     drawn = sum(len(v) for v in keys.values())
     planned = sum(len(p.key_frames) for p in plan.plans)
     out = summary(f"ctem loop ({planned} planned, {rounds} rounds)", drawn, frames, q, acc, cov, seconds)
@@ -205,7 +206,7 @@ CANDIDATES = (100, 67, 50, 40, 33, 25, 20, 15, 12, 10, 8, 6, 5, 4, 3, 2)
 
 def best_every_nth(yard: Path, work: Path, acc: float, cov: float, workers: int, num_frames: int,
                    flow: bool, window: int = PropagationParams().window,
-                   max_keys: int = PropagationParams().max_keys) -> tuple[int, dict]:
+                   max_keys: int = PropagationParams().max_keys, complete: int = 0) -> tuple[int, dict]:
     """The largest N whose every-N-th frames meet the target in every frame (ctem's propagation, or DIS flow)."""
     ids = Collection.open(yard).trial_ids()
     best = None
@@ -219,7 +220,7 @@ def best_every_nth(yard: Path, work: Path, acc: float, cov: float, workers: int,
             seconds = time.perf_counter() - t0
         else:
             coll = linked_collection(yard, work / f"every{n}", keys)
-            seconds = propagate(coll, workers, window, max_keys=max_keys)
+            seconds = propagate(coll, workers, window, max_keys=max_keys, complete=complete)
             q = quality(coll)
             shutil.rmtree(coll)
         s = summary(f"every {n}th{' (DIS flow)' if flow else ''}", sum(map(len, keys.values())), len(q), q, acc,
@@ -249,6 +250,8 @@ def main(argv: list[str] | None = None) -> int:
                     "propagate-labels' default)")
     ap.add_argument("--max-keys", type=int, default=PropagationParams().max_keys,
                     help="key frames fused per frame by ctem's policies (planned and propagated alike)")
+    ap.add_argument("--complete", type=int, default=PropagationParams().complete,
+                    help="propagate-labels --complete PX for ctem's policies (default: off)")
     ap.add_argument("--flag-doubt", type=float, default=ReviewParams().flag_doubt,
                     help="label doubt from which review-queue flags a frame (default: review-queue's)")
     ap.add_argument("--calibrate", action="store_true",
@@ -269,14 +272,15 @@ def main(argv: list[str] | None = None) -> int:
         for d in ("loop", "tasks"):
             shutil.rmtree(work / d, ignore_errors=True)
         loop, flags = ctem_loop(yard, work, args.per_round, args.accuracy, args.coverage, args.workers,
-                                args.max_rounds, args.plan_coverage, args.window, args.max_keys, args.flag_doubt)
+                                args.max_rounds, args.plan_coverage, args.window, args.max_keys, args.flag_doubt,
+                                args.complete)
         if args.calibrate:
             loop["policy"] = loop["policy"].replace("ctem loop (", "ctem loop (calibrated, ")
             loop["seconds"] += calibration_s
         rows, nth = [loop], None
         if not args.loop_only:
             n_best, nth = best_every_nth(yard, work, args.accuracy, args.coverage, args.workers, args.frames, False,
-                                         args.window, args.max_keys)
+                                         args.window, args.max_keys, args.complete)
             ids = Collection.open(yard).trial_ids()
             same = {t: every_nth(args.frames, n_best) for t in ids}
             fq = flow_quality(yard, same)
@@ -285,7 +289,7 @@ def main(argv: list[str] | None = None) -> int:
             flow_best = best_every_nth(yard, work, args.accuracy, args.coverage, args.workers, args.frames, True)[1]
             rows += [nth, flow_same, flow_best]
     print(f"\n{args.trials} realistic trials x {args.frames} frames at {w}x{h}, window {args.window}, "
-          f"{args.max_keys} keys per frame; target: "
+          f"{args.max_keys} keys per frame{f', completed {args.complete} px' if args.complete else ''}; target: "
           f"accuracy >= {args.accuracy:.0%} and whole-frame coverage >= {args.coverage:.0%} in every frame\n")
     print("| policy | drawn / 100 frames | frames meeting | worst accuracy | worst coverage | mean accuracy | "
           "ctem wall s |\n|---|---|---|---|---|---|---|")

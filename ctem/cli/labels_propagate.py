@@ -32,6 +32,7 @@ def propagate_labels(
     residual_resolution: str = option(PropagationParams, "residual_resolution"),
     reject_mixed: bool = option(PropagationParams, "reject_mixed"),
     pose_refine: bool = option(PropagationParams, "pose_refine"),
+    complete: int = option(PropagationParams, "complete"),
     overwrite: bool = typer.Option(False, "--overwrite",
                                    help="Replace existing labels/, confidence/ and propagation.json."),
 ) -> None:
@@ -41,7 +42,8 @@ def propagate_labels(
     params = build(PropagationParams, window=window, max_keys=max_keys, depth_tol=depth_tol, fill=fill,
                    workers=workers, threads=threads, cluster=cluster, time_offset=time_offset,
                    pose_smoothing=pose_smoothing, residual_align=residual_align,
-                   residual_resolution=residual_resolution, reject_mixed=reject_mixed, pose_refine=pose_refine)
+                   residual_resolution=residual_resolution, reject_mixed=reject_mixed, pose_refine=pose_refine,
+                   complete=complete)
     show_propagation(propagate_collection(collection, params=params, trials=trial or None, overwrite=overwrite))
 
 

@@ -11,6 +11,7 @@ import numpy as np
 
 from ctem.geometry.camera import PinholeCamera
 from ctem.labels.propagation.bias import depth_bias
+from ctem.labels.propagation.complete import COMPLETED_CONFIDENCE, complete_labels
 from ctem.labels.propagation.fuse import confidence_bytes, fuse_votes, key_priority
 from ctem.labels.propagation.keys import KeyFrame
 from ctem.labels.propagation.params import PropagationParams
@@ -65,6 +66,7 @@ class FrameResult:
     contested: float
     filled: float
     mean_confidence: float
+    completed: float = 0.0
 
     @classmethod
     def measure(cls, label: np.ndarray, conf: np.ndarray, valid: np.ndarray, contested_n: int,
@@ -93,6 +95,7 @@ class FrameResult:
             "contested": round(float(self.contested), 6),
             "filled": round(float(self.filled), 6),
             "mean_confidence": round(float(self.mean_confidence), 6),
+            "completed": round(float(self.completed), 6),
         }
 
 
@@ -153,7 +156,14 @@ def propagate_frame(
         hit = s_lab != 255
         label.ravel()[hit] = s_lab[hit]
         conf.ravel()[hit] = confidence_bytes(np.clip(s_conf[hit], FILLED_MIN, FILLED_MAX))
-    return FrameResult.measure(label, conf, valid, contested_n, [k.index for k in keys])
+    done = None
+    if params.complete and residual:  # ctem.labels.propagation.complete: from the image, where no key labels
+        done = complete_labels(label, target_color, params.complete)
+        conf[done] = confidence_bytes(np.float32(COMPLETED_CONFIDENCE))
+    result = FrameResult.measure(label, conf, valid, contested_n, [k.index for k in keys])
+    if done is not None:
+        result.completed = float(np.count_nonzero(done)) / label.size
+    return result
 
 
 def banded_confidence(label: np.ndarray, conf: np.ndarray, tested: np.ndarray) -> np.ndarray:

@@ -73,6 +73,9 @@ class PropagationParams(Params):
                               "images agree with it.")
     reject_mixed: bool = param(True, "Give no label to mixed ('flying') pixels between two surfaces, and use none "
                                "of a key's (a local depth range beyond MIXED_RANGE times the depth tolerance).")
+    complete: int = param(0, "Label the pixels no key labels from their labelled neighbours in the image, up to "
+                          "this many pixels away, where those are of one class and of like colour (confidence "
+                          "0.05; needs the images: residual alignment on); 0 = off.", ge=0, le=256)
     workers: int = param(1, "Processes (frames are split into chunks).", ge=1, record=False)
     threads: int = param(2, "Threads of each process that compute frames side by side (the labels do not depend on "
                          "it).", ge=1, le=64, record=False)

@@ -314,7 +314,7 @@ def _prepare(trial: Trial, params: PropagationParams, classes: ClassMap,
                   "pose_smoothing": smoothing, "pose_smoothing_source": smoothing_source,
                   "residual_align": params.residual_align, "residual_resolution": params.residual_resolution,
                   "pose_refine": params.pose_refine,
-                  "reject_mixed": params.reject_mixed}
+                  "reject_mixed": params.reject_mixed, "complete": params.complete}
     report = TrialPropagationReport(1, trial.id, __version__, parameters, keys, n)
     plan = TrialPlan(trial.id, str(trial.dir), str(trial.recording_path), "", tuple(keys), poses, params, classes_path)
     return plan, report
