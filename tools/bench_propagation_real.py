@@ -115,7 +115,8 @@ def dttd_rows(root: Path) -> tuple[dict[str, dict[int, tuple[float, float, float
                                             "view": {d: float(v.mean()) for d, v in view.items()}}
     runs = {DEFAULT: PropagationParams(window=20, max_keys=1),
             "ctem default, --no-pose-refine": PropagationParams(window=20, max_keys=1, pose_refine=False),
-            "ctem, --fill none": PropagationParams(window=20, max_keys=1, fill="none")}
+            "ctem, --fill none": PropagationParams(window=20, max_keys=1, fill="none"),
+            "ctem default, --complete 12": PropagationParams(window=20, max_keys=1, complete=12)}
     rows: dict[str, dict[int, tuple[float, float, float]]] = {}
     secs: dict[str, float] = {}
     for name, params in runs.items():

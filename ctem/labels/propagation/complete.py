@@ -17,7 +17,7 @@ the frames below 99 % accuracy from 0 to 2 (98.6 % at worst). One class present 
 right (4 frames below 99 %); the colour test alone, without the one-class rule (any neighbour of like colour):
 worse still (7 frames below 99 % at 8 px).
 
-Cost: per pass, four box filters per class present (about 10 ms a pass for a 480x270 frame with 6 classes).
+Cost: per pass, four whole-frame box filters per class present, the rest at the unlabelled pixels only.
 """
 
 from __future__ import annotations
@@ -48,30 +48,30 @@ def complete_labels(label: np.ndarray, color: np.ndarray, reach: int, step: int 
         return done
     img = color.astype(np.float32)
     size = (2 * step + 1, 2 * step + 1)
+    flat = label.reshape(-1)
     for _ in range(max(1, reach // step)):
-        unknown = label == 255
-        if not unknown.any():
+        at = np.flatnonzero(flat == 255)  # the box sums are whole-frame (OpenCV); the rest only where unknown
+        classes = [int(c) for c in np.unique(flat) if c != 255]
+        if not at.size or not classes:
             break
-        classes = [int(c) for c in np.unique(label) if c != 255]
-        if not classes:
-            break
-        present = np.zeros(label.shape, np.int32)
-        joins = np.full(label.shape, 255, np.uint8)
+        present = np.zeros(at.size, np.int32)
+        joins = np.full(at.size, 255, np.uint8)
+        pixel = img.reshape(-1, 3)[at]
         for c in classes:
             mask = (label == c).astype(np.float32)
-            count = cv2.boxFilter(mask, cv2.CV_32F, size, normalize=False)
+            count = cv2.boxFilter(mask, cv2.CV_32F, size, normalize=False).reshape(-1)[at]
             near = count > 0.5
             present += near
-            mean = np.stack([cv2.boxFilter(img[..., j] * mask, cv2.CV_32F, size, normalize=False)
-                             for j in range(3)], -1)
-            mean /= np.maximum(count, np.float32(1.0))[..., None]
-            alike = np.abs(mean - img).sum(-1) <= colour_tol
-            joins[near & alike] = c
-        grow = unknown & (present == 1) & (joins != 255)
+            diff = np.zeros(at.size, np.float32)
+            for j in range(3):
+                total = cv2.boxFilter(img[..., j] * mask, cv2.CV_32F, size, normalize=False).reshape(-1)[at]
+                diff += np.abs(total / np.maximum(count, np.float32(1.0)) - pixel[:, j])
+            joins[near & (diff <= colour_tol)] = c
+        grow = (present == 1) & (joins != 255)
         if not grow.any():
             break
-        label[grow] = joins[grow]
-        done |= grow
+        flat[at[grow]] = joins[grow]
+        done.reshape(-1)[at[grow]] = True
     return done
 
 
