@@ -138,6 +138,13 @@ def test_signal_during_start_up(tmp_path, yard, after):
     if p.poll() is not None:
         pytest.fail(f"build-splits finished within {after} s")
     p.send_signal(signal.SIGINT)
+    if p.wait(timeout=120) == 0:
+        # the signal came after the command's last step (it printed its whole table: seen under load, when start-up
+        # took less than `after` and Python was already finalising): a finished run, never a partial one
+        err = p.communicate()[1]
+        assert "Traceback" not in err and "chart" in err, err
+        assert (out / "splits.json").is_file() and leftovers(tmp_path) == []
+        return
     assert_interrupted(p, signal.SIGINT)
     assert not out.exists() and leftovers(tmp_path) == []
 
