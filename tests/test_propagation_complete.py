@@ -14,6 +14,7 @@ from ctem.io.layout import Collection
 from ctem.io.schema import read_json
 from ctem.labels import propagation as P
 from ctem.labels.propagation.complete import COMPLETE_STEP, COMPLETED_CONFIDENCE, complete_labels
+from ctem.stage import ParamError
 from ctem.synth.generate import SynthParams, synth_collection
 
 GREY, SAND = (120, 120, 120), (200, 170, 110)
@@ -124,4 +125,8 @@ def test_the_command_takes_complete_and_refuses_a_negative_reach(yard, tmp_path)
     root, _, _ = yard
     r = run_ctem("propagate-labels", str(root), "--complete", "-3", "--overwrite")
     assert r.returncode == 1 and r.stderr.count("\n") == 1 and "complete" in r.stderr
+    r = run_ctem("propagate-labels", str(root), "--complete", "12", "--no-residual-align", "--overwrite")
+    assert r.returncode == 1 and r.stderr.count("\n") == 1 and "residual alignment" in r.stderr, r.stderr
     assert json.loads((root / "trials" / "trial_000" / "propagation.json").read_text())["parameters"]["complete"] == 12
+    with pytest.raises(ParamError, match="complete"):
+        P.PropagationParams(complete=12, residual_align=False)

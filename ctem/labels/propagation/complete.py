@@ -7,8 +7,8 @@ labelled pixels of exactly one class, whose mean colour there is within ``COMPLE
 takes that class. A pixel near a class boundary (two classes in its square) stays unlabelled, and so does one
 whose colour differs from the class it would join: a boundary continued into unseen ground is where a wrong
 label would come from. ``reach`` // ``COMPLETE_STEP`` passes (at least one) reach that many pixels from the
-labels. Completed labels get ``COMPLETED_CONFIDENCE``, below every other label's, so that the review queue's
-doubt and a confidence threshold see them.
+labels. Completed labels get ``COMPLETED_CONFIDENCE``, the lowest a label has (the bottom of the fills'
+range), so that the review queue's doubt and a confidence threshold see them.
 
 Measured on the annotation-effort yard (6 realistic trials x 200 frames at 480x270, every 4th propagated frame,
 55 planned keys, window 25, 3 keys a frame; ``tools/bench_effort.py``): with 12 px (two passes), 99.1 % of the

@@ -157,7 +157,7 @@ def propagate_frame(
         label.ravel()[hit] = s_lab[hit]
         conf.ravel()[hit] = confidence_bytes(np.clip(s_conf[hit], FILLED_MIN, FILLED_MAX))
     done = None
-    if params.complete and residual:  # ctem.labels.propagation.complete: from the image, where no key labels
+    if params.complete and residual:  # from the image where no key labels (a frame without colour: none)
         done = complete_labels(label, target_color, params.complete)
         conf[done] = confidence_bytes(np.float32(COMPLETED_CONFIDENCE))
     result = FrameResult.measure(label, conf, valid, contested_n, [k.index for k in keys])

@@ -85,6 +85,9 @@ class PropagationParams(Params):
     def cross_check(self) -> None:
         object.__setattr__(self, "time_offset", time_offset_value("time_offset", self.time_offset))
         object.__setattr__(self, "pose_smoothing", pose_smoothing_value("pose_smoothing", self.pose_smoothing))
+        if self.complete and not self.residual_align:
+            raise ParamError("complete", "needs the images, as residual alignment does: turn residual alignment on "
+                             "or completion off")
 
 
 __all__ = ["AUTO", "FILLS", "RESIDUAL_RESOLUTIONS", "PropagationParams", "pose_smoothing_value", "time_offset_value"]
